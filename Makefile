@@ -1,0 +1,42 @@
+# rfl_codegen: `make demo` and `make test` do all the set-up (they create .venv).
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed-stamp
+ROBOTS := pendulum1 exo4
+
+.PHONY: demo test generate check-generated bench lint clean venv
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test,plot]'
+	touch $(STAMP)
+
+## demo: generate C for the paper robots, compile it, cross-check it, print op counts
+demo: $(STAMP)
+	$(PY) -m rfl_codegen.demo
+
+## test: the whole suite (compilers and emulators skip unless RFL_REQUIRE_TOOLCHAINS=1)
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+## generate: regenerate the committed output in generated/
+generate: $(STAMP)
+	$(PY) -m rfl_codegen.codegen.bundled generated
+
+## check-generated: fail if generated/ is stale against specs and generator
+check-generated: $(STAMP)
+	$(VENV)/bin/rfl-codegen check generated
+
+## bench: benchmarks that print tables (not timed tests)
+bench: $(STAMP)
+	$(PY) benchmarks/model_build.py
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check rfl_codegen tests benchmarks
+
+clean:
+	rm -rf $(VENV) build .pytest_cache

@@ -1,0 +1,21 @@
+"""rfl_codegen: robust feedback linearization of robot manipulators, emitted as C."""
+
+from .errors import BuildError, DesignError, GenerationError, LinearizationError, RflError, SpecError
+from .model import Robot, RobotSpec, bundled_robots, load_robot, load_spec
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BuildError",
+    "DesignError",
+    "GenerationError",
+    "LinearizationError",
+    "RflError",
+    "Robot",
+    "RobotSpec",
+    "SpecError",
+    "__version__",
+    "bundled_robots",
+    "load_robot",
+    "load_spec",
+]

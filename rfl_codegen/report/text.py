@@ -1,0 +1,137 @@
+"""Human-readable CLI output: aligned matrices with units."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .format import fmt_num, matrix, table, vector
+
+UNITS = {
+    "revolute": ("rad", "rad/s", "N m"),
+    "prismatic": ("m", "m/s", "N"),
+}
+
+
+def info_payload(robot, q=None, dq=None) -> dict:
+    s = robot.spec
+    joints = []
+    for j in s.joints:
+        k = j.kinematics
+        kin = {"kind": k.kind}
+        if k.kind in ("dh", "mdh"):
+            kin.update(d=k.d, a=k.a, alpha=k.alpha, theta=k.theta)
+        else:
+            kin.update(xyz=k.xyz, rpy=k.rpy, axis=k.axis)
+        lim = j.limits
+        joints.append({
+            "name": j.name, "type": j.type, "kinematics": kin, "mass": j.mass, "com": j.com,
+            "inertia": j.inertia, "viscous": j.viscous, "coulomb": j.coulomb,
+            "limits": {"position": lim.position, "velocity": lim.velocity, "torque": lim.torque},
+        })
+    out = {"name": s.name, "n": s.n, "source": s.source, "sha256": s.sha256, "gravity": s.gravity,
+           "joints": joints, "configurations": s.configurations}
+    if q is not None:
+        dq = np.zeros(robot.n) if dq is None else dq
+        out["at"] = {"q": q, "dq": dq, "M": robot.mass_matrix(q), "Cdq": robot.coriolis_torque(q, dq),
+                     "G": robot.gravity_torque(q)}
+    return out
+
+
+def info_text(robot, q=None, dq=None) -> str:
+    s = robot.spec
+    lines = [f"{s.name}: {s.n} joint(s)  ({s.source}, sha256 {s.sha256[:12]})"]
+    if s.description:
+        lines.append(s.description)
+    lines.append(f"gravity = {list(s.gravity)} m/s^2")
+    rows = []
+    for j in s.joints:
+        k = j.kinematics
+        if k.kind in ("dh", "mdh"):
+            kin = f"{k.kind} d={fmt_num(k.d)} a={fmt_num(k.a)} alpha={fmt_num(k.alpha)} theta={fmt_num(k.theta)}"
+        else:
+            kin = f"xyz={list(k.xyz)} rpy={list(k.rpy)} axis={[round(a, 6) for a in k.axis]}"
+        lim = j.limits
+        rows.append([j.name, j.type, kin, fmt_num(j.mass), str([fmt_num(c) for c in j.com]),
+                     fmt_num(j.viscous), "-" if lim.torque is None else fmt_num(lim.torque[1])])
+    lines.append(table(["joint", "type", "kinematics", "mass kg", "com m", "viscous", "|tau| max"], rows,
+                       "lllrlrr"))
+    if s.configurations:
+        lines.append("configurations:")
+        for k, v in s.configurations.items():
+            lines.append(f"  {k:16s} {[fmt_num(x) for x in v]}")
+    if q is not None:
+        dq = np.zeros(robot.n) if dq is None else dq
+        names = robot.joint_names
+        lines.append("")
+        lines.append(f"at q = {[fmt_num(x) for x in q]}, dq = {[fmt_num(x) for x in dq]}")
+        lines.append(matrix("M(q)", robot.mass_matrix(q), "kg m^2", labels=names))
+        lines.append(vector("C(q,dq) dq", robot.coriolis_torque(q, dq), "N m", labels=names))
+        lines.append(vector("G(q)", robot.gravity_torque(q), "N m", labels=names))
+    return "\n".join(lines)
+
+
+def linearization_text(lin) -> str:
+    from ..control.linearize import MODEL_EQUATION
+
+    names = lin.robot.joint_names
+    p = lin.point
+    lines = [
+        f"{lin.robot.name}: model {lin.model} {MODEL_EQUATION[lin.model]}: A ddq_r + D dq_r + B q_r + B0 = u + eps_f",
+        f"operating point{' ' + p.name if p.name else ''}: q_l = {[fmt_num(x) for x in p.q_l]}, "
+        f"dq_l = {[fmt_num(x) for x in p.dq_l]}, ddq_l = {[fmt_num(x) for x in p.ddq_l]}",
+        matrix("A = M(q_l)", lin.A, "kg m^2", labels=names),
+        matrix("B", lin.B, "N m/rad", labels=names),
+        matrix("D", lin.D, "N m s/rad", labels=names),
+        vector("B0", lin.B0, "N m", labels=names),
+        f"cond(A) = {np.linalg.cond(lin.A):.4g}",
+    ]
+    return "\n".join(lines)
+
+
+def gains_text(g) -> str:
+    names = g.lin.robot.joint_names
+    lines = [
+        f"{g.lin.robot.name}: gains for model {g.lin.model} ({g.method}): Kp = A Lambda2 - B, Kd = A Lambda1 - D",
+        matrix("Lambda1", g.lambda1, "1/s", labels=names),
+        matrix("Lambda2", g.lambda2, "1/s^2", labels=names),
+        matrix("Kp", g.Kp, "N m/rad", labels=names),
+        matrix("Kd", g.Kd, "N m s/rad", labels=names),
+    ]
+    lines += [f"warning: {w}" for w in g.warnings]
+    return "\n".join(lines)
+
+
+def analysis_text(g, rb, c) -> str:
+    def f(x):
+        return "n/a" if x is None else fmt_num(float(x), 5)
+
+    lines = [gains_text(g), ""]
+    ev = c.eig_AK
+    lines.append(f"closed loop A_K eigenvalues: {', '.join(f'{z.real:.4g}{z.imag:+.4g}j' for z in ev)}")
+    lines.append(f"open loop A_2 eigenvalues:   {', '.join(f'{z.real:.4g}{z.imag:+.4g}j' for z in c.eig_A2)}")
+    lines.append(f"rank of controllability matrix (13): {c.ctrb_rank} of {2 * c.n};"
+                 f" observability matrix (26): {c.obsv_rank} of {2 * c.n}")
+    lines.append("")
+    lines.append(f"remainder: xi_bar = {f(rb.xi_bar)}  [{rb.label}]")
+    lines.append(f"  over |q - q_l| <= {rb.region.q.tolist()}, |dq - dq_l| <= {rb.region.dq.tolist()}, "
+                 f"|ddq - ddq_l| <= {rb.region.ddq.tolist()}")
+    lines.append(f"  method: {rb.method}")
+    lines.append("")
+    lines.append("Theorem 1 (Lyapunov, Q = I):")
+    lines.append(f"  gamma1 = {f(c.gamma1)}, decay rate gamma1/2 = {f(c.gamma1 / 2)} 1/s, "
+                 f"overshoot sqrt(lmax/lmin) = {f(c.kappa1)}")
+    r = c.riccati
+    lines.append("Theorem 2 (Riccati (20)):")
+    lines.append(f"  {r.reason}; residual {r.residual:.3g}")
+    if r.exists:
+        lines.append(f"  gamma1 = {f(c.gamma1_riccati)}; mu (22) = {f(c.mu)} (paper's radius, not invariant);"
+                     f" valid ultimate radius = {f(c.mu_ultimate)}")
+    lines.append(f"Theorems 3-4 (observability, T = {c.T:.4g} s):")
+    lines.append(f"  beta1 = {f(c.beta1)}, beta2 = {f(c.beta2)}")
+    lines.append(f"  paper (29)/(30): alpha = {f(c.alpha_paper)}, gamma2 = {f(c.gamma2_paper)}  (uses beta2: not valid)")
+    lines.append(f"  valid: rho = {f(c.rho)}, gamma2 = {f(c.gamma2)} 1/s, overshoot kappa2 = {f(c.kappa2)}")
+    lines.append(f"  paper mu2 (32) = {f(c.mu2_paper)} (not a bound);  valid mu2 = kappa2 xi_bar/gamma2 = {f(c.mu2)};"
+                 f"  L1 bound = {f(c.mu2_l1)}")
+    for note in c.notes:
+        lines.append(f"note: {note}")
+    return "\n".join(lines)
