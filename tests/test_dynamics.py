@@ -123,7 +123,7 @@ def planar2_spec(m1=1.3, m2=0.8, l1=0.7, l2=0.5, lc1=0.3, lc2=0.2, I1=0.05, I2=0
 def test_two_link_planar_arm_textbook(rng):
     """Spong, Hutchinson & Vidyasagar, Robot Modeling and Control, sec. 7.4 (planar elbow arm)."""
     m1, m2, l1, l2, lc1, lc2, I1, I2, g = 1.3, 0.8, 0.7, 0.5, 0.3, 0.2, 0.05, 0.02, 9.81
-    r = Robot(planar2_spec())
+    r = Robot(planar2_spec(m1, m2, l1, l2, lc1, lc2, I1, I2))
     for _ in range(20):
         q, dq = rng.uniform(-3, 3, 2), rng.uniform(-2, 2, 2)
         c2, s2 = np.cos(q[1]), np.sin(q[1])

@@ -5,7 +5,6 @@ from __future__ import annotations
 from functools import cached_property
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from ..errors import SpecError
@@ -60,7 +59,8 @@ class Robot:
         if isinstance(name_or_values, str):
             cfg = self.spec.configurations
             if name_or_values not in cfg:
-                raise SpecError(self.spec.source, "configurations", f"no configuration named {name_or_values!r} (have: {', '.join(cfg) or 'none'})")
+                have = ", ".join(cfg) or "none"
+                raise SpecError(self.spec.source, "configurations", f"no configuration named {name_or_values!r} (have: {have})")
             return np.array(cfg[name_or_values])
         return self._vec(name_or_values, "configuration")
 
