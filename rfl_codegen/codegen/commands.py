@@ -1,7 +1,165 @@
-"""CLI commands of the C generator (registered by :mod:`rfl_codegen.cli`)."""
+"""CLI commands of the C generator: generate, check, crosscheck, opcount (registered by ``cli.py``)."""
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
+from ..errors import GenerationError, RflError
+
+
+def _opts_from_args(args, robot):
+    from ..cli import _at, _floats
+    from ..control.laws import CONTROLLERS
+    from .emit import GenOptions
+
+    ctrls = tuple(CONTROLLERS)
+    if args.controllers:
+        ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    at = _at(robot, args.at) if args.at is not None else None
+    at_val = at.tolist() if hasattr(at, "tolist") else at
+    if args.omega is not None and (args.lambda1 is not None or args.lambda2 is not None):
+        raise RflError("give either --omega or --lambda1/--lambda2, not both")
+    if (args.lambda1 is None) != (args.lambda2 is None):
+        raise RflError("--lambda1 and --lambda2 go together")
+    return GenOptions(
+        precision=args.precision,
+        controllers=ctrls,
+        plant=not args.no_plant,
+        runtime_params=args.runtime_params,
+        saturate=args.saturate,
+        at=at_val,
+        lambda1=_floats(args.lambda1, "--lambda1") if args.lambda1 else None,
+        lambda2=_floats(args.lambda2, "--lambda2") if args.lambda2 else None,
+        omega=_floats(args.omega, "--omega") if args.omega else None,
+        cse=not args.no_cse,
+        footprint=args.footprint,
+    )
+
+
+def cmd_generate(args):
+    from ..cli import _robot
+    from .emit import generate
+
+    robot = _robot(args)
+    opts = _opts_from_args(args, robot)
+    pkg, path = generate(robot, args.out, opts)
+    print(f"wrote {path}/ ({', '.join(sorted(pkg.files))})")
+    for name, f in pkg.manifest["functions"].items():
+        ops = f["ops"]
+        print(f"  {f['c_name']:32s} {ops['flops']:6d} flops ({ops['mul']} mul, {ops['add']} add, {ops['div']} div, "
+              f"{ops['trig']} trig)")
+    return 0
+
+
+def find_packages(root: Path) -> list[Path]:
+    root = Path(root)
+    if (root / "manifest.json").is_file():
+        return [root]
+    if not root.is_dir():
+        raise RflError(f"{root}: no such folder")
+    found = sorted(p.parent for p in root.rglob("manifest.json"))
+    if not found:
+        raise RflError(f"{root}: no generated package (manifest.json) below it")
+    return found
+
+
+def cmd_check(args):
+    from .check import check_package
+
+    stale_any = False
+    for pkg_dir in find_packages(Path(args.dir)):
+        problems, notes = check_package(pkg_dir, spec_path=args.spec)
+        for n in notes:
+            print(f"{pkg_dir}: note: {n}")
+        if problems:
+            stale_any = True
+            for p in problems:
+                print(f"{pkg_dir}: STALE: {p}")
+        else:
+            print(f"{pkg_dir}: up to date")
+    if stale_any:
+        print("regenerate with: make generate (or rfl-codegen generate ...)")
+    return 1 if stale_any else 0
+
+
+def cmd_crosscheck(args):
+    from ..report.format import table
+    from .build import CLibrary, compile_shared, load_manifest
+    from .check import robot_for_manifest
+    from .crosscheck import crosscheck_library
+
+    if args.samples < 1:
+        raise RflError("--samples: at least 1")
+    failed = False
+    rows_out = []
+    for pkg_dir in find_packages(Path(args.dir)):
+        man = load_manifest(pkg_dir)
+        robot = robot_for_manifest(man, args.spec)
+        with tempfile.TemporaryDirectory(prefix="rfl-crosscheck-") as tmp:
+            if args.target == "host":
+                lib = CLibrary(compile_shared(pkg_dir, tmp), man)
+                rows = crosscheck_library(lib, robot, samples=args.samples, seed=args.seed)
+            else:
+                from .firmware import crosscheck_firmware
+
+                rows = crosscheck_firmware(pkg_dir, robot, tmp, samples=args.samples, seed=args.seed)
+        for r in rows:
+            failed |= not r.ok
+            rows_out.append([man["robot"]["name"], r.function, r.precision, args.target, r.samples,
+                             f"{r.max_abs:.3e}", f"{r.max_rel:.3e}", f"{r.tol:.0e}", r.bad_status,
+                             "ok" if r.ok else "FAIL"])
+    print(table(["robot", "function", "precision", "target", "samples", "max abs err", "max rel err", "tol",
+                 "bad status", "result"], rows_out, "lllllrrrrl"))
+    return 1 if failed else 0
+
+
+def cmd_opcount(args):
+    from ..cli import _emit, _robot
+    from ..report.format import table
+    from .opcount_report import opcount_table
+
+    robot = _robot(args)
+    rows = opcount_table(robot)
+    headers = ["function", "add", "mul", "div", "trig", "sqrt", "other", "flops"]
+    text = table(headers, [[r["function"]] + [r[k] for k in headers[1:]] for r in rows])
+    _emit(args, {"robot": robot.name, "n": robot.n, "functions": rows}, text)
+    return 0
+
 
 def add_commands(add, add_design_opts):
-    """Register the code-generation sub-commands (none yet)."""
+    from ..control.laws import CONTROLLERS
+
+    p = add("generate", cmd_generate, "Emit the controllers and plant functions as dependency-free C into OUT/<robot>/.")
+    p.add_argument("robot", metavar="ROBOT")
+    p.add_argument("--out", required=True, help="output folder; files go to OUT/<robot>/ and nowhere else")
+    p.add_argument("--precision", default="double", choices=("double", "float"), help="C real type (default double)")
+    p.add_argument("--controllers", help=f"comma-separated subset of: {', '.join(CONTROLLERS)} (default all)")
+    p.add_argument("--at", help="operating point: configuration name or q1,q2,... (default: the spec's design point)")
+    p.add_argument("--lambda1", help="Lambda1 diagonal (default: the spec's [design])")
+    p.add_argument("--lambda2", help="Lambda2 diagonal (default: the spec's [design])")
+    p.add_argument("--omega", help="per-joint natural frequency: Lambda1 = 2w, Lambda2 = w^2")
+    p.add_argument("--runtime-params", action="store_true", help="pass gains and operating point at run time")
+    p.add_argument("--saturate", action="store_true", help="clamp tau to the spec's torque limits")
+    p.add_argument("--no-plant", action="store_true", help="omit the plant functions (inverse/forward dynamics, M, C dq, G)")
+    p.add_argument("--no-cse", action="store_true", help="do not apply CasADi's common-subexpression elimination")
+    p.add_argument("--footprint", action="store_true",
+                   help="measure Cortex-M4F flash/RAM/stack with arm-none-eabi-gcc into the manifest")
+
+    p = add("check", cmd_check, "Exit 1, naming the files, if generated output is stale against spec and generator.")
+    p.add_argument("dir", metavar="DIR", help="a package folder or a folder of packages (e.g. generated/)")
+    p.add_argument("--spec", help="spec file for packages of a non-bundled robot")
+
+    p = add("crosscheck", cmd_crosscheck, "Compile generated C and compare it with the Python reference.")
+    p.add_argument("dir", metavar="DIR", help="a package folder or a folder of packages")
+    p.add_argument("--target", default="host", choices=("host", "cortex-m4"), help="host gcc or emulated Cortex-M4F")
+    p.add_argument("--samples", type=int, default=1000, help="seeded random states (default 1000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--spec", help="spec file for packages of a non-bundled robot")
+
+    p = add("opcount", cmd_opcount, "Operation counts of every controller and plant function, by kind.")
+    p.add_argument("robot", metavar="ROBOT")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+
+
+__all__ = ["GenerationError", "add_commands"]

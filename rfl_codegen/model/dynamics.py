@@ -222,17 +222,21 @@ class Dynamics:
     def tau_rb(self) -> ca.SX:
         return rnea(self.chain, self.q, self.dq, self.ddq)
 
-    @cached_property
-    def friction(self) -> ca.SX:
+    def friction_of(self, dq) -> ca.SX:
+        """F dq + Fc sign(dq) for a given velocity expression (exact zeros where F, Fc are zero)."""
         out = []
         for i in range(self.n):
-            t = 0
+            t = ca.SX(0)
             if self.F[i] != 0:
-                t = t + float(self.F[i]) * self.dq[i]
+                t = t + float(self.F[i]) * dq[i]
             if self.Fc[i] != 0:
-                t = t + float(self.Fc[i]) * ca.sign(self.dq[i])
-            out.append(ca.SX(t) if isinstance(t, int) else t)
+                t = t + float(self.Fc[i]) * ca.sign(dq[i])
+            out.append(t)
         return ca.vertcat(*out)
+
+    @cached_property
+    def friction(self) -> ca.SX:
+        return self.friction_of(self.dq)
 
     @cached_property
     def tau(self) -> ca.SX:

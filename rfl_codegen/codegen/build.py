@@ -1,0 +1,115 @@
+"""Compile generated packages (host gcc, arm-none-eabi-gcc) and call them through ctypes."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import BuildError
+
+STRICT_FLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Wdouble-promotion",
+                "-Wfloat-conversion", "-Werror"]
+CORTEX_M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
+DOUBLE_MATH = ("sin", "cos", "tan", "sincos", "asin", "acos", "atan", "atan2", "sqrt", "exp", "log", "pow", "fabs",
+               "floor", "ceil", "fmod", "sinh", "cosh", "tanh", "__aeabi_dadd", "__aeabi_dmul", "__aeabi_ddiv",
+               "__aeabi_dsub", "__aeabi_f2d", "__aeabi_d2f")
+
+
+def which(tool: str) -> str | None:
+    return shutil.which(tool)
+
+
+def require(tool: str) -> str:
+    path = which(tool)
+    if path is None:
+        raise BuildError(f"{tool} not found on PATH (install it, e.g. apt-get install gcc-arm-none-eabi qemu-system-arm)")
+    return path
+
+
+def run(cmd: list[str], cwd: str | Path | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
+    try:
+        r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise BuildError(f"timed out after {timeout:.0f} s: {' '.join(cmd[:3])} ...") from None
+    if r.returncode != 0:
+        msg = (r.stderr or r.stdout).strip().splitlines()
+        head = "\n".join(msg[:20])
+        raise BuildError(f"{Path(cmd[0]).name} failed (exit {r.returncode}):\n{head}")
+    return r
+
+
+def load_manifest(pkg_dir: str | Path) -> dict:
+    p = Path(pkg_dir) / "manifest.json"
+    try:
+        return json.loads(p.read_text())
+    except FileNotFoundError:
+        raise BuildError(f"{pkg_dir}: no manifest.json (not a generated package)") from None
+    except ValueError as exc:
+        raise BuildError(f"{p}: not valid JSON ({exc})") from None
+
+
+def sources(pkg_dir: Path, manifest: dict) -> list[Path]:
+    prefix = manifest["robot"]["prefix"]
+    return [pkg_dir / f"{prefix}.c", pkg_dir / f"{prefix}_casadi.c"]
+
+
+def compile_shared(pkg_dir: str | Path, build_dir: str | Path, extra: list[str] | None = None,
+                   cc: str = "gcc", tag: str = "") -> Path:
+    """Build ``lib<prefix><tag>.so`` from a package with the strict flags (plus ``extra``)."""
+    pkg_dir, build_dir = Path(pkg_dir), Path(build_dir)
+    man = load_manifest(pkg_dir)
+    build_dir.mkdir(parents=True, exist_ok=True)
+    out = build_dir / f"lib{man['robot']['prefix']}{tag}.so"
+    cmd = [require(cc), *STRICT_FLAGS, "-O2", "-fPIC", "-shared", *(extra or []), "-I", str(pkg_dir),
+           *map(str, sources(pkg_dir, man)), "-o", str(out), "-lm"]
+    run(cmd)
+    return out
+
+
+class CLibrary:
+    """A compiled package called through ctypes, with numpy in and out."""
+
+    def __init__(self, so_path: str | Path, manifest: dict):
+        self.manifest = manifest
+        self.lib = ctypes.CDLL(str(so_path))
+        self.real = ctypes.c_double if manifest["options"]["precision"] == "double" else ctypes.c_float
+        self.dtype = np.float64 if self.real is ctypes.c_double else np.float32
+        self._fns = {}
+        for name, f in manifest["functions"].items():
+            fn = getattr(self.lib, f["c_name"])
+            nargs = len(f["inputs"]) + len(f["outputs"])
+            fn.argtypes = [ctypes.POINTER(self.real)] * nargs
+            fn.restype = ctypes.c_int
+            self._fns[name] = (fn, f)
+
+    def call(self, name: str, *inputs) -> tuple[int, list[np.ndarray]]:
+        fn, f = self._fns[name]
+        args, outs = [], []
+        for (nm, sz), x in zip(f["inputs"], inputs):
+            a = np.ascontiguousarray(np.asarray(x, dtype=self.dtype).reshape(-1))
+            if a.size != sz:
+                raise ValueError(f"{name}: input {nm} needs {sz} values, got {a.size}")
+            args.append(a)
+        for _, sz in f["outputs"]:
+            outs.append(np.zeros(sz, dtype=self.dtype))
+        ptrs = [a.ctypes.data_as(ctypes.POINTER(self.real)) for a in args + outs]
+        status = fn(*ptrs)
+        return int(status), outs
+
+    def functions(self) -> list[str]:
+        return list(self._fns)
+
+
+def nm_undefined(obj: str | Path, nm: str = "nm") -> set[str]:
+    r = run([require(nm), "-u", str(obj)])
+    return {line.split()[-1] for line in r.stdout.splitlines() if line.strip()}
+
+
+def double_math_symbols(obj: str | Path, nm: str = "nm") -> set[str]:
+    """Undefined double-precision maths symbols an object file needs."""
+    return {s for s in nm_undefined(obj, nm) if s in DOUBLE_MATH}

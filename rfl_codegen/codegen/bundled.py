@@ -1,0 +1,29 @@
+"""Regenerate the committed output in ``generated/``: pendulum1 and exo4 at the paper's
+operating points and Lambdas, in double and float.  Usage: python -m rfl_codegen.codegen.bundled DIR"""
+
+from __future__ import annotations
+
+import sys
+
+from ..model.robot import load_robot
+from .build import which
+from .emit import GenOptions, generate
+
+BUNDLED = ("pendulum1", "exo4")
+
+
+def regenerate(out: str = "generated") -> list:
+    paths = []
+    footprint = which("arm-none-eabi-gcc") is not None
+    if not footprint:
+        print("note: arm-none-eabi-gcc not found; manifests get no footprint", file=sys.stderr)
+    for precision in ("double", "float"):
+        for name in BUNDLED:
+            _, path = generate(load_robot(name), f"{out}/{precision}", GenOptions(precision=precision, footprint=footprint))
+            paths.append(path)
+            print(f"wrote {path}/")
+    return paths
+
+
+if __name__ == "__main__":
+    regenerate(sys.argv[1] if len(sys.argv) > 1 else "generated")

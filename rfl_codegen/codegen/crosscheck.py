@@ -1,0 +1,142 @@
+"""Compiled C against the Python reference, on seeded states within the spec's limits.
+
+The reference is the CasADi Function of the same controller or plant
+function, evaluated numerically in Python (never the generated code);
+``tests/test_crosscheck.py`` checks that reference against independent
+formulas (numpy Taylor-PD, Euler-Lagrange computed torque).
+
+Error measure, per function and sample: ``|c - r|_inf / max(|r|_inf, s)`` with
+``s`` the median ``|r|_inf`` of that function over the sample set (so that a
+near-zero output is judged against the function's typical size, not against
+zero).  Tolerances: ``1e-12`` in double; in float ``FLOAT_RTOL``, see
+``docs/c-api.md``: inputs are rounded to float (relative 6e-8), and the
+outputs' sensitivity to them (gains up to ~1e3 times angles up to ~3 rad, and
+trigonometry of angles up to the limits) with some hundred float operations
+gives errors of a few 1e-6 of the typical output.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control.laws import CONTROLLERS, ParamLayout, controller_function, make_design, plant_functions
+from ..model.robot import Robot
+from .build import CLibrary
+
+DOUBLE_RTOL = 1e-12
+FLOAT_RTOL = 5e-5
+
+
+def _box(lim, default):
+    return (lim[0], lim[1]) if lim is not None else (-default, default)
+
+
+def sample_states(robot: Robot, count: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """Seeded random states within the spec's limits (defaults where a limit is missing)."""
+    rng = np.random.default_rng(seed)
+    n = robot.n
+    pos = np.array([_box(j.limits.position, np.pi if j.type == "revolute" else 0.5) for j in robot.spec.joints])
+    vel = np.array([_box(j.limits.velocity, 2.0) for j in robot.spec.joints])
+    trq = np.array([_box(j.limits.torque, 50.0) for j in robot.spec.joints])
+
+    def u(b):
+        return b[:, 0] + rng.random((count, n)) * (b[:, 1] - b[:, 0])
+
+    q = u(pos)
+    return {
+        "q": q,
+        "dq": u(vel),
+        "q_d": np.clip(q + rng.uniform(-0.3, 0.3, (count, n)), pos[:, 0], pos[:, 1]),
+        "dq_d": u(vel),
+        "ddq_d": rng.uniform(-5, 5, (count, n)),
+        "ddq": rng.uniform(-5, 5, (count, n)),
+        "tau": u(trq),
+    }
+
+
+def reference_functions(robot: Robot, manifest: dict) -> dict:
+    """The Python reference of every function in a package, rebuilt from its manifest options."""
+    from .emit import GenOptions
+
+    opts = GenOptions.from_dict(manifest["options"])
+    design = make_design(robot, opts.at, opts.lambda1, opts.lambda2, opts.omega)
+    refs = {}
+    for name in opts.controllers:
+        refs[name] = controller_function(design, name, runtime_params=opts.runtime_params)
+    if opts.plant:
+        refs.update(plant_functions(robot))
+    params = {c: ParamLayout.for_controller(c, robot.n).pack(design.values(c)) for c in opts.controllers}
+    return {"functions": refs, "params": params, "runtime": opts.runtime_params}
+
+
+def _per_sample(out: np.ndarray, samples: int) -> np.ndarray:
+    """A mapped Function's output [Y_1 | Y_2 | ...] as one column-major flattened Y_k per row
+    (the storage order of CasADi and so of the C arrays; the mass matrix is emitted as M')."""
+    rows, cols = out.shape[0], out.shape[1] // samples
+    return out.reshape(rows, samples, cols).transpose(1, 2, 0).reshape(samples, rows * cols)
+
+
+INPUT_OF = {"q": "q", "dq": "dq", "q_d": "q_d", "dq_d": "dq_d", "ddq_d": "ddq_d", "ddq": "ddq", "tau": "tau"}
+
+
+@dataclass
+class CheckRow:
+    function: str
+    precision: str
+    samples: int
+    max_abs: float
+    max_rel: float
+    tol: float
+    bad_status: int
+
+    @property
+    def ok(self) -> bool:
+        return self.max_rel <= self.tol and self.bad_status == 0
+
+
+def reference_outputs(robot: Robot, man: dict, X: dict, dtype) -> dict[str, tuple[list, np.ndarray]]:
+    """Per function: (input columns as the C sees them, reference outputs), one sample per row."""
+    ref = reference_functions(robot, man)
+    samples = len(X["q"])
+    out = {}
+    for name, f in man["functions"].items():
+        rf = ref["functions"][name]
+        in_names = [nm for nm, _ in f["inputs"]]
+        cols = [X[INPUT_OF[nm]] if nm != "p" else np.tile(ref["params"][name], (samples, 1)) for nm in in_names]
+        # the reference sees exactly the values the C sees (rounded to float in float builds)
+        cols = [c.astype(dtype).astype(np.float64) for c in cols]
+        r_out = _per_sample(np.array(rf.map(samples)(*[c.T for c in cols])), samples)
+        out[name] = (cols, r_out)
+    return out
+
+
+def compare(name: str, prec: str, r_out: np.ndarray, c_out: np.ndarray, status: np.ndarray) -> CheckRow:
+    """Error of C outputs against the reference (see the module docstring for the measure)."""
+    err = np.abs(c_out - r_out).max(axis=1)
+    mag = np.abs(r_out).max(axis=1)
+    scale = max(float(np.median(mag)), 1e-300)
+    rel = err / np.maximum(mag, scale)
+    tol = DOUBLE_RTOL if prec == "double" else FLOAT_RTOL
+    bad = int(np.sum(~np.isin(status, (0, 1))))
+    return CheckRow(name, prec, len(r_out), float(err.max()), float(rel.max()), tol, bad)
+
+
+def crosscheck_library(lib: CLibrary, robot: Robot, samples: int = 1000, seed: int = 0) -> list[CheckRow]:
+    """Compare every function of a compiled package (called through ctypes) with the Python reference."""
+    man = lib.manifest
+    prec = man["options"]["precision"]
+    X = sample_states(robot, samples, seed)
+    rows = []
+    for name, (cols, r_out) in reference_outputs(robot, man, X, lib.dtype).items():
+        c_out = np.empty_like(r_out)
+        status = np.empty(samples, dtype=int)
+        for k in range(samples):
+            status[k], outs = lib.call(name, *[c[k] for c in cols])
+            c_out[k] = outs[0]
+        rows.append(compare(name, prec, r_out, c_out, status))
+    return rows
+
+
+__all__ = ["CONTROLLERS", "CheckRow", "crosscheck_library", "reference_functions", "sample_states"]

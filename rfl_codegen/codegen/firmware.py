@@ -1,0 +1,194 @@
+"""Cortex-M4F firmware (bare metal, qemu mps2-an386) and host sanitizer runs of a fixed vector set,
+plus the flash/RAM/stack footprint of a package."""
+
+from __future__ import annotations
+
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import BuildError
+from ..model.robot import Robot
+from .build import CORTEX_M4_FLAGS, STRICT_FLAGS, load_manifest, require, run, sources
+from .crosscheck import CheckRow, compare, reference_outputs, sample_states
+from .templates import template_env
+
+QEMU = "qemu-system-arm"
+ARM_CC = "arm-none-eabi-gcc"
+
+
+def _fmt_row(row, prec: str) -> str:
+    from .emit import c_literal
+
+    return ", ".join(c_literal(float(x), prec) for x in row)
+
+
+def render_vectors_main(pkg_dir: Path, man: dict, X: dict) -> str:
+    """A C main that runs the samples ``X`` through every function and prints the outputs."""
+    prec = man["options"]["precision"]
+    prefix = man["robot"]["prefix"]
+    n = man["robot"]["n"]
+    used = sorted({nm for f in man["functions"].values() for nm, _ in f["inputs"] if nm != "p"})
+    vectors = {nm: [_fmt_row(r, prec) for r in X[nm]] for nm in used}
+    calls, max_out = [], 1
+    for name, f in man["functions"].items():
+        args = []
+        for nm, _ in f["inputs"]:
+            args.append(f"&{prefix}_{name}_default_params" if nm == "p" else f"v_{nm}[k]")
+        out = f["outputs"][0][1]
+        max_out = max(max_out, out)
+        calls.append({"name": name, "args": ", ".join(args), "out": out})
+    banner = f"Test harness for {prefix} (rfl_codegen). Not part of the generated package."
+    return template_env().get_template("c/vectors_main.c.jinja2").render(
+        banner=banner, api_header=f"{prefix}.h", prefix=prefix, n=n, samples=len(X["q"]), vectors=vectors,
+        calls=calls, max_out=max_out, fmt="%.17e" if prec == "double" else "%.9e")
+
+
+def parse_output(text: str, man: dict, samples: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Parse "<function> <k> <status> <y...>" lines into per-function status and outputs."""
+    if "done" not in text.split():
+        tail = "\n".join(text.strip().splitlines()[-3:])
+        raise BuildError(f"the vector program did not finish (last output: {tail!r})")
+    res = {name: (np.full(samples, -99), np.full((samples, f["outputs"][0][1]), np.nan))
+           for name, f in man["functions"].items()}
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) < 3 or parts[0] not in res:
+            continue
+        st, ys = res[parts[0]]
+        k = int(parts[1])
+        st[k] = int(parts[2])
+        ys[k] = [float(v) for v in parts[3:]]
+    return res
+
+
+def _compare_all(man, robot, X, parsed) -> list[CheckRow]:
+    prec = man["options"]["precision"]
+    dtype = np.float64 if prec == "double" else np.float32
+    rows = []
+    for name, (_, r_out) in reference_outputs(robot, man, X, dtype).items():
+        st, c_out = parsed[name]
+        rows.append(compare(name, prec, r_out, c_out, st))
+    return rows
+
+
+def _quantize(X: dict, prec: str) -> dict:
+    dt = np.float64 if prec == "double" else np.float32
+    return {k: v.astype(dt).astype(np.float64) for k, v in X.items()}
+
+
+def run_sanitized(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, samples: int = 1000,
+                  seed: int = 0) -> list[CheckRow]:
+    """Host build with -fsanitize=address,undefined of the vector program; compare with the reference."""
+    pkg_dir, build_dir = Path(pkg_dir), Path(build_dir)
+    man = load_manifest(pkg_dir)
+    X = _quantize(sample_states(robot, samples, seed), man["options"]["precision"])
+    main_c = build_dir / "vectors_main.c"
+    build_dir.mkdir(parents=True, exist_ok=True)
+    main_c.write_text(render_vectors_main(pkg_dir, man, X))
+    exe = build_dir / "vectors_asan"
+    run([require("gcc"), *STRICT_FLAGS, "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+         "-fno-omit-frame-pointer", "-I", str(pkg_dir), str(main_c), *map(str, sources(pkg_dir, man)), "-o", str(exe),
+         "-lm"])
+    r = run([str(exe)], timeout=600)
+    if r.stderr.strip():
+        raise BuildError(f"sanitizer reported:\n{r.stderr[:2000]}")
+    return _compare_all(man, robot, X, parse_output(r.stdout, man, samples))
+
+
+def build_firmware(pkg_dir: str | Path, build_dir: str | Path, main_source: str, name: str = "fw",
+                   opt: str = "-O2") -> Path:
+    """Link a bare-metal Cortex-M4F image of the package with ``main_source``."""
+    pkg_dir, build_dir = Path(pkg_dir), Path(build_dir)
+    man = load_manifest(pkg_dir)
+    build_dir.mkdir(parents=True, exist_ok=True)
+    env = template_env()
+    banner = f"Firmware start-up for {man['robot']['prefix']} (rfl_codegen)."
+    (build_dir / "startup.c").write_text(env.get_template("firmware/startup.c.jinja2").render(banner=banner))
+    from .templates import templates_dir
+
+    ld = templates_dir() / "firmware" / "mps2_an386.ld"
+    (build_dir / f"{name}_main.c").write_text(main_source)
+    elf = build_dir / f"{name}.elf"
+    cc = require(ARM_CC)
+    run([cc, *CORTEX_M4_FLAGS, opt, "-std=c99", "-ffunction-sections", "-fdata-sections", "-I", str(pkg_dir),
+         str(build_dir / "startup.c"), str(build_dir / f"{name}_main.c"), *map(str, sources(pkg_dir, man)),
+         "-nostartfiles", "--specs=rdimon.specs", "-T", str(ld), "-Wl,--gc-sections", "-o", str(elf), "-lm"])
+    return elf
+
+
+def run_qemu(elf: str | Path, timeout: float = 300, icount: bool = False) -> str:
+    cmd = [require(QEMU), "-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native",
+           "-kernel", str(elf)]
+    if icount:
+        cmd[1:1] = ["-icount", "shift=0"]
+    r = run(cmd, timeout=timeout)
+    return r.stdout
+
+
+def crosscheck_firmware(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, samples: int = 200,
+                        seed: int = 0) -> list[CheckRow]:
+    """Run the vector set on the emulated Cortex-M4F and compare the printed outputs with the reference."""
+    pkg_dir = Path(pkg_dir)
+    man = load_manifest(pkg_dir)
+    X = _quantize(sample_states(robot, samples, seed), man["options"]["precision"])
+    elf = build_firmware(pkg_dir, build_dir, render_vectors_main(pkg_dir, man, X))
+    out = run_qemu(elf)
+    return _compare_all(man, robot, X, parse_output(out, man, samples))
+
+
+# ------------------------------------------------------------------ footprint
+
+
+def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
+    """Flash, RAM and stack of the package on a Cortex-M4F (arm-none-eabi-gcc -O2, -fstack-usage)."""
+    cc = require(ARM_CC)
+    size_tool = require("arm-none-eabi-size")
+    nm_tool = require("arm-none-eabi-nm")
+    prefix = manifest["robot"]["prefix"]
+    with tempfile.TemporaryDirectory(prefix="rfl-footprint-") as tmp:
+        d = Path(tmp)
+        for name, data in files.items():
+            (d / name).write_bytes(data)
+        objs = []
+        for src in (f"{prefix}.c", f"{prefix}_casadi.c"):
+            obj = d / (src[:-2] + ".o")
+            run([cc, *CORTEX_M4_FLAGS, "-O2", "-std=c99", "-ffunction-sections", "-fdata-sections", "-fstack-usage",
+                 "-I", str(d), "-c", str(d / src), "-o", str(obj)])
+            objs.append(obj)
+        version = run([cc, "-dumpversion"]).stdout.strip()
+        sizes = {}
+        r = run([size_tool, *map(str, objs)])
+        for line in r.stdout.splitlines()[1:]:
+            t, dt, b = (int(x) for x in line.split()[:3])
+            key = Path(line.split()[-1]).name
+            sizes[key] = {"text": t, "data": dt, "bss": b}
+        code = {}
+        r = run([nm_tool, "-S", "--size-sort", *map(str, objs)])
+        for line in r.stdout.splitlines():
+            parts = line.split()
+            if len(parts) == 4 and parts[2] in "tTrRdDbB":
+                code[parts[3]] = int(parts[1], 16)
+        stack = {}
+        for su in d.glob("*.su"):
+            for line in su.read_text().splitlines():
+                m = re.match(r".*:\d+:\d+:(\S+)\s+(\d+)\s+(\S+)", line)
+                if m:
+                    stack[m.group(1)] = int(m.group(2))
+    per_fn = {}
+    for i, name in enumerate(manifest["functions"]):
+        chain = [f"{prefix}_{name}_r", f"{prefix}_{name}", f"{prefix}_cg_{name}", f"casadi_f{i}"]
+        api = f"{prefix}_{name}_r"
+        per_fn[name] = {
+            "code_bytes": sum(code.get(s, 0) for s in chain),
+            "stack_bytes": stack.get(api, 0) + stack.get(f"{prefix}_cg_{name}", 0) + stack.get(f"casadi_f{i}", 0),
+        }
+    return {
+        "compiler": f"arm-none-eabi-gcc {version}",
+        "flags": " ".join(CORTEX_M4_FLAGS + ["-O2"]),
+        "objects": sizes,
+        "static_work_bytes": manifest["work"]["bytes"],
+        "functions": per_fn,
+    }

@@ -1,0 +1,190 @@
+"""The controllers as CasADi Functions: the Taylor-PD variants and computed torque.
+
+Every controller has the inputs ``q, dq, q_d, dq_d, ddq_d`` (absolute joint
+values) and the output ``tau``.  With ``e = q_d - q`` and the reference
+measured from the operating point (``q_dr = q_d - q_l``, ``dq_dr = dq_d - dq_l``,
+``ddq_dr = ddq_d - ddq_l``):
+
+=================  ==========================================================  =========
+name               law                                                         gains of
+=================  ==========================================================  =========
+``u1``             Kp e + Kd e' + A ddq_dr                                     model (3)
+``u2``             u1 + B q_dr                                                 model (4)
+``u3``             u2 + D dq_dr                                                model (5)
+``taylor_pd``      u3 + B0, eq. (8)                                            model (6)
+``computed_torque``  M(q)(ddq_d + L2 e + L1 e') + C(q, dq) dq + G(q) + F dq,     eq. (35)
+                   built from the RNEA (never an explicit M)
+=================  ==========================================================  =========
+
+(The paper's Table 6 writes u2 = u1 + B(q_r - q_l); with e = q_d - q_r that is
+the B q_d term of (8), which is what is implemented.)
+
+By default gains, A, B, D, B0 and the operating point are baked in as
+constants, so CasADi folds every exact zero and one.  With
+``runtime_params=True`` they become one extra input ``p`` (see
+:class:`ParamLayout`) for retuning in the field.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..errors import DesignError
+from ..model.dynamics import rnea
+from ..model.robot import Robot
+from .gains import GainWarning, Gains, design_gains
+from .linearize import linearize
+
+TAYLOR_CONTROLLERS = ("u1", "u2", "u3", "taylor_pd")
+CONTROLLERS = TAYLOR_CONTROLLERS + ("computed_torque",)
+CONTROLLER_MODEL = {"u1": "double-integrator", "u2": "gravity", "u3": "full-derivative", "taylor_pd": "taylor"}
+CONTROLLER_DOC = {
+    "u1": "Kp e + Kd de + A ddq_dr (double-integrator model (3))",
+    "u2": "u1 + B q_dr (gravity model (4))",
+    "u3": "u2 + D dq_dr (model (5))",
+    "taylor_pd": "Kp e + Kd de + B0 + B q_dr + D dq_dr + A ddq_dr, eq. (8) (model (6))",
+    "computed_torque": "M(q)(ddq_d + Lambda2 e + Lambda1 de) + C(q,dq) dq + G(q) + F dq, eq. (35)",
+}
+INPUTS = ("q", "dq", "q_d", "dq_d", "ddq_d")
+MATRIX_PARAMS = {"Kp", "Kd", "A", "B", "D", "lambda1", "lambda2"}
+
+
+@dataclass
+class ParamLayout:
+    """Offsets of the run-time parameter vector ``p`` (all matrices row-major)."""
+
+    n: int
+    fields: list[tuple[str, int, int]] = field(default_factory=list)  # name, offset, size
+
+    @classmethod
+    def for_controller(cls, name: str, n: int) -> ParamLayout:
+        names = ["lambda1", "lambda2", "q_l", "dq_l"] if name == "computed_torque" else [
+            "Kp", "Kd", "A", "B", "D", "B0", "q_l", "dq_l", "ddq_l"]
+        sizes = {"Kp": n * n, "Kd": n * n, "A": n * n, "B": n * n, "D": n * n, "lambda1": n * n,
+                 "lambda2": n * n, "B0": n, "q_l": n, "dq_l": n, "ddq_l": n}
+        out, off = [], 0
+        for nm in names:
+            out.append((nm, off, sizes[nm]))
+            off += sizes[nm]
+        return cls(n, out)
+
+    @property
+    def size(self) -> int:
+        return sum(s for _, _, s in self.fields)
+
+    def pack(self, values: dict) -> np.ndarray:
+        v = np.zeros(self.size)
+        for nm, off, sz in self.fields:
+            v[off : off + sz] = np.asarray(values[nm], dtype=float).reshape(-1)  # row-major
+        return v
+
+    def unpack_sym(self, p: ca.SX) -> dict:
+        out = {}
+        for nm, off, sz in self.fields:
+            blk = p[off : off + sz]
+            out[nm] = ca.reshape(blk, self.n, self.n).T if nm in MATRIX_PARAMS else blk  # row-major
+        return out
+
+
+@dataclass
+class Design:
+    """Everything a controller needs: per-model linearizations and gains at one point."""
+
+    robot: Robot
+    q_l: np.ndarray
+    lambda1: np.ndarray
+    lambda2: np.ndarray
+    gains: dict[str, Gains]
+    at_name: str | None = None
+
+    def values(self, name: str) -> dict:
+        """The parameter values of one controller (for the run-time layout)."""
+        if name == "computed_torque":
+            g = self.gains["taylor_pd"]
+            return {"lambda1": self.lambda1, "lambda2": self.lambda2, "q_l": g.lin.point.q_l, "dq_l": g.lin.point.dq_l}
+        g = self.gains[name]
+        L = g.lin
+        p = L.point
+        return {"Kp": g.Kp, "Kd": g.Kd, "A": L.A, "B": L.B, "D": L.D, "B0": L.B0, "q_l": p.q_l, "dq_l": p.dq_l,
+                "ddq_l": p.ddq_l}
+
+
+def make_design(robot: Robot, at=None, lambda1=None, lambda2=None, omega=None) -> Design:
+    """Linearize at ``at`` with each model of the paper and design the gains of every controller."""
+    if at is None:
+        at = robot.spec.design.at
+        if at is None:
+            at = np.zeros(robot.n)
+    if lambda1 is None and lambda2 is None and omega is None:
+        d = robot.spec.design
+        if d.lambda1 is None or d.lambda2 is None:
+            raise DesignError(f"{robot.name} has no [design] lambdas: give lambda1/lambda2 or omega")
+        lambda1, lambda2 = d.lambda1, d.lambda2
+    gains = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GainWarning)
+        for ctrl, model in CONTROLLER_MODEL.items():
+            gains[ctrl] = design_gains(linearize(robot, at, model=model), lambda1, lambda2, omega=omega)
+    g = gains["taylor_pd"]
+    return Design(robot, g.lin.point.q_l, g.lambda1, g.lambda2, gains, at if isinstance(at, str) else None)
+
+
+def _const(a):
+    return ca.DM(np.asarray(a, dtype=float))
+
+
+def controller_function(design: Design, name: str, runtime_params: bool = False, fname: str | None = None,
+                        cse: bool = True) -> ca.Function:
+    """The CasADi Function of controller ``name`` (see the module table)."""
+    if name not in CONTROLLERS:
+        raise DesignError(f"unknown controller {name!r} (use: {', '.join(CONTROLLERS)})")
+    robot = design.robot
+    n = robot.n
+    syms = {k: ca.SX.sym(k, n) for k in INPUTS}
+    q, dq, q_d, dq_d, ddq_d = (syms[k] for k in INPUTS)
+    ins = [syms[k] for k in INPUTS]
+    names = list(INPUTS)
+    if runtime_params:
+        lay = ParamLayout.for_controller(name, n)
+        p = ca.SX.sym("p", lay.size)
+        P = lay.unpack_sym(p)
+        ins.append(p)
+        names.append("p")
+    else:
+        P = {k: _const(v) for k, v in design.values(name).items()}
+    e = q_d - q
+    de = dq_d - dq
+    if name == "computed_torque":
+        v = ddq_d + ca.mtimes(P["lambda2"], e) + ca.mtimes(P["lambda1"], de)
+        tau = rnea(robot.chain, q, dq, v) + robot.dynamics.friction_of(dq)
+    else:
+        tau = ca.mtimes(P["Kp"], e) + ca.mtimes(P["Kd"], de) + ca.mtimes(P["A"], ddq_d - P["ddq_l"])
+        if name in ("u2", "u3", "taylor_pd"):
+            tau = tau + ca.mtimes(P["B"], q_d - P["q_l"])
+        if name in ("u3", "taylor_pd"):
+            tau = tau + ca.mtimes(P["D"], dq_d - P["dq_l"])
+        if name == "taylor_pd":
+            tau = tau + P["B0"]
+    opts = {"cse": True} if cse else {}
+    # dense outputs: the C API writes every element, structural zeros included
+    return ca.Function(fname or name, ins, [ca.densify(tau)], names, ["tau"], opts)
+
+
+def plant_functions(robot: Robot, prefix: str = "", cse: bool = True) -> dict[str, ca.Function]:
+    """Plant functions for software-in-the-loop: tau, forward dynamics, M, C dq, G."""
+    d = robot.dynamics
+    opts = {"cse": True} if cse else {}
+    q, dq, ddq, u = d.q, d.dq, d.ddq, d.u
+    D = ca.densify  # the C API writes every element, structural zeros included
+    return {
+        "inverse_dynamics": ca.Function(prefix + "inverse_dynamics", [q, dq, ddq], [D(d.tau)], ["q", "dq", "ddq"], ["tau"], opts),
+        "forward_dynamics": ca.Function(prefix + "forward_dynamics", [q, dq, u], [D(d.ddq_fd)], ["q", "dq", "tau"], ["ddq"], opts),
+        # M' so that CasADi's column-major storage is row-major M
+        "mass_matrix": ca.Function(prefix + "mass_matrix", [q], [D(d.M.T)], ["q"], ["M"], opts),
+        "coriolis_torque": ca.Function(prefix + "coriolis_torque", [q, dq], [D(d.Cdq)], ["q", "dq"], ["Cdq"], opts),
+        "gravity_torque": ca.Function(prefix + "gravity_torque", [q], [D(d.G)], ["q"], ["G"], opts),
+    }
