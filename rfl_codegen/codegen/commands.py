@@ -45,7 +45,7 @@ def cmd_generate(args):
     opts = _opts_from_args(args, robot)
     pkg, path = generate(robot, args.out, opts)
     print(f"wrote {path}/ ({', '.join(sorted(pkg.files))})")
-    for name, f in pkg.manifest["functions"].items():
+    for f in pkg.manifest["functions"].values():
         ops = f["ops"]
         print(f"  {f['c_name']:32s} {ops['flops']:6d} flops ({ops['mul']} mul, {ops['add']} add, {ops['div']} div, "
               f"{ops['trig']} trig)")

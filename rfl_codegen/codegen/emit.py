@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import keyword
 import os
 import re
 import tempfile
@@ -18,7 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
-import jinja2
 import numpy as np
 
 from .. import __version__
@@ -38,12 +36,6 @@ from .templates import template_env
 
 PLANT = ("inverse_dynamics", "forward_dynamics", "mass_matrix", "coriolis_torque", "gravity_torque")
 PRECISIONS = ("double", "float")
-C_KEYWORDS = {
-    "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum", "extern",
-    "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return", "short", "signed",
-    "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while", "_Bool",
-    "_Complex", "_Imaginary", "main",
-}
 _MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log", "sqrt",
          "pow", "fabs", "floor", "ceil", "fmod", "fmin", "fmax", "copysign", "erf", "expm1", "log1p", "hypot")
 _MATH_RE = re.compile(r"(?<![\w.])(" + "|".join(_MATH) + r")\(")
@@ -51,7 +43,9 @@ _LITERAL_RE = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+|
 
 
 def c_identifier(name: str) -> str:
-    """A safe lower-case C identifier from any spec name (ASCII, no keywords)."""
+    """A safe lower-case identifier part from any spec name: ASCII letters, digits and single
+    underscores, starting with a letter.  It is only ever used after the ``rfl_`` prefix, so C
+    keywords ("int", "main") are harmless and kept as they are."""
     s = unicodedata.normalize("NFKD", name).encode("ascii", "ignore").decode("ascii").lower()
     s = re.sub(r"[^a-z0-9]+", "_", s).strip("_")
     s = re.sub(r"_+", "_", s)
@@ -59,8 +53,6 @@ def c_identifier(name: str) -> str:
         s = "robot"
     if s[0].isdigit():
         s = "r" + s
-    if s in C_KEYWORDS or keyword.iskeyword(s):
-        s += "_"
     return s
 
 
@@ -237,8 +229,8 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
     for f in funcs.values():
         cg.add(f)
     code = cg.dump()
-    code = re.sub(r"^#ifndef casadi_real\n#define casadi_real \w+\n#endif\n\n#ifndef casadi_int\n#define casadi_int int\n#endif\n",
-                  "", code, flags=re.M)
+    # casadi_real/casadi_int are defined once, by our template
+    code = re.sub(r"^#ifndef casadi_(real|int)\n#define casadi_\1 \w+\n#endif\n\n?", "", code, flags=re.M)
     if real == "float":
         code = float_c(code)
 

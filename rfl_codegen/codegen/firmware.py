@@ -142,6 +142,12 @@ def crosscheck_firmware(pkg_dir: str | Path, robot: Robot, build_dir: str | Path
 # ------------------------------------------------------------------ footprint
 
 
+def _sym(table: dict[str, int], name: str) -> int:
+    """Size of a symbol including GCC's clones of it (``name.constprop.0``, ``name.isra.0``, ...)."""
+    hits = [v for k, v in table.items() if k == name or k.startswith(name + ".")]
+    return max(hits) if hits else 0
+
+
 def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
     """Flash, RAM and stack of the package on a Cortex-M4F (arm-none-eabi-gcc -O2, -fstack-usage)."""
     cc = require(ARM_CC)
@@ -179,11 +185,11 @@ def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
                     stack[m.group(1)] = int(m.group(2))
     per_fn = {}
     for i, name in enumerate(manifest["functions"]):
-        chain = [f"{prefix}_{name}_r", f"{prefix}_{name}", f"{prefix}_cg_{name}", f"casadi_f{i}"]
-        api = f"{prefix}_{name}_r"
+        # API wrapper -> CasADi entry -> its algorithm (CASADI_PREFIX renames casadi_f<i>)
+        chain = [f"{prefix}_{name}_r", f"{prefix}_cg_{name}", f"{prefix}_cg_f{i}"]
         per_fn[name] = {
-            "code_bytes": sum(code.get(s, 0) for s in chain),
-            "stack_bytes": stack.get(api, 0) + stack.get(f"{prefix}_cg_{name}", 0) + stack.get(f"casadi_f{i}", 0),
+            "code_bytes": sum(_sym(code, s) for s in chain) + _sym(code, f"{prefix}_{name}"),
+            "stack_bytes": sum(_sym(stack, s) for s in chain),
         }
     return {
         "compiler": f"arm-none-eabi-gcc {version}",

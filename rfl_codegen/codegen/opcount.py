@@ -131,3 +131,34 @@ def count_c_ops(source: str, function: str | None = None) -> dict[str, int]:
     out = dict(c)
     out["flops"] = sum(out[k] for k in ("add", "mul", "div", "trig", "sqrt"))
     return out
+
+
+def _near(v: float, target: float) -> bool:
+    return abs(v - target) <= 1e-12 * max(1.0, abs(target))
+
+
+def trivial_ops(function: ca.Function) -> list[str]:
+    """Instructions that multiply by 0 or +-1 or add 0 (a constant operand), which lean code never has.
+
+    Constants within 1e-12 of 0 or +-1 count too: they are what ``np.cos(np.pi / 2) = 6e-17``
+    leaves behind when exact zeros were not folded."""
+    f = function if function.is_a("SXFunction") else function.expand()
+    const: dict[int, float] = {}
+    bad = []
+    for k in range(f.n_instructions()):
+        op = f.instruction_id(k)
+        outs = f.instruction_output(k)
+        if op == ca.OP_CONST:
+            const[outs[0]] = float(f.instruction_constant(k))
+            continue
+        ins = f.instruction_input(k)
+        if op in (ca.OP_MUL, ca.OP_ADD, ca.OP_SUB):
+            vals = [const.get(i) for i in ins[:2]]
+            if op == ca.OP_MUL and any(v is not None and (_near(v, 0) or _near(abs(v), 1)) for v in vals):
+                bad.append(f"instruction {k}: multiplication by {vals}")
+            if op in (ca.OP_ADD, ca.OP_SUB) and any(v is not None and _near(v, 0) for v in vals):
+                bad.append(f"instruction {k}: addition of 0")
+        if outs:
+            for o in outs:
+                const.pop(o, None)
+    return bad

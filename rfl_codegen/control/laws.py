@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import DesignError
 from ..model.dynamics import rnea
 from ..model.robot import Robot
-from .gains import GainWarning, Gains, design_gains
+from .gains import Gains, GainWarning, design_gains
 from .linearize import linearize
 
 TAYLOR_CONTROLLERS = ("u1", "u2", "u3", "taylor_pd")
@@ -179,12 +179,15 @@ def plant_functions(robot: Robot, prefix: str = "", cse: bool = True) -> dict[st
     d = robot.dynamics
     opts = {"cse": True} if cse else {}
     q, dq, ddq, u = d.q, d.dq, d.ddq, d.u
-    D = ca.densify  # the C API writes every element, structural zeros included
+    def fn(name, ins, out, in_names, out_name):
+        # dense outputs: the C API writes every element, structural zeros included
+        return ca.Function(prefix + name, ins, [ca.densify(out)], in_names, [out_name], opts)
+
     return {
-        "inverse_dynamics": ca.Function(prefix + "inverse_dynamics", [q, dq, ddq], [D(d.tau)], ["q", "dq", "ddq"], ["tau"], opts),
-        "forward_dynamics": ca.Function(prefix + "forward_dynamics", [q, dq, u], [D(d.ddq_fd)], ["q", "dq", "tau"], ["ddq"], opts),
+        "inverse_dynamics": fn("inverse_dynamics", [q, dq, ddq], d.tau, ["q", "dq", "ddq"], "tau"),
+        "forward_dynamics": fn("forward_dynamics", [q, dq, u], d.ddq_fd, ["q", "dq", "tau"], "ddq"),
         # M' so that CasADi's column-major storage is row-major M
-        "mass_matrix": ca.Function(prefix + "mass_matrix", [q], [D(d.M.T)], ["q"], ["M"], opts),
-        "coriolis_torque": ca.Function(prefix + "coriolis_torque", [q, dq], [D(d.Cdq)], ["q", "dq"], ["Cdq"], opts),
-        "gravity_torque": ca.Function(prefix + "gravity_torque", [q], [D(d.G)], ["q"], ["G"], opts),
+        "mass_matrix": fn("mass_matrix", [q], d.M.T, ["q"], "M"),
+        "coriolis_torque": fn("coriolis_torque", [q, dq], d.Cdq, ["q", "dq"], "Cdq"),
+        "gravity_torque": fn("gravity_torque", [q], d.G, ["q"], "G"),
     }

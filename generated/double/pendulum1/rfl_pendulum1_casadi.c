@@ -33,7 +33,6 @@
 
 #include <math.h>
 
-
 /* Add prefix to internal symbols */
 #define casadi_f0 CASADI_PREFIX(f0)
 #define casadi_f1 CASADI_PREFIX(f1)

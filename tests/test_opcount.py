@@ -1,0 +1,98 @@
+"""Operation counts: CasADi's algorithm against the emitted C parsed with pycparser, and the lower limit."""
+
+import numpy as np
+import pytest
+
+from rfl_codegen import load_robot
+from rfl_codegen.codegen.emit import GenOptions, render_package
+from rfl_codegen.codegen.opcount import count_c_ops, count_ops, trivial_ops
+from rfl_codegen.codegen.opcount_report import opcount_table
+from rfl_codegen.control.laws import TAYLOR_CONTROLLERS, controller_function, make_design
+from rfl_codegen.model.random import random_spec
+from rfl_codegen.model.robot import Robot
+
+KINDS = ("add", "mul", "div", "trig", "sqrt")
+
+
+def cases():
+    out = [("pendulum1", load_robot("pendulum1"), {}), ("exo4", load_robot("exo4"), {})]
+    r = Robot(random_spec(5, 11))
+    out.append(("random5", r, {"omega": [5.0] * 5, "at": [0.1] * 5}))
+    return out
+
+
+@pytest.mark.parametrize("prec", ["double", "float"])
+@pytest.mark.parametrize("label,robot,kw", cases(), ids=[c[0] for c in cases()])
+def test_c_source_counts_equal_casadi_counts(label, robot, kw, prec):
+    pkg = render_package(robot, GenOptions(precision=prec, **kw))
+    src = pkg.files[f"rfl_{pkg.c_name}_casadi.c"].decode()
+    for k, (name, f) in enumerate(pkg.functions.items()):
+        a = count_ops(f)
+        c = count_c_ops(src, f"casadi_f{k}")
+        assert {x: a[x] for x in KINDS} == {x: c[x] for x in KINDS}, (name, a, c)
+        assert pkg.manifest["functions"][name]["ops"] == a
+
+
+def structural_coefficients(design, name):
+    """Non-zero, non-unit entries of the constant matrices a Taylor-PD law multiplies by."""
+    g = design.gains[name]
+    L = g.lin
+    mats = [g.Kp, g.Kd, L.A]
+    if name in ("u2", "u3", "taylor_pd"):
+        mats.append(L.B)
+    if name in ("u3", "taylor_pd"):
+        mats.append(L.D)
+    return sum(int(np.sum((M != 0) & (np.abs(M) != 1))) for M in mats)
+
+
+@pytest.mark.parametrize("robot", [load_robot("exo4"), load_robot("pendulum1")], ids=lambda r: r.name)
+@pytest.mark.parametrize("name", TAYLOR_CONTROLLERS)
+def test_taylor_pd_multiplications_meet_the_lower_limit(robot, name):
+    design = make_design(robot)
+    f = controller_function(design, name)
+    assert count_ops(f)["mul"] == structural_coefficients(design, name)
+    assert trivial_ops(f) == []
+
+
+def test_exo4_published_sparse_model_reaches_the_limit():
+    """With the paper's own sparse A and B (8 + 8 + 8 + 6 non-zeros) the law needs exactly 30 multiplications."""
+    from rfl_codegen.control.gains import design_gains
+    from rfl_codegen.control.laws import Design
+    from tests.test_gains import published_lin
+
+    e = load_robot("exo4")
+    lin = published_lin(e)
+    g = design_gains(lin, [120, 80, 60, 80], [3600, 1600, 900, 1600])
+    design = Design(e, lin.point.q_l, g.lambda1, g.lambda2, {"taylor_pd": g})
+    f = controller_function(design, "taylor_pd")
+    expect = sum(int(np.sum((M != 0) & (np.abs(M) != 1))) for M in (g.Kp, g.Kd, lin.A, lin.B))
+    assert count_ops(f)["mul"] == expect
+    assert trivial_ops(f) == []
+
+
+def test_trivial_ops_detects_unfolded_zeros(monkeypatch):
+    """Without exact quarter-turn trigonometry the DH twists leave 6e-17 'zeros' and the counts grow."""
+    import math
+
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    assert trivial_ops(ca.Function("g", [x], [x * math.cos(math.pi / 2) + x])) != []
+    e = load_robot("exo4")
+    lean = count_ops(controller_function(make_design(e), "computed_torque"))
+    from rfl_codegen.model import chain
+
+    monkeypatch.setattr(chain, "exact_cos_sin", lambda a: (math.cos(a), math.sin(a)))
+    e2 = load_robot("exo4")
+    f2 = controller_function(make_design(e2), "computed_torque")
+    assert trivial_ops(f2) != []
+    assert count_ops(f2)["mul"] > lean["mul"]
+    assert trivial_ops(controller_function(make_design(e), "computed_torque")) == []
+
+
+def test_computed_torque_three_ways():
+    rows = {r["function"]: r for r in opcount_table(load_robot("exo4"))}
+    rnea = rows["computed_torque"]["mul"]
+    explicit = rows["computed_torque (explicit M, C dq, G, cse)"]["mul"]
+    assert rnea < explicit
+    assert rows["computed_torque (explicit M, C dq, G, no cse)"]["mul"] >= explicit
