@@ -1,6 +1,5 @@
 """Operation counts: CasADi's algorithm against the emitted C parsed with pycparser, and the lower limit."""
 
-import numpy as np
 import pytest
 
 from rfl_codegen import load_robot
@@ -33,8 +32,14 @@ def test_c_source_counts_equal_casadi_counts(label, robot, kw, prec):
         assert pkg.manifest["functions"][name]["ops"] == a
 
 
+def needed_products(mats):
+    """The fewest multiplications a constant linear law sum_M M x_M needs: one per distinct
+    non-zero, non-unit coefficient in each column (equal coefficients of the same input
+    are one product, which CSE shares)."""
+    return sum(len({float(v) for v in M[:, j] if v != 0 and abs(v) != 1}) for M in mats for j in range(M.shape[1]))
+
+
 def structural_coefficients(design, name):
-    """Non-zero, non-unit entries of the constant matrices a Taylor-PD law multiplies by."""
     g = design.gains[name]
     L = g.lin
     mats = [g.Kp, g.Kd, L.A]
@@ -42,7 +47,7 @@ def structural_coefficients(design, name):
         mats.append(L.B)
     if name in ("u3", "taylor_pd"):
         mats.append(L.D)
-    return sum(int(np.sum((M != 0) & (np.abs(M) != 1))) for M in mats)
+    return needed_products(mats)
 
 
 @pytest.mark.parametrize("robot", [load_robot("exo4"), load_robot("pendulum1")], ids=lambda r: r.name)
@@ -55,7 +60,7 @@ def test_taylor_pd_multiplications_meet_the_lower_limit(robot, name):
 
 
 def test_exo4_published_sparse_model_reaches_the_limit():
-    """With the paper's own sparse A and B (8 + 8 + 8 + 6 non-zeros) the law needs exactly 30 multiplications."""
+    """With the paper's own sparse A and B the law needs exactly 36 multiplications, one per coefficient."""
     from rfl_codegen.control.gains import design_gains
     from rfl_codegen.control.laws import Design
     from tests.test_gains import published_lin
@@ -65,7 +70,8 @@ def test_exo4_published_sparse_model_reaches_the_limit():
     g = design_gains(lin, [120, 80, 60, 80], [3600, 1600, 900, 1600])
     design = Design(e, lin.point.q_l, g.lambda1, g.lambda2, {"taylor_pd": g})
     f = controller_function(design, "taylor_pd")
-    expect = sum(int(np.sum((M != 0) & (np.abs(M) != 1))) for M in (g.Kp, g.Kd, lin.A, lin.B))
+    expect = needed_products([g.Kp, g.Kd, lin.A, lin.B])
+    assert expect == 14 + 8 + 8 + 6  # Kp = A L2 - B has the pattern of A and of B; then Kd, A, B
     assert count_ops(f)["mul"] == expect
     assert trivial_ops(f) == []
 

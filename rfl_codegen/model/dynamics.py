@@ -67,81 +67,173 @@ def joint_pose(j: ChainJoint, qi) -> tuple[ca.SX, ca.SX]:
     return R, p
 
 
-def motion_subspace(j: ChainJoint) -> tuple[np.ndarray, np.ndarray]:
-    """Joint motion subspace S = (angular, linear) in link-frame coordinates."""
-    Rpost, ppost = j.post[:3, :3], j.post[:3, 3]
-    if j.revolute:
-        return Rpost.T @ j.axis, -Rpost.T @ np.cross(ppost, j.axis)
-    return np.zeros(3), Rpost.T @ j.axis
+@dataclass(frozen=True)
+class _JointFrame:
+    """Joint i re-rooted in its motion frame J_i (the frame right after the motion).
+
+    J_i = J_{i-1} * F_i * motion_i(q_i), with F_i = post_{i-1} * pre_i constant: the
+    modified-DH (Craig) shape for every convention.  Mass properties are moved
+    from the link frame (J_i * post_i) into J_i.
+    """
+
+    revolute: bool
+    R_F: np.ndarray  # rotation of F_i
+    p_F: np.ndarray  # origin of J_i's rest frame in J_{i-1} coordinates
+    axis: np.ndarray  # motion axis in J_i (unit)
+    mass: float
+    com: np.ndarray  # in J_i
+    inertia: np.ndarray  # about the COM, J_i axes
 
 
-def _x_motion(E, r, w, v):
-    """Plucker transform of a motion vector: (E w, E (v - r x w))."""
-    return ca.mtimes(E, w), ca.mtimes(E, v - ca.cross(r, w))
+def joint_frames(chain: Chain) -> list[_JointFrame]:
+    out = []
+    prev_post = np.eye(4)
+    for j in chain.joints:
+        F = prev_post @ j.pre
+        Rp, pp = j.post[:3, :3], j.post[:3, 3]
+        out.append(_JointFrame(j.revolute, F[:3, :3], F[:3, 3], np.asarray(j.axis, float), j.mass,
+                               Rp @ j.com + pp, Rp @ j.inertia @ Rp.T))
+        prev_post = j.post
+    return out
 
 
-def _xt_force(E, r, n, f):
-    """Transpose transform of a force vector back to the parent frame."""
-    Etf = ca.mtimes(E.T, f)
-    return ca.mtimes(E.T, n) + ca.cross(r, Etf), Etf
+def _rot_T(jf: _JointFrame, qi, x: ca.SX) -> ca.SX:
+    """E_i x = (R_F Rm(q_i))' x: the parent-frame vector x in J_i coordinates."""
+    y = ca.mtimes(_const(jf.R_F.T), x)
+    if not jf.revolute:
+        return y
+    return ca.mtimes(axis_rotation(jf.axis, qi).T, y)
+
+
+def _rot(jf: _JointFrame, qi, x: ca.SX) -> ca.SX:
+    """E_i' x: a J_i vector in parent coordinates."""
+    y = ca.mtimes(axis_rotation(jf.axis, qi), x) if jf.revolute else x
+    return ca.mtimes(_const(jf.R_F), y)
+
+
+def _origin(jf: _JointFrame, qi) -> ca.SX | None:
+    """Origin of J_i in J_{i-1}: p_F for a revolute joint, p_F + R_F axis q_i for a prismatic one
+    (``None`` when it is identically zero)."""
+    if jf.revolute:
+        return _const(jf.p_F) if np.any(jf.p_F != 0) else None
+    return _const(jf.p_F) + ca.mtimes(_const(jf.R_F), _scaled(jf.axis, qi))
 
 
 def _scaled(vec: np.ndarray, s) -> ca.SX:
     return ca.vertcat(*[s * float(x) if x != 0 else ca.SX(0) for x in vec])
 
 
-def rnea(chain: Chain, q, dq, ddq, gravity: bool = True) -> ca.SX:
-    """Rigid-body inverse dynamics (no friction) by recursive Newton-Euler.
+def _products(w: ca.SX) -> dict[tuple[int, int], ca.SX]:
+    """The six products w_a w_b (a <= b), shared by U = [dw]x + [w]x^2 and w x (I w)."""
+    return {(a, b): w[a] * w[b] for a in range(3) for b in range(a, 3)}
 
-    Passing ``dq`` or ``ddq`` as ``None`` treats it as zero, which yields
-    cheaper expressions than substituting zeros later.
+
+def _U(dw: ca.SX, P: dict) -> ca.SX:
+    """U = [dw]x + [w]x [w]x, so that U r = dw x r + w x (w x r) (Khalil and Dombre's W tensor)."""
+    sq = [P[(0, 0)], P[(1, 1)], P[(2, 2)]]
+    U = ca.SX.zeros(3, 3)
+    for k in range(3):
+        i, j = [x for x in range(3) if x != k]
+        U[k, k] = -(sq[i] + sq[j])
+    U[0, 1] = P[(0, 1)] - dw[2]
+    U[1, 0] = P[(0, 1)] + dw[2]
+    U[0, 2] = P[(0, 2)] + dw[1]
+    U[2, 0] = P[(0, 2)] - dw[1]
+    U[1, 2] = P[(1, 2)] - dw[0]
+    U[2, 1] = P[(1, 2)] + dw[0]
+    return U
+
+
+def _gyro_coefficients(I: np.ndarray) -> np.ndarray:
+    """C[k, a, b] with (w x I w)_k = sum_{a<=b} C[k, a, b] w_a w_b (exact, from I)."""
+    C = np.zeros((3, 3, 3))
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    # (w x I w)_k = eps_kij w_i I_jl w_l
+    full = np.einsum("kij,jl->kil", eps, I)
+    for a in range(3):
+        for b in range(a, 3):
+            C[:, a, b] = full[:, a, b] + (full[:, b, a] if a != b else 0.0)
+    C[np.abs(C) < 1e-15 * max(1.0, np.abs(I).max())] = 0.0
+    return C
+
+
+def _gyro(I: np.ndarray, P: dict) -> ca.SX:
+    C = _gyro_coefficients(I)
+    out = []
+    for k in range(3):
+        acc = ca.SX(0)
+        for (a, b), prod in P.items():
+            if C[k, a, b] != 0:
+                acc = acc + float(C[k, a, b]) * prod
+        out.append(acc)
+    return ca.vertcat(*out)
+
+
+def rnea(chain: Chain, q, dq, ddq, gravity: bool = True) -> ca.SX:
+    """Rigid-body inverse dynamics (no friction) by the recursive Newton-Euler algorithm.
+
+    Craig's outward/inward recursion in the motion frames J_i (see
+    :class:`_JointFrame`), customised as in Khalil and Dombre: the tensor
+    U = [dw]x + [w]x^2 is formed once per link from the six products w_a w_b
+    and serves both the centre-of-mass acceleration and the next joint's
+    origin; the gyroscopic term w x (I w) reuses the same products.  Every
+    offset and inertia is a numeric constant, so exact quarter-turn twists
+    fold to zeros and ones.  Passing ``dq`` or ``ddq`` as ``None`` treats it as
+    zero (cheaper than substituting zeros).
     """
+    frames = joint_frames(chain)
     n = chain.n
     zero3 = ca.SX.zeros(3, 1)
-    w, v = zero3, zero3
-    a_w = zero3
-    a_v = _const(-chain.gravity) if gravity else zero3
-    forces = []
-    poses = []
-    for i, j in enumerate(chain.joints):
-        R, p = joint_pose(j, q[i])
-        E = R.T
-        poses.append((E, p))
-        s_w, s_v = motion_subspace(j)
-        w, v = _x_motion(E, p, w, v)
-        a_w, a_v = _x_motion(E, p, a_w, a_v)
-        if dq is not None:
-            vj_w, vj_v = _scaled(s_w, dq[i]), _scaled(s_v, dq[i])
-            w, v = w + vj_w, v + vj_v
-            # a += v x_m vJ
-            a_w = a_w + ca.cross(w, vj_w)
-            a_v = a_v + ca.cross(w, vj_v) + ca.cross(v, vj_w)
-        if ddq is not None:
-            a_w = a_w + _scaled(s_w, ddq[i])
-            a_v = a_v + _scaled(s_v, ddq[i])
-        m, c, Ic = j.mass, _const(j.com), _const(j.inertia)
-        # spatial inertia at the frame origin applied to a and v:
-        # f = m (a_v - c x a_w), n = Ic a_w + c x f
-        f = m * (a_v - ca.cross(c, a_w))
-        nn = ca.mtimes(Ic, a_w) + ca.cross(c, f)
-        if dq is not None:
-            hf = m * (v - ca.cross(c, w))
-            hn = ca.mtimes(Ic, w) + ca.cross(c, hf)
-            # f += v x_f h
-            nn = nn + ca.cross(w, hn) + ca.cross(v, hf)
-            f = f + ca.cross(w, hf)
-        forces.append([nn, f])
+    w, dw = zero3, zero3  # angular velocity and acceleration of J_{i-1}, in J_{i-1}
+    a = _const(-chain.gravity) if gravity else zero3  # linear acceleration of the origin of J_{i-1}
+    U = None
+    F_list, N_list = [], []
+    for i, jf in enumerate(frames):
+        p = _origin(jf, q[i])
+        # origin of J_i, seen from J_{i-1}: a + dw x p + w x (w x p) = a + U p
+        a_par = a + ca.mtimes(U, p) if (p is not None and U is not None) else a
+        a_i = _rot_T(jf, q[i], a_par)
+        w_i = _rot_T(jf, q[i], w)
+        dw_i = _rot_T(jf, q[i], dw)
+        z = jf.axis
+        if jf.revolute:
+            if dq is not None:
+                wz = _scaled(z, dq[i])
+                dw_i = dw_i + ca.cross(w_i, wz)
+                w_i = w_i + wz
+            if ddq is not None:
+                dw_i = dw_i + _scaled(z, ddq[i])
+        else:
+            if dq is not None:
+                a_i = a_i + 2 * ca.cross(w_i, _scaled(z, dq[i]))
+            if ddq is not None:
+                a_i = a_i + _scaled(z, ddq[i])
+        P = _products(w_i)
+        U = _U(dw_i, P)
+        c = _const(jf.com)
+        Ic = jf.inertia
+        F_list.append(jf.mass * (a_i + ca.mtimes(U, c)))
+        N_list.append(ca.mtimes(_const(Ic), dw_i) + _gyro(Ic, P))
+        w, dw, a = w_i, dw_i, a_i
     tau = [None] * n
+    f_next = n_next = None
     for i in range(n - 1, -1, -1):
-        j = chain.joints[i]
-        nn, f = forces[i]
-        s_w, s_v = motion_subspace(j)
-        tau[i] = ca.dot(_const(s_w), nn) + ca.dot(_const(s_v), f)
-        if i > 0:
-            E, p = poses[i]
-            pn, pf = _xt_force(E, p, nn, f)
-            forces[i - 1][0] = forces[i - 1][0] + pn
-            forces[i - 1][1] = forces[i - 1][1] + pf
+        jf = frames[i]
+        c = _const(jf.com)
+        f = F_list[i]
+        nn = N_list[i] + ca.cross(c, F_list[i])
+        if f_next is not None:
+            nxt = frames[i + 1]
+            f_par = _rot(nxt, q[i + 1], f_next)
+            f = f + f_par
+            nn = nn + _rot(nxt, q[i + 1], n_next)
+            p = _origin(nxt, q[i + 1])
+            if p is not None:
+                nn = nn + ca.cross(p, f_par)
+        tau[i] = ca.dot(_const(jf.axis), nn if jf.revolute else f)
+        f_next, n_next = f, nn
     return ca.vertcat(*tau)
 
 

@@ -36,12 +36,12 @@ typedef double rfl_exo4_real;
 #define RFL_EXO4_SATURATED 1
 #define RFL_EXO4_ERR_INPUT (-1)
 #define RFL_EXO4_ERR_OUTPUT (-2)
-#define RFL_EXO4_SZ_W 61
+#define RFL_EXO4_SZ_W 37
 #define RFL_EXO4_SZ_IW 1
 
 /* Caller-owned work memory for the re-entrant *_r variants. */
 typedef struct {
-  rfl_exo4_real w[61];
+  rfl_exo4_real w[37];
   int iw[1];
 } rfl_exo4_work;
 

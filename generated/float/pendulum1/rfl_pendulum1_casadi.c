@@ -489,14 +489,14 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[2]=(w[2]*w[3]);
   w[1]=(w[1]+w[2]);
   w[0]=(w[0]*w[1]);
-  w[2]=2.650357e-01f;
+  w[2]=-2.650357e-01f;
   w[3]=9.81e+00f;
   w[4]=sinf(w[4]);
   w[3]=(w[3]*w[4]);
   w[1]=(w[2]*w[1]);
-  w[3]=(w[3]+w[1]);
+  w[3]=(w[3]-w[1]);
   w[2]=(w[2]*w[3]);
-  w[0]=(w[0]+w[2]);
+  w[0]=(w[0]-w[2]);
   w[2]=1.9e-02f;
   w[2]=(w[2]*w[5]);
   w[0]=(w[0]+w[2]);
@@ -588,15 +588,15 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   w[0]=1.1495609e-01f;
   w[1]=arg[2]? arg[2][0] : 0;
   w[0]=(w[0]*w[1]);
-  w[2]=2.650357e-01f;
+  w[2]=-2.650357e-01f;
   w[3]=9.81e+00f;
   w[4]=arg[0]? arg[0][0] : 0;
   w[4]=sinf(w[4]);
   w[3]=(w[3]*w[4]);
   w[1]=(w[2]*w[1]);
-  w[3]=(w[3]+w[1]);
+  w[3]=(w[3]-w[1]);
   w[2]=(w[2]*w[3]);
-  w[0]=(w[0]+w[2]);
+  w[0]=(w[0]-w[2]);
   w[2]=1.9e-02f;
   w[3]=arg[1]? arg[1][0] : 0;
   w[2]=(w[2]*w[3]);
@@ -683,11 +683,11 @@ int rfl_pendulum1_cg_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int*
 /* rfl_pendulum1_cg_forward_dynamics:(q,dq,tau)->(ddq) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   w[0]=arg[2]? arg[2][0] : 0;
-  w[1]=2.6e+00f;
+  w[1]=-2.6e+00f;
   w[2]=arg[0]? arg[0][0] : 0;
   w[2]=sinf(w[2]);
   w[1]=(w[1]*w[2]);
-  w[0]=(w[0]-w[1]);
+  w[0]=(w[0]+w[1]);
   w[1]=1.9e-02f;
   w[2]=arg[1]? arg[1][0] : 0;
   w[1]=(w[1]*w[2]);
@@ -933,10 +933,11 @@ int rfl_pendulum1_cg_coriolis_torque_work_bytes(casadi_int *sz_arg, casadi_int* 
 
 /* rfl_pendulum1_cg_gravity_torque:(q)->(G) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=2.6e+00f;
+  w[0]=-2.6e+00f;
   w[1]=arg[0]? arg[0][0] : 0;
   w[1]=sinf(w[1]);
   w[0]=(w[0]*w[1]);
+  w[0]=(-w[0]);
   if (res[0]!=0) res[0][0]=w[0];
   return 0;
 }
