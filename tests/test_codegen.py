@@ -173,6 +173,17 @@ def test_nonfinite_input_gives_status_and_zero_torque(libs, prec):
     assert st == -1 and np.all(ddq == 0)
 
 
+def test_overflow_gives_output_status(libs):
+    """Finite but huge inputs overflow float: ERR_OUTPUT (-2), zero torque, not ERR_INPUT."""
+    lib = libs[("exo4", "float")]
+    x = [np.full(4, 0.1)] * 5
+    x = [a.copy() for a in x]
+    x[2][:] = 3e38
+    for fn in ("taylor_pd", "computed_torque"):
+        st, (tau,) = lib.call(fn, *x)
+        assert st == -2 and np.all(tau == 0), fn
+
+
 def test_saturation_from_spec_limits(tmp_path):
     need_tool("gcc")
     e = load_robot("exo4")

@@ -174,8 +174,36 @@ def _fn_entry(name, f: ca.Function, cg_name, prefix, real, n, doc, details, para
         "params": params or [],
         "np": sum(p["size"] for p in params) if params else 0,
         "saturate": saturate,
+        "inputs_first": True,
+        "check_in": [ln for a in inputs for ln in _check_lines(a["expr"], a["size"], prefix)],
+        "check_out": [ln for nm, sz in outs for ln in _check_lines(nm, sz, prefix)],
         "signature": {"inputs": ins, "outputs": outs},
     }
+
+
+def _check_lines(expr: str, size: int, prefix: str) -> list[str]:
+    """C lines accumulating x - x over an array (unrolled for joint-sized arrays)."""
+    if size <= 16:
+        return [f"chk += {expr}[{i}] - {expr}[{i}];" for i in range(size)]
+    return [f"chk += {prefix}_chk({expr}, {size});"]
+
+
+def affine_propagates(design, name: str) -> bool:
+    """True if every input element of the affine Taylor-PD law ``name`` has a non-zero coefficient.
+
+    Then a NaN or +-inf input always gives a non-finite output (non-finite values stay
+    non-finite under subtraction, sums and products with non-zero finite constants), and
+    the C can check the cheap output first and the inputs only to classify a failure.
+    """
+    if name not in CONTROLLER_DOC or name == "computed_torque":
+        return False
+    g = design.gains[name]
+    L = g.lin
+    nz = lambda M: np.any(M != 0, axis=0)  # noqa: E731  (columns with a non-zero)
+    B = L.B if name in ("u2", "u3", "taylor_pd") else np.zeros_like(L.B)
+    D = L.D if name in ("u3", "taylor_pd") else np.zeros_like(L.D)
+    cols = [nz(g.Kp), nz(g.Kd), nz(g.Kp) | nz(B), nz(g.Kd) | nz(D), nz(L.A)]  # q, dq, q_d, dq_d, ddq_d
+    return bool(all(np.all(c) for c in cols))
 
 
 def render_package(robot: Robot, opts: GenOptions) -> Package:
@@ -207,8 +235,10 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
             details.append("Gains, A, B, D, B0 and the operating point are constants (see manifest.json).")
         if opts.saturate:
             details.append("tau is clamped to the spec's torque limits (status SATURATED when it was).")
-        entries.append(_fn_entry(name, f, f"{cg_prefix}_{name}", prefix, real, n, f"{name}: {CONTROLLER_DOC[name]}",
-                                 details, params, opts.saturate))
+        entry = _fn_entry(name, f, f"{cg_prefix}_{name}", prefix, real, n, f"{name}: {CONTROLLER_DOC[name]}",
+                          details, params, opts.saturate)
+        entry["inputs_first"] = opts.runtime_params or not affine_propagates(design, name)
+        entries.append(entry)
     if opts.plant:
         pf = plant_functions(robot, prefix=f"{cg_prefix}_", cse=opts.cse)
         pdoc = {
@@ -225,10 +255,14 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
                                      pdoc[name][1]))
 
     cg = ca.CodeGenerator(cg_prefix, {"with_export": False, "casadi_int": "int", "casadi_real": real,
-                                      "with_header": False, "avoid_stack": True})
+                                      "with_header": False, "avoid_stack": False})
     for f in funcs.values():
         cg.add(f)
     code = cg.dump()
+    # our API wrappers always pass every argument and result pointer: drop CasADi's null
+    # checks, which cost a branch per access and make GCC duplicate the whole algorithm
+    code = re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", r"arg[\1][\2]", code)
+    code = re.sub(r"if \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)", r"\2", code)
     # casadi_real/casadi_int are defined once, by our template
     code = re.sub(r"^#ifndef casadi_(real|int)\n#define casadi_\1 \w+\n#endif\n\n?", "", code, flags=re.M)
     if real == "float":
@@ -251,6 +285,7 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
         banner=banner, prefix=prefix, macro=macro, cg_prefix=cg_prefix, real=real, precision=real, n=n,
         casadi_version=ca.__version__, functions=entries, code=code, sz_w=sz_w, sz_iw=sz_iw,
         saturate=opts.saturate, robot_comment=c_comment(robot.name),
+        need_chk=any(a["size"] > 16 for e in entries for a in e["inputs"] + e["outputs"]),
         joint_comment=c_comment(", ".join(robot.joint_names)),
         q_l_text=", ".join(f"{x:.6g}" for x in design.q_l), at_name=c_comment(design.at_name or ""),
         lambda1_text=", ".join(f"{x:.6g}" for x in lam1), lambda2_text=", ".join(f"{x:.6g}" for x in lam2),

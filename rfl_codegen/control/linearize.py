@@ -166,4 +166,23 @@ def linearize(robot: Robot, q_l, dq_l=None, ddq_l=None, model: str = "taylor") -
         B, D, B0 = dh, dk, b0.reshape(-1)
     else:
         B, D, B0 = dtq, dtdq, tau.reshape(-1)
-    return Linearization(robot, point, model, A, B, D, np.asarray(B0).reshape(-1), tau.reshape(-1))
+    A, B, D = (chop(x) for x in (A, B, D))
+    return Linearization(robot, point, model, A, B, D, chop(np.asarray(B0).reshape(-1)), tau.reshape(-1))
+
+
+CHOP_RTOL = 1e-13
+
+
+def chop(x: np.ndarray, rtol: float = CHOP_RTOL) -> np.ndarray:
+    """Set entries below ``rtol`` times the largest magnitude to exact zeros.
+
+    At an operating point such as q = pi, sin(pi) = 1.2e-16 leaves rounding
+    noise where the model has exact zeros (1e-17 against entries of 1e2).
+    Left in, the emitted law would multiply by it; chopped, the structural
+    zeros fold away.  A physical coupling 1e13 times smaller than the largest
+    entry is below double-precision resolution of that entry anyway.
+    """
+    x = np.array(x, dtype=float)
+    scale = float(np.max(np.abs(x))) if x.size else 0.0
+    x[np.abs(x) <= rtol * scale] = 0.0
+    return x

@@ -6,14 +6,9 @@
 
 static rfl_exo4_work rfl_exo4_static_work;
 
-static int rfl_exo4_all_finite(const rfl_exo4_real *x, int len)
-{
-  int i;
-  for (i = 0; i < len; ++i) {
-    if (!isfinite(x[i])) return 0;
-  }
-  return 1;
-}
+/* Finite checks: x - x is 0 for every finite x and NaN for NaN and +-inf (IEEE 754;
+ * only -ffast-math or -ffinite-math-only would fold it), so one branch checks all
+ * of them.  Unrolled for joint vectors: three instructions an element on a Cortex-M4F. */
 
 static void rfl_exo4_zero(rfl_exo4_real *x, int len)
 {
@@ -26,15 +21,7 @@ int rfl_exo4_u1_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(q_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(ddq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
-    rfl_exo4_zero(tau, 4);
-    return status;
-  }
+  rfl_exo4_real chk = 0;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
@@ -42,9 +29,37 @@ int rfl_exo4_u1_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_exo4_cg_u1(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(tau, 4)) {
+  chk += tau[0] - tau[0];
+  chk += tau[1] - tau[1];
+  chk += tau[2] - tau[2];
+  chk += tau[3] - tau[3];
+  if (chk != 0) {
+    /* affine law with a non-zero coefficient for every input: a NaN or inf input always
+       makes the output non-finite, so inputs need checking only here, to classify */
+    chk = 0;
+    chk += q[0] - q[0];
+    chk += q[1] - q[1];
+    chk += q[2] - q[2];
+    chk += q[3] - q[3];
+    chk += dq[0] - dq[0];
+    chk += dq[1] - dq[1];
+    chk += dq[2] - dq[2];
+    chk += dq[3] - dq[3];
+    chk += q_d[0] - q_d[0];
+    chk += q_d[1] - q_d[1];
+    chk += q_d[2] - q_d[2];
+    chk += q_d[3] - q_d[3];
+    chk += dq_d[0] - dq_d[0];
+    chk += dq_d[1] - dq_d[1];
+    chk += dq_d[2] - dq_d[2];
+    chk += dq_d[3] - dq_d[3];
+    chk += ddq_d[0] - ddq_d[0];
+    chk += ddq_d[1] - ddq_d[1];
+    chk += ddq_d[2] - ddq_d[2];
+    chk += ddq_d[3] - ddq_d[3];
+    status = chk != 0 ? RFL_EXO4_ERR_INPUT : RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(tau, 4);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -59,15 +74,7 @@ int rfl_exo4_u2_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(q_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(ddq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
-    rfl_exo4_zero(tau, 4);
-    return status;
-  }
+  rfl_exo4_real chk = 0;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
@@ -75,9 +82,37 @@ int rfl_exo4_u2_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_exo4_cg_u2(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(tau, 4)) {
+  chk += tau[0] - tau[0];
+  chk += tau[1] - tau[1];
+  chk += tau[2] - tau[2];
+  chk += tau[3] - tau[3];
+  if (chk != 0) {
+    /* affine law with a non-zero coefficient for every input: a NaN or inf input always
+       makes the output non-finite, so inputs need checking only here, to classify */
+    chk = 0;
+    chk += q[0] - q[0];
+    chk += q[1] - q[1];
+    chk += q[2] - q[2];
+    chk += q[3] - q[3];
+    chk += dq[0] - dq[0];
+    chk += dq[1] - dq[1];
+    chk += dq[2] - dq[2];
+    chk += dq[3] - dq[3];
+    chk += q_d[0] - q_d[0];
+    chk += q_d[1] - q_d[1];
+    chk += q_d[2] - q_d[2];
+    chk += q_d[3] - q_d[3];
+    chk += dq_d[0] - dq_d[0];
+    chk += dq_d[1] - dq_d[1];
+    chk += dq_d[2] - dq_d[2];
+    chk += dq_d[3] - dq_d[3];
+    chk += ddq_d[0] - ddq_d[0];
+    chk += ddq_d[1] - ddq_d[1];
+    chk += ddq_d[2] - ddq_d[2];
+    chk += ddq_d[3] - ddq_d[3];
+    status = chk != 0 ? RFL_EXO4_ERR_INPUT : RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(tau, 4);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -92,15 +127,7 @@ int rfl_exo4_u3_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(q_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(ddq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
-    rfl_exo4_zero(tau, 4);
-    return status;
-  }
+  rfl_exo4_real chk = 0;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
@@ -108,9 +135,37 @@ int rfl_exo4_u3_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_exo4_cg_u3(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(tau, 4)) {
+  chk += tau[0] - tau[0];
+  chk += tau[1] - tau[1];
+  chk += tau[2] - tau[2];
+  chk += tau[3] - tau[3];
+  if (chk != 0) {
+    /* affine law with a non-zero coefficient for every input: a NaN or inf input always
+       makes the output non-finite, so inputs need checking only here, to classify */
+    chk = 0;
+    chk += q[0] - q[0];
+    chk += q[1] - q[1];
+    chk += q[2] - q[2];
+    chk += q[3] - q[3];
+    chk += dq[0] - dq[0];
+    chk += dq[1] - dq[1];
+    chk += dq[2] - dq[2];
+    chk += dq[3] - dq[3];
+    chk += q_d[0] - q_d[0];
+    chk += q_d[1] - q_d[1];
+    chk += q_d[2] - q_d[2];
+    chk += q_d[3] - q_d[3];
+    chk += dq_d[0] - dq_d[0];
+    chk += dq_d[1] - dq_d[1];
+    chk += dq_d[2] - dq_d[2];
+    chk += dq_d[3] - dq_d[3];
+    chk += ddq_d[0] - ddq_d[0];
+    chk += ddq_d[1] - ddq_d[1];
+    chk += ddq_d[2] - ddq_d[2];
+    chk += ddq_d[3] - ddq_d[3];
+    status = chk != 0 ? RFL_EXO4_ERR_INPUT : RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(tau, 4);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -125,15 +180,7 @@ int rfl_exo4_taylor_pd_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], co
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(q_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(ddq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
-    rfl_exo4_zero(tau, 4);
-    return status;
-  }
+  rfl_exo4_real chk = 0;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
@@ -141,9 +188,37 @@ int rfl_exo4_taylor_pd_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], co
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_exo4_cg_taylor_pd(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(tau, 4)) {
+  chk += tau[0] - tau[0];
+  chk += tau[1] - tau[1];
+  chk += tau[2] - tau[2];
+  chk += tau[3] - tau[3];
+  if (chk != 0) {
+    /* affine law with a non-zero coefficient for every input: a NaN or inf input always
+       makes the output non-finite, so inputs need checking only here, to classify */
+    chk = 0;
+    chk += q[0] - q[0];
+    chk += q[1] - q[1];
+    chk += q[2] - q[2];
+    chk += q[3] - q[3];
+    chk += dq[0] - dq[0];
+    chk += dq[1] - dq[1];
+    chk += dq[2] - dq[2];
+    chk += dq[3] - dq[3];
+    chk += q_d[0] - q_d[0];
+    chk += q_d[1] - q_d[1];
+    chk += q_d[2] - q_d[2];
+    chk += q_d[3] - q_d[3];
+    chk += dq_d[0] - dq_d[0];
+    chk += dq_d[1] - dq_d[1];
+    chk += dq_d[2] - dq_d[2];
+    chk += dq_d[3] - dq_d[3];
+    chk += ddq_d[0] - ddq_d[0];
+    chk += ddq_d[1] - ddq_d[1];
+    chk += ddq_d[2] - ddq_d[2];
+    chk += ddq_d[3] - ddq_d[3];
+    status = chk != 0 ? RFL_EXO4_ERR_INPUT : RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(tau, 4);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -158,14 +233,30 @@ int rfl_exo4_computed_torque_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(q_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(ddq_d, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
+  rfl_exo4_real chk = 0;
+  chk += q[0] - q[0];
+  chk += q[1] - q[1];
+  chk += q[2] - q[2];
+  chk += q[3] - q[3];
+  chk += dq[0] - dq[0];
+  chk += dq[1] - dq[1];
+  chk += dq[2] - dq[2];
+  chk += dq[3] - dq[3];
+  chk += q_d[0] - q_d[0];
+  chk += q_d[1] - q_d[1];
+  chk += q_d[2] - q_d[2];
+  chk += q_d[3] - q_d[3];
+  chk += dq_d[0] - dq_d[0];
+  chk += dq_d[1] - dq_d[1];
+  chk += dq_d[2] - dq_d[2];
+  chk += dq_d[3] - dq_d[3];
+  chk += ddq_d[0] - ddq_d[0];
+  chk += ddq_d[1] - ddq_d[1];
+  chk += ddq_d[2] - ddq_d[2];
+  chk += ddq_d[3] - ddq_d[3];
+  if (chk != 0) {
     rfl_exo4_zero(tau, 4);
-    return status;
+    return RFL_EXO4_ERR_INPUT;
   }
   arg[0] = q;
   arg[1] = dq;
@@ -174,9 +265,14 @@ int rfl_exo4_computed_torque_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_exo4_cg_computed_torque(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(tau, 4)) {
+  chk += tau[0] - tau[0];
+  chk += tau[1] - tau[1];
+  chk += tau[2] - tau[2];
+  chk += tau[3] - tau[3];
+  if (chk != 0) {
+    status = RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(tau, 4);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -191,21 +287,36 @@ int rfl_exo4_inverse_dynamics_r(const rfl_exo4_real q[4], const rfl_exo4_real dq
   const rfl_exo4_real *arg[3];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(ddq, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
+  rfl_exo4_real chk = 0;
+  chk += q[0] - q[0];
+  chk += q[1] - q[1];
+  chk += q[2] - q[2];
+  chk += q[3] - q[3];
+  chk += dq[0] - dq[0];
+  chk += dq[1] - dq[1];
+  chk += dq[2] - dq[2];
+  chk += dq[3] - dq[3];
+  chk += ddq[0] - ddq[0];
+  chk += ddq[1] - ddq[1];
+  chk += ddq[2] - ddq[2];
+  chk += ddq[3] - ddq[3];
+  if (chk != 0) {
     rfl_exo4_zero(tau, 4);
-    return status;
+    return RFL_EXO4_ERR_INPUT;
   }
   arg[0] = q;
   arg[1] = dq;
   arg[2] = ddq;
   res[0] = tau;
   rfl_exo4_cg_inverse_dynamics(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(tau, 4)) {
+  chk += tau[0] - tau[0];
+  chk += tau[1] - tau[1];
+  chk += tau[2] - tau[2];
+  chk += tau[3] - tau[3];
+  if (chk != 0) {
+    status = RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(tau, 4);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -220,21 +331,36 @@ int rfl_exo4_forward_dynamics_r(const rfl_exo4_real q[4], const rfl_exo4_real dq
   const rfl_exo4_real *arg[3];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(tau, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
+  rfl_exo4_real chk = 0;
+  chk += q[0] - q[0];
+  chk += q[1] - q[1];
+  chk += q[2] - q[2];
+  chk += q[3] - q[3];
+  chk += dq[0] - dq[0];
+  chk += dq[1] - dq[1];
+  chk += dq[2] - dq[2];
+  chk += dq[3] - dq[3];
+  chk += tau[0] - tau[0];
+  chk += tau[1] - tau[1];
+  chk += tau[2] - tau[2];
+  chk += tau[3] - tau[3];
+  if (chk != 0) {
     rfl_exo4_zero(ddq, 4);
-    return status;
+    return RFL_EXO4_ERR_INPUT;
   }
   arg[0] = q;
   arg[1] = dq;
   arg[2] = tau;
   res[0] = ddq;
   rfl_exo4_cg_forward_dynamics(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(ddq, 4)) {
+  chk += ddq[0] - ddq[0];
+  chk += ddq[1] - ddq[1];
+  chk += ddq[2] - ddq[2];
+  chk += ddq[3] - ddq[3];
+  if (chk != 0) {
+    status = RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(ddq, 4);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -249,17 +375,38 @@ int rfl_exo4_mass_matrix_r(const rfl_exo4_real q[4], rfl_exo4_real M[16], rfl_ex
   const rfl_exo4_real *arg[1];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
+  rfl_exo4_real chk = 0;
+  chk += q[0] - q[0];
+  chk += q[1] - q[1];
+  chk += q[2] - q[2];
+  chk += q[3] - q[3];
+  if (chk != 0) {
     rfl_exo4_zero(M, 16);
-    return status;
+    return RFL_EXO4_ERR_INPUT;
   }
   arg[0] = q;
   res[0] = M;
   rfl_exo4_cg_mass_matrix(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(M, 16)) {
+  chk += M[0] - M[0];
+  chk += M[1] - M[1];
+  chk += M[2] - M[2];
+  chk += M[3] - M[3];
+  chk += M[4] - M[4];
+  chk += M[5] - M[5];
+  chk += M[6] - M[6];
+  chk += M[7] - M[7];
+  chk += M[8] - M[8];
+  chk += M[9] - M[9];
+  chk += M[10] - M[10];
+  chk += M[11] - M[11];
+  chk += M[12] - M[12];
+  chk += M[13] - M[13];
+  chk += M[14] - M[14];
+  chk += M[15] - M[15];
+  if (chk != 0) {
+    status = RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(M, 16);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -274,19 +421,31 @@ int rfl_exo4_coriolis_torque_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[
   const rfl_exo4_real *arg[2];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (!rfl_exo4_all_finite(dq, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
+  rfl_exo4_real chk = 0;
+  chk += q[0] - q[0];
+  chk += q[1] - q[1];
+  chk += q[2] - q[2];
+  chk += q[3] - q[3];
+  chk += dq[0] - dq[0];
+  chk += dq[1] - dq[1];
+  chk += dq[2] - dq[2];
+  chk += dq[3] - dq[3];
+  if (chk != 0) {
     rfl_exo4_zero(Cdq, 4);
-    return status;
+    return RFL_EXO4_ERR_INPUT;
   }
   arg[0] = q;
   arg[1] = dq;
   res[0] = Cdq;
   rfl_exo4_cg_coriolis_torque(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(Cdq, 4)) {
+  chk += Cdq[0] - Cdq[0];
+  chk += Cdq[1] - Cdq[1];
+  chk += Cdq[2] - Cdq[2];
+  chk += Cdq[3] - Cdq[3];
+  if (chk != 0) {
+    status = RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(Cdq, 4);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -301,17 +460,26 @@ int rfl_exo4_gravity_torque_r(const rfl_exo4_real q[4], rfl_exo4_real G[4], rfl_
   const rfl_exo4_real *arg[1];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  if (!rfl_exo4_all_finite(q, 4)) status = RFL_EXO4_ERR_INPUT;
-  if (status != RFL_EXO4_OK) {
+  rfl_exo4_real chk = 0;
+  chk += q[0] - q[0];
+  chk += q[1] - q[1];
+  chk += q[2] - q[2];
+  chk += q[3] - q[3];
+  if (chk != 0) {
     rfl_exo4_zero(G, 4);
-    return status;
+    return RFL_EXO4_ERR_INPUT;
   }
   arg[0] = q;
   res[0] = G;
   rfl_exo4_cg_gravity_torque(arg, res, work->iw, work->w, 0);
-  if (!rfl_exo4_all_finite(G, 4)) {
+  chk += G[0] - G[0];
+  chk += G[1] - G[1];
+  chk += G[2] - G[2];
+  chk += G[3] - G[3];
+  if (chk != 0) {
+    status = RFL_EXO4_ERR_OUTPUT;
     rfl_exo4_zero(G, 4);
-    return RFL_EXO4_ERR_OUTPUT;
+    return status;
   }
   return status;
 }

@@ -6,14 +6,9 @@
 
 static rfl_pendulum1_work rfl_pendulum1_static_work;
 
-static int rfl_pendulum1_all_finite(const rfl_pendulum1_real *x, int len)
-{
-  int i;
-  for (i = 0; i < len; ++i) {
-    if (!isfinite(x[i])) return 0;
-  }
-  return 1;
-}
+/* Finite checks: x - x is 0 for every finite x and NaN for NaN and +-inf (IEEE 754;
+ * only -ffast-math or -ffinite-math-only would fold it), so one branch checks all
+ * of them.  Unrolled for joint vectors: three instructions an element on a Cortex-M4F. */
 
 static void rfl_pendulum1_zero(rfl_pendulum1_real *x, int len)
 {
@@ -26,15 +21,7 @@ int rfl_pendulum1_u1_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(q_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(ddq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
-    rfl_pendulum1_zero(tau, 1);
-    return status;
-  }
+  rfl_pendulum1_real chk = 0;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
@@ -42,9 +29,19 @@ int rfl_pendulum1_u1_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_pendulum1_cg_u1(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(tau, 1)) {
+  chk += tau[0] - tau[0];
+  if (chk != 0) {
+    /* affine law with a non-zero coefficient for every input: a NaN or inf input always
+       makes the output non-finite, so inputs need checking only here, to classify */
+    chk = 0;
+    chk += q[0] - q[0];
+    chk += dq[0] - dq[0];
+    chk += q_d[0] - q_d[0];
+    chk += dq_d[0] - dq_d[0];
+    chk += ddq_d[0] - ddq_d[0];
+    status = chk != 0 ? RFL_PENDULUM1_ERR_INPUT : RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(tau, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -59,15 +56,7 @@ int rfl_pendulum1_u2_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(q_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(ddq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
-    rfl_pendulum1_zero(tau, 1);
-    return status;
-  }
+  rfl_pendulum1_real chk = 0;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
@@ -75,9 +64,19 @@ int rfl_pendulum1_u2_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_pendulum1_cg_u2(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(tau, 1)) {
+  chk += tau[0] - tau[0];
+  if (chk != 0) {
+    /* affine law with a non-zero coefficient for every input: a NaN or inf input always
+       makes the output non-finite, so inputs need checking only here, to classify */
+    chk = 0;
+    chk += q[0] - q[0];
+    chk += dq[0] - dq[0];
+    chk += q_d[0] - q_d[0];
+    chk += dq_d[0] - dq_d[0];
+    chk += ddq_d[0] - ddq_d[0];
+    status = chk != 0 ? RFL_PENDULUM1_ERR_INPUT : RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(tau, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -92,15 +91,7 @@ int rfl_pendulum1_u3_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(q_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(ddq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
-    rfl_pendulum1_zero(tau, 1);
-    return status;
-  }
+  rfl_pendulum1_real chk = 0;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
@@ -108,9 +99,19 @@ int rfl_pendulum1_u3_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_pendulum1_cg_u3(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(tau, 1)) {
+  chk += tau[0] - tau[0];
+  if (chk != 0) {
+    /* affine law with a non-zero coefficient for every input: a NaN or inf input always
+       makes the output non-finite, so inputs need checking only here, to classify */
+    chk = 0;
+    chk += q[0] - q[0];
+    chk += dq[0] - dq[0];
+    chk += q_d[0] - q_d[0];
+    chk += dq_d[0] - dq_d[0];
+    chk += ddq_d[0] - ddq_d[0];
+    status = chk != 0 ? RFL_PENDULUM1_ERR_INPUT : RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(tau, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -125,15 +126,7 @@ int rfl_pendulum1_taylor_pd_r(const rfl_pendulum1_real q[1], const rfl_pendulum1
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(q_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(ddq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
-    rfl_pendulum1_zero(tau, 1);
-    return status;
-  }
+  rfl_pendulum1_real chk = 0;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
@@ -141,9 +134,19 @@ int rfl_pendulum1_taylor_pd_r(const rfl_pendulum1_real q[1], const rfl_pendulum1
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_pendulum1_cg_taylor_pd(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(tau, 1)) {
+  chk += tau[0] - tau[0];
+  if (chk != 0) {
+    /* affine law with a non-zero coefficient for every input: a NaN or inf input always
+       makes the output non-finite, so inputs need checking only here, to classify */
+    chk = 0;
+    chk += q[0] - q[0];
+    chk += dq[0] - dq[0];
+    chk += q_d[0] - q_d[0];
+    chk += dq_d[0] - dq_d[0];
+    chk += ddq_d[0] - ddq_d[0];
+    status = chk != 0 ? RFL_PENDULUM1_ERR_INPUT : RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(tau, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -158,14 +161,15 @@ int rfl_pendulum1_computed_torque_r(const rfl_pendulum1_real q[1], const rfl_pen
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(q_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(ddq_d, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
+  rfl_pendulum1_real chk = 0;
+  chk += q[0] - q[0];
+  chk += dq[0] - dq[0];
+  chk += q_d[0] - q_d[0];
+  chk += dq_d[0] - dq_d[0];
+  chk += ddq_d[0] - ddq_d[0];
+  if (chk != 0) {
     rfl_pendulum1_zero(tau, 1);
-    return status;
+    return RFL_PENDULUM1_ERR_INPUT;
   }
   arg[0] = q;
   arg[1] = dq;
@@ -174,9 +178,11 @@ int rfl_pendulum1_computed_torque_r(const rfl_pendulum1_real q[1], const rfl_pen
   arg[4] = ddq_d;
   res[0] = tau;
   rfl_pendulum1_cg_computed_torque(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(tau, 1)) {
+  chk += tau[0] - tau[0];
+  if (chk != 0) {
+    status = RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(tau, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -191,21 +197,24 @@ int rfl_pendulum1_inverse_dynamics_r(const rfl_pendulum1_real q[1], const rfl_pe
   const rfl_pendulum1_real *arg[3];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(ddq, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
+  rfl_pendulum1_real chk = 0;
+  chk += q[0] - q[0];
+  chk += dq[0] - dq[0];
+  chk += ddq[0] - ddq[0];
+  if (chk != 0) {
     rfl_pendulum1_zero(tau, 1);
-    return status;
+    return RFL_PENDULUM1_ERR_INPUT;
   }
   arg[0] = q;
   arg[1] = dq;
   arg[2] = ddq;
   res[0] = tau;
   rfl_pendulum1_cg_inverse_dynamics(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(tau, 1)) {
+  chk += tau[0] - tau[0];
+  if (chk != 0) {
+    status = RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(tau, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -220,21 +229,24 @@ int rfl_pendulum1_forward_dynamics_r(const rfl_pendulum1_real q[1], const rfl_pe
   const rfl_pendulum1_real *arg[3];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(tau, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
+  rfl_pendulum1_real chk = 0;
+  chk += q[0] - q[0];
+  chk += dq[0] - dq[0];
+  chk += tau[0] - tau[0];
+  if (chk != 0) {
     rfl_pendulum1_zero(ddq, 1);
-    return status;
+    return RFL_PENDULUM1_ERR_INPUT;
   }
   arg[0] = q;
   arg[1] = dq;
   arg[2] = tau;
   res[0] = ddq;
   rfl_pendulum1_cg_forward_dynamics(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(ddq, 1)) {
+  chk += ddq[0] - ddq[0];
+  if (chk != 0) {
+    status = RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(ddq, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -249,17 +261,20 @@ int rfl_pendulum1_mass_matrix_r(const rfl_pendulum1_real q[1], rfl_pendulum1_rea
   const rfl_pendulum1_real *arg[1];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
+  rfl_pendulum1_real chk = 0;
+  chk += q[0] - q[0];
+  if (chk != 0) {
     rfl_pendulum1_zero(M, 1);
-    return status;
+    return RFL_PENDULUM1_ERR_INPUT;
   }
   arg[0] = q;
   res[0] = M;
   rfl_pendulum1_cg_mass_matrix(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(M, 1)) {
+  chk += M[0] - M[0];
+  if (chk != 0) {
+    status = RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(M, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -274,19 +289,22 @@ int rfl_pendulum1_coriolis_torque_r(const rfl_pendulum1_real q[1], const rfl_pen
   const rfl_pendulum1_real *arg[2];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (!rfl_pendulum1_all_finite(dq, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
+  rfl_pendulum1_real chk = 0;
+  chk += q[0] - q[0];
+  chk += dq[0] - dq[0];
+  if (chk != 0) {
     rfl_pendulum1_zero(Cdq, 1);
-    return status;
+    return RFL_PENDULUM1_ERR_INPUT;
   }
   arg[0] = q;
   arg[1] = dq;
   res[0] = Cdq;
   rfl_pendulum1_cg_coriolis_torque(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(Cdq, 1)) {
+  chk += Cdq[0] - Cdq[0];
+  if (chk != 0) {
+    status = RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(Cdq, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }
@@ -301,17 +319,20 @@ int rfl_pendulum1_gravity_torque_r(const rfl_pendulum1_real q[1], rfl_pendulum1_
   const rfl_pendulum1_real *arg[1];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  if (!rfl_pendulum1_all_finite(q, 1)) status = RFL_PENDULUM1_ERR_INPUT;
-  if (status != RFL_PENDULUM1_OK) {
+  rfl_pendulum1_real chk = 0;
+  chk += q[0] - q[0];
+  if (chk != 0) {
     rfl_pendulum1_zero(G, 1);
-    return status;
+    return RFL_PENDULUM1_ERR_INPUT;
   }
   arg[0] = q;
   res[0] = G;
   rfl_pendulum1_cg_gravity_torque(arg, res, work->iw, work->w, 0);
-  if (!rfl_pendulum1_all_finite(G, 1)) {
+  chk += G[0] - G[0];
+  if (chk != 0) {
+    status = RFL_PENDULUM1_ERR_OUTPUT;
     rfl_pendulum1_zero(G, 1);
-    return RFL_PENDULUM1_ERR_OUTPUT;
+    return status;
   }
   return status;
 }

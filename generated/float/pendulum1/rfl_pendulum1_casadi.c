@@ -59,22 +59,23 @@ static const casadi_int casadi_s0[3] = {1, 1, 1};
 
 /* rfl_pendulum1_cg_u1:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=1.852e+01f;
-  w[1]=arg[2]? arg[2][0] : 0;
-  w[2]=arg[0]? arg[0][0] : 0;
-  w[1]=(w[1]-w[2]);
-  w[0]=(w[0]*w[1]);
-  w[1]=3.704e+00f;
-  w[2]=arg[3]? arg[3][0] : 0;
-  w[3]=arg[1]? arg[1][0] : 0;
-  w[2]=(w[2]-w[3]);
-  w[1]=(w[1]*w[2]);
-  w[0]=(w[0]+w[1]);
-  w[1]=1.852e-01f;
-  w[2]=arg[4]? arg[4][0] : 0;
-  w[1]=(w[1]*w[2]);
-  w[0]=(w[0]+w[1]);
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0, a1, a2, a3;
+  a0=1.852e+01f;
+  a1=arg[2][0];
+  a2=arg[0][0];
+  a1=(a1-a2);
+  a0=(a0*a1);
+  a1=3.704e+00f;
+  a2=arg[3][0];
+  a3=arg[1][0];
+  a2=(a2-a3);
+  a1=(a1*a2);
+  a0=(a0+a1);
+  a1=1.852e-01f;
+  a2=arg[4][0];
+  a1=(a1*a2);
+  a0=(a0+a1);
+  res[0][0]=a0;
   return 0;
 }
 
@@ -145,7 +146,7 @@ int rfl_pendulum1_cg_u1_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
   if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 4;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -153,31 +154,32 @@ int rfl_pendulum1_cg_u1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 4*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* rfl_pendulum1_cg_u2:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=1.592e+01f;
-  w[1]=arg[2]? arg[2][0] : 0;
-  w[2]=arg[0]? arg[0][0] : 0;
-  w[2]=(w[1]-w[2]);
-  w[0]=(w[0]*w[2]);
-  w[2]=3.704e+00f;
-  w[3]=arg[3]? arg[3][0] : 0;
-  w[4]=arg[1]? arg[1][0] : 0;
-  w[3]=(w[3]-w[4]);
-  w[2]=(w[2]*w[3]);
-  w[0]=(w[0]+w[2]);
-  w[2]=1.852e-01f;
-  w[3]=arg[4]? arg[4][0] : 0;
-  w[2]=(w[2]*w[3]);
-  w[0]=(w[0]+w[2]);
-  w[2]=2.6e+00f;
-  w[2]=(w[2]*w[1]);
-  w[0]=(w[0]+w[2]);
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0, a1, a2, a3, a4;
+  a0=1.592e+01f;
+  a1=arg[2][0];
+  a2=arg[0][0];
+  a2=(a1-a2);
+  a0=(a0*a2);
+  a2=3.704e+00f;
+  a3=arg[3][0];
+  a4=arg[1][0];
+  a3=(a3-a4);
+  a2=(a2*a3);
+  a0=(a0+a2);
+  a2=1.852e-01f;
+  a3=arg[4][0];
+  a2=(a2*a3);
+  a0=(a0+a2);
+  a2=2.6e+00f;
+  a2=(a2*a1);
+  a0=(a0+a2);
+  res[0][0]=a0;
   return 0;
 }
 
@@ -248,7 +250,7 @@ int rfl_pendulum1_cg_u2_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
   if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 5;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -256,34 +258,35 @@ int rfl_pendulum1_cg_u2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 5*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* rfl_pendulum1_cg_u3:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=1.592e+01f;
-  w[1]=arg[2]? arg[2][0] : 0;
-  w[2]=arg[0]? arg[0][0] : 0;
-  w[2]=(w[1]-w[2]);
-  w[0]=(w[0]*w[2]);
-  w[2]=3.685e+00f;
-  w[3]=arg[3]? arg[3][0] : 0;
-  w[4]=arg[1]? arg[1][0] : 0;
-  w[4]=(w[3]-w[4]);
-  w[2]=(w[2]*w[4]);
-  w[0]=(w[0]+w[2]);
-  w[2]=1.852e-01f;
-  w[4]=arg[4]? arg[4][0] : 0;
-  w[2]=(w[2]*w[4]);
-  w[0]=(w[0]+w[2]);
-  w[2]=2.6e+00f;
-  w[2]=(w[2]*w[1]);
-  w[0]=(w[0]+w[2]);
-  w[2]=1.9e-02f;
-  w[2]=(w[2]*w[3]);
-  w[0]=(w[0]+w[2]);
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0, a1, a2, a3, a4;
+  a0=1.592e+01f;
+  a1=arg[2][0];
+  a2=arg[0][0];
+  a2=(a1-a2);
+  a0=(a0*a2);
+  a2=3.685e+00f;
+  a3=arg[3][0];
+  a4=arg[1][0];
+  a4=(a3-a4);
+  a2=(a2*a4);
+  a0=(a0+a2);
+  a2=1.852e-01f;
+  a4=arg[4][0];
+  a2=(a2*a4);
+  a0=(a0+a2);
+  a2=2.6e+00f;
+  a2=(a2*a1);
+  a0=(a0+a2);
+  a2=1.9e-02f;
+  a2=(a2*a3);
+  a0=(a0+a2);
+  res[0][0]=a0;
   return 0;
 }
 
@@ -354,7 +357,7 @@ int rfl_pendulum1_cg_u3_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int 
   if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 5;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -362,34 +365,35 @@ int rfl_pendulum1_cg_u3_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 5*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* rfl_pendulum1_cg_taylor_pd:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=1.592e+01f;
-  w[1]=arg[2]? arg[2][0] : 0;
-  w[2]=arg[0]? arg[0][0] : 0;
-  w[2]=(w[1]-w[2]);
-  w[0]=(w[0]*w[2]);
-  w[2]=3.685e+00f;
-  w[3]=arg[3]? arg[3][0] : 0;
-  w[4]=arg[1]? arg[1][0] : 0;
-  w[4]=(w[3]-w[4]);
-  w[2]=(w[2]*w[4]);
-  w[0]=(w[0]+w[2]);
-  w[2]=1.852e-01f;
-  w[4]=arg[4]? arg[4][0] : 0;
-  w[2]=(w[2]*w[4]);
-  w[0]=(w[0]+w[2]);
-  w[2]=2.6e+00f;
-  w[2]=(w[2]*w[1]);
-  w[0]=(w[0]+w[2]);
-  w[2]=1.9e-02f;
-  w[2]=(w[2]*w[3]);
-  w[0]=(w[0]+w[2]);
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0, a1, a2, a3, a4;
+  a0=1.592e+01f;
+  a1=arg[2][0];
+  a2=arg[0][0];
+  a2=(a1-a2);
+  a0=(a0*a2);
+  a2=3.685e+00f;
+  a3=arg[3][0];
+  a4=arg[1][0];
+  a4=(a3-a4);
+  a2=(a2*a4);
+  a0=(a0+a2);
+  a2=1.852e-01f;
+  a4=arg[4][0];
+  a2=(a2*a4);
+  a0=(a0+a2);
+  a2=2.6e+00f;
+  a2=(a2*a1);
+  a0=(a0+a2);
+  a2=1.9e-02f;
+  a2=(a2*a3);
+  a0=(a0+a2);
+  res[0][0]=a0;
   return 0;
 }
 
@@ -460,7 +464,7 @@ int rfl_pendulum1_cg_taylor_pd_work(casadi_int *sz_arg, casadi_int* sz_res, casa
   if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 5;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -468,39 +472,40 @@ int rfl_pendulum1_cg_taylor_pd_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 5*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* rfl_pendulum1_cg_computed_torque:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=1.1495609e-01f;
-  w[1]=arg[4]? arg[4][0] : 0;
-  w[2]=1.0e+02f;
-  w[3]=arg[2]? arg[2][0] : 0;
-  w[4]=arg[0]? arg[0][0] : 0;
-  w[3]=(w[3]-w[4]);
-  w[2]=(w[2]*w[3]);
-  w[1]=(w[1]+w[2]);
-  w[2]=2.0e+01f;
-  w[3]=arg[3]? arg[3][0] : 0;
-  w[5]=arg[1]? arg[1][0] : 0;
-  w[3]=(w[3]-w[5]);
-  w[2]=(w[2]*w[3]);
-  w[1]=(w[1]+w[2]);
-  w[0]=(w[0]*w[1]);
-  w[2]=-2.650357e-01f;
-  w[3]=9.81e+00f;
-  w[4]=sinf(w[4]);
-  w[3]=(w[3]*w[4]);
-  w[1]=(w[2]*w[1]);
-  w[3]=(w[3]-w[1]);
-  w[2]=(w[2]*w[3]);
-  w[0]=(w[0]-w[2]);
-  w[2]=1.9e-02f;
-  w[2]=(w[2]*w[5]);
-  w[0]=(w[0]+w[2]);
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0, a1, a2, a3, a4, a5;
+  a0=1.1495609e-01f;
+  a1=arg[4][0];
+  a2=1.0e+02f;
+  a3=arg[2][0];
+  a4=arg[0][0];
+  a3=(a3-a4);
+  a2=(a2*a3);
+  a1=(a1+a2);
+  a2=2.0e+01f;
+  a3=arg[3][0];
+  a5=arg[1][0];
+  a3=(a3-a5);
+  a2=(a2*a3);
+  a1=(a1+a2);
+  a0=(a0*a1);
+  a2=-2.650357e-01f;
+  a3=9.81e+00f;
+  a4=sinf(a4);
+  a3=(a3*a4);
+  a1=(a2*a1);
+  a3=(a3-a1);
+  a2=(a2*a3);
+  a0=(a0-a2);
+  a2=1.9e-02f;
+  a2=(a2*a5);
+  a0=(a0+a2);
+  res[0][0]=a0;
   return 0;
 }
 
@@ -571,7 +576,7 @@ int rfl_pendulum1_cg_computed_torque_work(casadi_int *sz_arg, casadi_int* sz_res
   if (sz_arg) *sz_arg = 5;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 6;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -579,29 +584,30 @@ int rfl_pendulum1_cg_computed_torque_work_bytes(casadi_int *sz_arg, casadi_int* 
   if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 6*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* rfl_pendulum1_cg_inverse_dynamics:(q,dq,ddq)->(tau) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=1.1495609e-01f;
-  w[1]=arg[2]? arg[2][0] : 0;
-  w[0]=(w[0]*w[1]);
-  w[2]=-2.650357e-01f;
-  w[3]=9.81e+00f;
-  w[4]=arg[0]? arg[0][0] : 0;
-  w[4]=sinf(w[4]);
-  w[3]=(w[3]*w[4]);
-  w[1]=(w[2]*w[1]);
-  w[3]=(w[3]-w[1]);
-  w[2]=(w[2]*w[3]);
-  w[0]=(w[0]-w[2]);
-  w[2]=1.9e-02f;
-  w[3]=arg[1]? arg[1][0] : 0;
-  w[2]=(w[2]*w[3]);
-  w[0]=(w[0]+w[2]);
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0, a1, a2, a3, a4;
+  a0=1.1495609e-01f;
+  a1=arg[2][0];
+  a0=(a0*a1);
+  a2=-2.650357e-01f;
+  a3=9.81e+00f;
+  a4=arg[0][0];
+  a4=sinf(a4);
+  a3=(a3*a4);
+  a1=(a2*a1);
+  a3=(a3-a1);
+  a2=(a2*a3);
+  a0=(a0-a2);
+  a2=1.9e-02f;
+  a3=arg[1][0];
+  a2=(a2*a3);
+  a0=(a0+a2);
+  res[0][0]=a0;
   return 0;
 }
 
@@ -668,7 +674,7 @@ int rfl_pendulum1_cg_inverse_dynamics_work(casadi_int *sz_arg, casadi_int* sz_re
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 5;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -676,25 +682,26 @@ int rfl_pendulum1_cg_inverse_dynamics_work_bytes(casadi_int *sz_arg, casadi_int*
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 5*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* rfl_pendulum1_cg_forward_dynamics:(q,dq,tau)->(ddq) */
 static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=arg[2]? arg[2][0] : 0;
-  w[1]=-2.6e+00f;
-  w[2]=arg[0]? arg[0][0] : 0;
-  w[2]=sinf(w[2]);
-  w[1]=(w[1]*w[2]);
-  w[0]=(w[0]+w[1]);
-  w[1]=1.9e-02f;
-  w[2]=arg[1]? arg[1][0] : 0;
-  w[1]=(w[1]*w[2]);
-  w[0]=(w[0]-w[1]);
-  w[1]=1.852e-01f;
-  w[0]=(w[0]/w[1]);
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0, a1, a2;
+  a0=arg[2][0];
+  a1=-2.6e+00f;
+  a2=arg[0][0];
+  a2=sinf(a2);
+  a1=(a1*a2);
+  a0=(a0+a1);
+  a1=1.9e-02f;
+  a2=arg[1][0];
+  a1=(a1*a2);
+  a0=(a0-a1);
+  a1=1.852e-01f;
+  a0=(a0/a1);
+  res[0][0]=a0;
   return 0;
 }
 
@@ -761,7 +768,7 @@ int rfl_pendulum1_cg_forward_dynamics_work(casadi_int *sz_arg, casadi_int* sz_re
   if (sz_arg) *sz_arg = 3;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 3;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -769,14 +776,15 @@ int rfl_pendulum1_cg_forward_dynamics_work_bytes(casadi_int *sz_arg, casadi_int*
   if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 3*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* rfl_pendulum1_cg_mass_matrix:(q)->(M) */
 static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=1.852e-01f;
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0;
+  a0=1.852e-01f;
+  res[0][0]=a0;
   return 0;
 }
 
@@ -839,7 +847,7 @@ int rfl_pendulum1_cg_mass_matrix_work(casadi_int *sz_arg, casadi_int* sz_res, ca
   if (sz_arg) *sz_arg = 1;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 1;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -847,14 +855,15 @@ int rfl_pendulum1_cg_mass_matrix_work_bytes(casadi_int *sz_arg, casadi_int* sz_r
   if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 1*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* rfl_pendulum1_cg_coriolis_torque:(q,dq)->(Cdq) */
 static int casadi_f8(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=0.0e+00f;
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0;
+  a0=0.0e+00f;
+  res[0][0]=a0;
   return 0;
 }
 
@@ -919,7 +928,7 @@ int rfl_pendulum1_cg_coriolis_torque_work(casadi_int *sz_arg, casadi_int* sz_res
   if (sz_arg) *sz_arg = 2;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 1;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -927,18 +936,19 @@ int rfl_pendulum1_cg_coriolis_torque_work_bytes(casadi_int *sz_arg, casadi_int* 
   if (sz_arg) *sz_arg = 2*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 1*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
 /* rfl_pendulum1_cg_gravity_torque:(q)->(G) */
 static int casadi_f9(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  w[0]=-2.6e+00f;
-  w[1]=arg[0]? arg[0][0] : 0;
-  w[1]=sinf(w[1]);
-  w[0]=(w[0]*w[1]);
-  w[0]=(-w[0]);
-  if (res[0]!=0) res[0][0]=w[0];
+  casadi_real a0, a1;
+  a0=-2.6e+00f;
+  a1=arg[0][0];
+  a1=sinf(a1);
+  a0=(a0*a1);
+  a0=(-a0);
+  res[0][0]=a0;
   return 0;
 }
 
@@ -1001,7 +1011,7 @@ int rfl_pendulum1_cg_gravity_torque_work(casadi_int *sz_arg, casadi_int* sz_res,
   if (sz_arg) *sz_arg = 1;
   if (sz_res) *sz_res = 1;
   if (sz_iw) *sz_iw = 0;
-  if (sz_w) *sz_w = 2;
+  if (sz_w) *sz_w = 0;
   return 0;
 }
 
@@ -1009,7 +1019,7 @@ int rfl_pendulum1_cg_gravity_torque_work_bytes(casadi_int *sz_arg, casadi_int* s
   if (sz_arg) *sz_arg = 1*sizeof(const casadi_real*);
   if (sz_res) *sz_res = 1*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
-  if (sz_w) *sz_w = 2*sizeof(casadi_real);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
