@@ -31,9 +31,11 @@ generate: $(STAMP)
 check-generated: $(STAMP)
 	$(VENV)/bin/rfl-codegen check generated
 
-## bench: benchmarks that print tables (not timed tests)
+## bench: benchmarks that print tables (not timed tests); the speed table last
 bench: $(STAMP)
 	$(PY) benchmarks/model_build.py
+	$(PY) benchmarks/opcount_scaling.py
+	$(PY) benchmarks/speed.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check rfl_codegen tests benchmarks

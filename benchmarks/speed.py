@@ -1,0 +1,78 @@
+"""Speed of the emitted C, Taylor-PD against computed torque: the table `make bench` prints.
+
+For each robot (seeded random chains n = 1..12 and the bundled robots), float build:
+ops (flops of the CasADi algorithm), host ns per call (median over 31 repeats of 20,000 calls,
+IQR in brackets), host instructions per call from valgrind --tool=callgrind (deterministic),
+Cortex-M4F instructions per call (qemu -icount shift=0, SysTick, NOP-calibrated), the cycles
+that implies at 168 MHz taking one cycle per instruction (a lower bound: loads and FPU
+divides take more), the highest loop rate, and the ratio computed torque / Taylor-PD.
+
+Run: .venv/bin/python benchmarks/speed.py [--robots exo4,puma560] [--no-m4f] [--markdown]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import scaling_robots  # noqa: E402
+
+from rfl_codegen.codegen.bench import (  # noqa: E402
+    build_host_bench,
+    callgrind_instructions,
+    host_ns_per_call,
+    m4f_instructions,
+)
+from rfl_codegen.codegen.emit import GenOptions, generate  # noqa: E402
+from rfl_codegen.report.format import table  # noqa: E402
+
+CTRL = ("taylor_pd", "computed_torque")
+F_CPU = 168e6
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--robots", help="comma-separated labels (default: all)")
+    ap.add_argument("--precision", default="float", choices=("float", "double"))
+    ap.add_argument("--no-m4f", action="store_true", help="skip the emulated Cortex-M4F")
+    args = ap.parse_args()
+    want = set(args.robots.split(",")) if args.robots else None
+    m4f = not args.no_m4f and shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")
+    cg = shutil.which("valgrind")
+    rows, ratios = [], []
+    with tempfile.TemporaryDirectory(prefix="rfl-bench-") as tmp:
+        for label, robot, kw in scaling_robots():
+            if want and label not in want:
+                continue
+            d = Path(tmp) / label
+            pkg, path = generate(robot, d / "gen", GenOptions(precision=args.precision, controllers=CTRL,
+                                                              plant=False, **kw))
+            exe = build_host_bench(path, robot, d / "host", list(CTRL))
+            m4 = m4f_instructions(path, robot, d / "m4f", list(CTRL)) if m4f else {}
+            res = {}
+            for c in CTRL:
+                med, q1, q3 = host_ns_per_call(exe, c)
+                ins = callgrind_instructions(exe, c) if cg else float("nan")
+                res[c] = (pkg.manifest["functions"][c]["ops"]["flops"], med, q1, q3, ins, m4.get(c, float("nan")))
+            col = 5 if m4f else 4  # M4F instructions, else callgrind's
+            ratio = res["computed_torque"][col] / res["taylor_pd"][col]
+            for c in CTRL:
+                flops, med, q1, q3, ins, mi = res[c]
+                rows.append([label, robot.n, c, flops, f"{med:.1f} [{q1:.1f}-{q3:.1f}]", f"{ins:.0f}",
+                             f"{mi:.0f}" if m4f else "n/a", f"{mi:.0f}" if m4f else "n/a",
+                             f"{F_CPU / mi / 1e3:.0f}" if m4f else "n/a", f"{ratio:.2f}" if c == "computed_torque" else ""])
+            ratios.append((label, robot.n, ratio))
+            print(f"  measured {label}", file=sys.stderr)
+    print(f"Emitted C ({args.precision}), Taylor-PD (eq. 8) against computed torque (eq. 35, customised RNEA):")
+    print(table(["robot", "n", "controller", "flops", "host ns/call [IQR]", "host instr (callgrind)",
+                 "M4F instr", "M4F cycles >=", "max kHz @168MHz", "CT/TPD (M4F instr)"], rows))
+    print("\nratio computed torque / Taylor-PD in Cortex-M4F instructions per call, by n (goal at n = 6: >= 5):")
+    print("  " + ", ".join(f"{lab} (n={n}): {r:.2f}" for lab, n, r in ratios))
+
+
+if __name__ == "__main__":
+    main()
