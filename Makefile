@@ -35,6 +35,7 @@ check-generated: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/model_build.py
 	$(PY) benchmarks/opcount_scaling.py
+	$(PY) benchmarks/sim_speed.py
 	$(PY) benchmarks/speed.py
 
 lint: $(STAMP)

@@ -23,6 +23,8 @@ EXAMPLES = {
     "check": "rfl-codegen check generated/",
     "crosscheck": "rfl-codegen crosscheck generated/exo4_double --samples 1000",
     "opcount": "rfl-codegen opcount exo4 --json",
+    "simulate": "rfl-codegen simulate exo4 --controller taylor_pd --reference exo4 --sensors exo4 --window 4",
+    "reproduce": "rfl-codegen reproduce --out build/reproduce",
 }
 
 
@@ -201,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
     cg.add_commands(add, _add_design_opts)
+    from .sim import commands as simcmd
+
+    simcmd.add_commands(add, _add_design_opts)
     return parser
 
 

@@ -71,6 +71,18 @@ def compile_shared(pkg_dir: str | Path, build_dir: str | Path, extra: list[str] 
     return out
 
 
+def compile_casadi_external(pkg_dir: str | Path, build_dir: str | Path, cc: str = "gcc") -> Path:
+    """The package's CasADi source alone as a shared library that ``casadi.external`` can load
+    (its interface needs ``casadi_int`` = long long; the arithmetic is the shipped code)."""
+    pkg_dir, build_dir = Path(pkg_dir), Path(build_dir)
+    man = load_manifest(pkg_dir)
+    build_dir.mkdir(parents=True, exist_ok=True)
+    out = build_dir / f"lib{man['robot']['prefix']}_external.so"
+    run([require(cc), "-std=c99", "-O2", "-fPIC", "-shared", "-Dcasadi_int=long long",
+         str(pkg_dir / f"{man['robot']['prefix']}_casadi.c"), "-o", str(out), "-lm"])
+    return out
+
+
 class CLibrary:
     """A compiled package called through ctypes, with numpy in and out."""
 

@@ -20,7 +20,11 @@
 #pragma GCC diagnostic ignored "-Wunused-parameter"
 #endif
 #define casadi_real float
+/* int everywhere in the package; CasADi's own casadi.external loader needs long long,
+ * which the simulator's software-in-the-loop build sets with -Dcasadi_int="long long" */
+#ifndef casadi_int
 #define casadi_int int
+#endif
 
 /* How to prefix internal symbols */
 #ifdef CASADI_CODEGEN_PREFIX

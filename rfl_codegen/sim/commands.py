@@ -1,0 +1,120 @@
+"""CLI commands `simulate` and `reproduce` (registered by ``cli.py``)."""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+
+import numpy as np
+
+from ..errors import RflError
+
+
+def cmd_simulate(args):
+    from ..cli import _at, _emit, _floats, _lambdas, _robot
+    from ..control.laws import CONTROLLERS, controller_function, make_design
+    from .metrics import mean_abs, mse
+    from .references import make_reference
+    from .sensors import preset
+    from .simulate import SimConfig, external_law, reference_grid, scaled_robot, simulate
+
+    robot = _robot(args)
+    if args.controller not in CONTROLLERS:
+        raise RflError(f"--controller: unknown {args.controller!r} (use: {', '.join(CONTROLLERS)})")
+    l1, l2, om = _lambdas(args, robot)
+    design = make_design(robot, _at(robot, args.at) if args.at else None, l1, l2, om)
+    plant = scaled_robot(robot, args.mismatch) if args.mismatch != 1.0 else robot
+    q0 = _floats(args.q0, "--q0") if args.q0 else None
+    if q0 is not None and len(q0) != robot.n:
+        raise RflError(f"--q0: {robot.name} has {robot.n} joints, got {len(q0)} values")
+    cfg = SimConfig(t_end=args.t_end, dt=args.dt, Ts=args.ts, sensors=preset(args.sensors),
+                    saturate=not args.no_saturate, q0=q0, dq0=[0.0] * robot.n if q0 is not None else None)
+    _, N = cfg.steps()
+    cfg.progress = args.progress or (sys.stderr.isatty() and N >= 50_000 and not args.json)
+    ref = make_reference(args.reference, reference_grid(cfg), robot.n, robot.name)
+    mode = "python"
+    with tempfile.TemporaryDirectory(prefix="rfl-sim-") as tmp:
+        if args.sil or args.sil_api:
+            from ..codegen.build import CLibrary, compile_shared, load_manifest
+            from ..codegen.emit import GenOptions, generate
+
+            opts = GenOptions(precision=args.precision, controllers=(args.controller,), plant=False, at=design.q_l.tolist(),
+                              lambda1=np.diag(design.lambda1).tolist(), lambda2=np.diag(design.lambda2).tolist())
+            _, pkg = generate(robot, f"{tmp}/gen", opts)
+            if args.sil:
+                res = simulate(plant, external_law(pkg, f"{tmp}/ext", args.controller), ref, cfg, mode="sil")
+                mode = "sil"
+            else:
+                lib = CLibrary(compile_shared(pkg, f"{tmp}/b"), load_manifest(pkg))
+                res = simulate(plant, None, ref, cfg, mode="sil-api", clib=lib, c_name=args.controller)
+                mode = "sil-api"
+        else:
+            res = simulate(plant, controller_function(design, args.controller), ref, cfg)
+    m = mse(res.e, res.t, k=args.k, last=args.window)
+    u = mean_abs(res.tau, res.t, last=args.window)
+    payload = {
+        "robot": robot.name, "controller": args.controller, "reference": ref.name, "mode": mode,
+        "precision": args.precision if mode != "python" else "double", "t_end": args.t_end, "dt": args.dt,
+        "Ts": cfg.Ts or cfg.dt, "sensors": args.sensors, "mismatch_mass_scale": args.mismatch,
+        "window_s": args.window, "k": args.k, "mse": m, "mean_abs_tau": u,
+        "max_abs_e": np.max(np.abs(res.e), axis=0), "saturated_fraction": float(np.mean(np.any(res.tau != res.tau_cmd, axis=1))),
+        "wall_time_s": res.wall_time,
+    }
+    if res.status is not None:
+        payload["bad_status_count"] = int(np.sum(res.status < 0))
+    win = f"last {args.window:g} s" if args.window else "whole run"
+    text = "\n".join([
+        f"{robot.name}: {args.controller} tracking {ref.name} for {args.t_end:g} s ({mode}, dt {args.dt:g} s, "
+        f"Ts {cfg.Ts or cfg.dt:g} s, sensors {args.sensors}, plant mass x{args.mismatch:g})",
+        f"MSE (k = {args.k:g}, {win}):   " + "  ".join(f"{x:.4g}" for x in m),
+        f"mean |tau| [N m] ({win}): " + "  ".join(f"{x:.4g}" for x in u),
+        "max |e| [rad]:             " + "  ".join(f"{x:.4g}" for x in payload["max_abs_e"]),
+        f"saturated {100 * payload['saturated_fraction']:.1f}% of periods; wall time {res.wall_time:.2f} s",
+    ])
+    if args.plot:
+        from ..report.reproduce import Run, _plot
+
+        _plot(args.plot, [Run(args.controller, res)], f"{robot.name}: {args.controller} tracking {ref.name}")
+        text += f"\nplot: {args.plot}"
+    _emit(args, payload, text)
+    return 0
+
+
+def cmd_reproduce(args):
+    from ..report.reproduce import reproduce
+
+    path = reproduce(args.out)
+    print(f"wrote {path} and its figures")
+    return 0
+
+
+def add_commands(add, add_design_opts):
+    from ..control.laws import CONTROLLERS
+
+    p = add("simulate", cmd_simulate, "Closed-loop simulation of the nonlinear robot (RK4, sensors, ZOH, saturation).")
+    p.add_argument("robot", metavar="ROBOT")
+    p.add_argument("--controller", default="taylor_pd", help=f"one of {', '.join(CONTROLLERS)} (default taylor_pd)")
+    p.add_argument("--reference", default="setpoint", help="duffing | setpoint[:v1,...] | exo4 | csv:PATH")
+    p.add_argument("--t-end", type=float, default=10.0, help="seconds (default 10)")
+    p.add_argument("--dt", type=float, default=1e-4, help="RK4 step, seconds (default 1e-4, the paper's)")
+    p.add_argument("--ts", type=float, default=None, help="controller period, a multiple of --dt (default --dt)")
+    p.add_argument("--sensors", default="ideal", help="ideal | pendulum | exo4 (the paper's sensor chains)")
+    p.add_argument("--mismatch", type=float, default=1.0, help="plant masses and inertias scaled by this factor")
+    p.add_argument("--no-saturate", action="store_true", help="ignore the spec's torque limits")
+    p.add_argument("--q0", help="initial joint positions (default: the reference at t = 0)")
+    p.add_argument("--at", help="operating point of the design (default: the spec's)")
+    p.add_argument("--lambda1", help="Lambda1 diagonal (default: the spec's [design])")
+    p.add_argument("--lambda2", help="Lambda2 diagonal")
+    p.add_argument("--omega", help="per-joint natural frequency instead of the Lambdas")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--sil", action="store_true", help="the generated C (CasADi part) in the loop, double")
+    g.add_argument("--sil-api", action="store_true", help="the generated C API through ctypes (any precision)")
+    p.add_argument("--precision", default="double", choices=("double", "float"), help="for --sil-api")
+    p.add_argument("--k", type=float, default=100.0, help="MSE scaling factor (the paper's k = 100)")
+    p.add_argument("--window", type=float, default=None, help="metrics over the last WINDOW seconds")
+    p.add_argument("--plot", help="write a PNG of the tracking")
+    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+
+    p = add("reproduce", cmd_reproduce, "Reproduce the paper's experiments in simulation: report.md plus figures.")
+    p.add_argument("--out", default="build/reproduce", help="output folder (default build/reproduce)")

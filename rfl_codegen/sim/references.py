@@ -1,0 +1,127 @@
+"""Reference trajectories: q_d, dq_d, ddq_d sampled on a time grid (n x N arrays)."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.integrate
+
+from ..errors import DesignError
+
+
+@dataclass
+class Reference:
+    name: str
+    t: np.ndarray
+    q_d: np.ndarray  # (N, n)
+    dq_d: np.ndarray
+    ddq_d: np.ndarray
+
+
+def duffing(t: np.ndarray, omega: float = 2.0, gain: float = 7.0) -> Reference:
+    """The chaotic Duffing reference (34) of section 5.1:
+
+    z1' = z2 w pi,  z2' = (-0.25 z2 + z1 - 1.05 z1^3 + 0.3 sin(w pi t)) w pi,  q_d = 7 z1,
+    z(0) = 0, w = 2 rad/s; integrated with scipy's DOP853 to 1e-11.
+    """
+    wp = omega * np.pi
+
+    def f(tt, z):
+        return [z[1] * wp, (-0.25 * z[1] + z[0] - 1.05 * z[0] ** 3 + 0.3 * np.sin(wp * tt)) * wp]
+
+    sol = scipy.integrate.solve_ivp(f, (float(t[0]), float(t[-1])), [0.0, 0.0], method="DOP853", t_eval=t,
+                                    rtol=1e-11, atol=1e-12)
+    z1, z2 = sol.y
+    dz1 = z2 * wp
+    dz2 = (-0.25 * z2 + z1 - 1.05 * z1**3 + 0.3 * np.sin(wp * t)) * wp
+    return Reference("duffing", t, (gain * z1)[:, None], (gain * dz1)[:, None], (gain * dz2 * wp)[:, None])
+
+
+def setpoint(t: np.ndarray, value, n: int) -> Reference:
+    v = np.broadcast_to(np.asarray(value, dtype=float), (n,))
+    N = t.size
+    return Reference("setpoint", t, np.tile(v, (N, 1)), np.zeros((N, n)), np.zeros((N, n)))
+
+
+def exo4_trajectory(t: np.ndarray) -> Reference:
+    """The exoskeleton trajectories (36) of section 5.2, with exact derivatives."""
+    w = np.pi / 3
+    s, c = np.sin(w * t), np.cos(w * t)
+    q = np.stack([0.3 * s, np.pi / 2 - 0.4 * c, -0.2 - 0.55 * s, 0.35 + 0.2 * c], axis=1)
+    dq = np.stack([0.3 * w * c, 0.4 * w * s, -0.55 * w * c, -0.2 * w * s], axis=1)
+    ddq = np.stack([-0.3 * w * w * s, 0.4 * w * w * c, 0.55 * w * w * s, -0.2 * w * w * c], axis=1)
+    return Reference("exo4", t, q, dq, ddq)
+
+
+def from_csv(path: str | Path, t: np.ndarray, n: int) -> Reference:
+    """A user reference: CSV with a header, column ``t`` and ``q1..qn`` (optionally ``dq1..``,
+    ``ddq1..``); missing derivatives come from a second-order finite difference of the
+    linearly interpolated samples."""
+    p = Path(path)
+    try:
+        with p.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except FileNotFoundError:
+        raise DesignError(f"--reference: {p}: file not found") from None
+    except OSError as exc:
+        raise DesignError(f"--reference: {p}: {exc.strerror}") from None
+    if not rows:
+        raise DesignError(f"--reference: {p}: no data rows")
+    cols = rows[0].keys()
+    need = ["t"] + [f"q{i + 1}" for i in range(n)]
+    missing = [c for c in need if c not in cols]
+    if missing:
+        raise DesignError(f"--reference: {p}: missing column(s) {', '.join(missing)} (need t, q1..q{n})")
+
+    def col(name, line_no=None):
+        out = []
+        for k, r in enumerate(rows):
+            try:
+                out.append(float(r[name]))
+            except (TypeError, ValueError):
+                raise DesignError(f"--reference: {p}: line {k + 2}, column {name}: not a number ({r[name]!r})") from None
+        return np.array(out)
+
+    ts = col("t")
+    if np.any(np.diff(ts) <= 0):
+        raise DesignError(f"--reference: {p}: column t must increase strictly")
+    if not np.all(np.isfinite(ts)):
+        raise DesignError(f"--reference: {p}: column t has a non-finite value")
+
+    def interp(prefix):
+        return np.stack([np.interp(t, ts, col(f"{prefix}{i + 1}")) for i in range(n)], axis=1)
+
+    q = interp("q")
+    if not np.all(np.isfinite(q)):
+        raise DesignError(f"--reference: {p}: a q column has a non-finite value")
+    dt = t[1] - t[0] if t.size > 1 else 1.0
+    dq = interp("dq") if "dq1" in cols else np.gradient(q, dt, axis=0)
+    ddq = interp("ddq") if "ddq1" in cols else np.gradient(dq, dt, axis=0)
+    return Reference(f"csv:{p.name}", t, q, dq, ddq)
+
+
+def make_reference(spec: str, t: np.ndarray, n: int, robot_name: str = "") -> Reference:
+    """``duffing``, ``setpoint[:v1,v2,...]`` (default pi/4), ``exo4`` or ``csv:PATH``."""
+    if spec == "duffing":
+        if n != 1:
+            raise DesignError(f"--reference duffing is the 1-DOF reference (34); {robot_name} has {n} joints")
+        return duffing(t)
+    if spec.startswith("setpoint"):
+        vals = spec.split(":", 1)[1] if ":" in spec else None
+        try:
+            v = [float(x) for x in vals.split(",")] if vals else [np.pi / 4]
+        except ValueError:
+            raise DesignError(f"--reference: bad set-point values in {spec!r}") from None
+        if len(v) not in (1, n):
+            raise DesignError(f"--reference: set-point needs 1 or {n} values")
+        return setpoint(t, v if len(v) == n else v * n, n)
+    if spec == "exo4":
+        if n != 4:
+            raise DesignError(f"--reference exo4 is the 4-DOF trajectory (36); {robot_name} has {n} joints")
+        return exo4_trajectory(t)
+    if spec.startswith("csv:"):
+        return from_csv(spec[4:], t, n)
+    raise DesignError(f"--reference: unknown {spec!r} (use duffing, setpoint[:v,...], exo4 or csv:PATH)")

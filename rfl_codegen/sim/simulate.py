@@ -1,0 +1,265 @@
+"""Closed-loop simulation of the nonlinear robot with a controller in the loop.
+
+The plant is integrated by fixed-step RK4 (the paper's ODE4) at ``dt``; the
+controller runs every ``Ts`` (a multiple of ``dt``) on sensor readings and its
+torque is held (zero-order hold) and saturated at the plant's torque limits.
+One control period -- sensors, controller, saturation, ``Ts/dt`` RK4 steps --
+is one CasADi Function, and the whole run is its ``mapaccum`` (evaluated in
+CasADi's virtual machine, not a Python loop), in chunks for the progress bar.
+
+Controllers in the loop:
+
+* ``python``: the controller's CasADi Function (the Python reference);
+* ``sil``: the package's compiled CasADi C, loaded with ``casadi.external``
+  into the same loop (double precision only: CasADi's external interface is double);
+* ``sil-api``: the package's public C API through ctypes, one call per period
+  (any precision; status codes recorded), with the same sensor and plant Functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..errors import DesignError
+from ..model.robot import Robot
+from ..model.spec import RobotSpec
+from .references import Reference
+from .sensors import SensorConfig, initial_sensor_state, sensor_function
+
+
+@dataclass
+class SimConfig:
+    t_end: float
+    dt: float = 1e-4
+    Ts: float | None = None
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+    saturate: bool = True
+    q0: np.ndarray | None = None
+    dq0: np.ndarray | None = None
+    progress: bool = False
+
+    def steps(self) -> tuple[int, int]:
+        Ts = self.Ts or self.dt
+        if not (self.dt > 0 and Ts > 0 and self.t_end > 0):
+            raise DesignError("simulation: dt, Ts and t_end must be > 0")
+        m = Ts / self.dt
+        if abs(m - round(m)) > 1e-9 or round(m) < 1:
+            raise DesignError(f"simulation: Ts ({Ts:g}) must be a whole multiple of dt ({self.dt:g})")
+        N = int(round(self.t_end / Ts))
+        if N < 1:
+            raise DesignError("simulation: t_end shorter than one controller period")
+        if N > 20_000_000:
+            raise DesignError(f"simulation: {N} controller periods is too many (limit 2e7)")
+        return int(round(m)), N
+
+
+@dataclass
+class SimResult:
+    t: np.ndarray  # controller sample times, (N,)
+    q: np.ndarray  # true state at the sample times, (N, n)
+    dq: np.ndarray
+    q_meas: np.ndarray
+    dq_meas: np.ndarray
+    tau_cmd: np.ndarray  # controller output
+    tau: np.ndarray  # applied (saturated)
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    ddq_d: np.ndarray
+    status: np.ndarray | None
+    mode: str
+    wall_time: float
+
+    @property
+    def e(self) -> np.ndarray:
+        return self.q_d - self.q
+
+    @property
+    def de(self) -> np.ndarray:
+        return self.dq_d - self.dq
+
+
+def scaled_robot(robot: Robot, mass_scale: float = 1.0, name_suffix: str = "_plant") -> Robot:
+    """Plant/model mismatch: every link's mass and inertia scaled by ``mass_scale``."""
+    if not mass_scale > 0:
+        raise DesignError("--mismatch: mass scale must be > 0")
+    s: RobotSpec = robot.spec
+    joints = tuple(dataclasses.replace(j, mass=j.mass * mass_scale,
+                                       inertia=tuple(tuple(x * mass_scale for x in row) for row in j.inertia))
+                   for j in s.joints)
+    return Robot(dataclasses.replace(s, joints=joints, name=s.name + name_suffix))
+
+
+def _rk4_function(plant: Robot, dt: float) -> ca.Function:
+    d = plant.dynamics
+    n = plant.n
+    x = ca.SX.sym("x", 2 * n)
+    u = ca.SX.sym("u", n)
+    fd = ca.Function("fd", [d.q, d.dq, d.u], [d.ddq_fd])
+
+    def rhs(z):
+        return ca.vertcat(z[n:], fd(z[:n], z[n:], u))
+
+    k1 = rhs(x)
+    k2 = rhs(x + dt / 2 * k1)
+    k3 = rhs(x + dt / 2 * k2)
+    k4 = rhs(x + dt * k3)
+    return ca.Function("rk4", [x, u], [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], {"cse": True})
+
+
+def _limits(plant: Robot, saturate: bool):
+    if not saturate:
+        return None
+    lims = [j.limits.torque for j in plant.spec.joints]
+    if any(lim is None for lim in lims):
+        return None
+    return np.array([lim[0] for lim in lims]), np.array([lim[1] for lim in lims])
+
+
+def closed_loop_parts(plant: Robot, cfg: SimConfig):
+    """(sense, advance, limits): the sensor Function and the plant over one controller period."""
+    m, _ = cfg.steps()
+    n = plant.n
+    Ts = (cfg.Ts or cfg.dt)
+    sense = sensor_function(cfg.sensors, n, Ts, [j.type == "revolute" for j in plant.spec.joints])
+    rk4 = _rk4_function(plant, cfg.dt)
+    x = ca.SX.sym("x", 2 * n)
+    u = ca.SX.sym("u", n)
+    if m <= 8:
+        z = x
+        for _ in range(m):
+            z = rk4(z, u)
+        advance = ca.Function("advance", [x, u], [z])
+    else:
+        xm = ca.MX.sym("x", 2 * n)
+        um = ca.MX.sym("u", n)
+        advance = ca.Function("advance", [xm, um], [rk4.mapaccum(m)(xm, ca.repmat(um, 1, m))[:, -1]])
+    return sense, advance, _limits(plant, cfg.saturate)
+
+
+def _fused_step(plant: Robot, law: ca.Function, cfg: SimConfig, expand: bool) -> tuple[ca.Function, int]:
+    n = plant.n
+    sense, advance, lims = closed_loop_parts(plant, cfg)
+    ns = cfg.sensors.state_size(n)
+    xs = ca.MX.sym("xs", 2 * n + ns)
+    r = ca.MX.sym("r", 3 * n)
+    x, s = xs[: 2 * n], xs[2 * n :]
+    qm, dqm, s_next = sense(x[:n], x[n:], s)
+    tau_cmd = law(qm, dqm, r[:n], r[n : 2 * n], r[2 * n :])
+    tau = ca.fmin(ca.fmax(tau_cmd, ca.DM(lims[0])), ca.DM(lims[1])) if lims is not None else tau_cmd
+    x_next = advance(x, tau)
+    out = ca.vertcat(x, qm, dqm, tau_cmd, tau)
+    F = ca.Function("step", [xs, r], [ca.vertcat(x_next, s_next), out])
+    if expand:
+        F = F.expand()
+    return F, ns
+
+
+def _initial(plant: Robot, ref: Reference, cfg: SimConfig):
+    q0 = ref.q_d[0] if cfg.q0 is None else np.asarray(cfg.q0, float)
+    dq0 = ref.dq_d[0] if cfg.dq0 is None else np.asarray(cfg.dq0, float)
+    return q0, dq0
+
+
+def _reference_on_grid(ref: Reference, cfg: SimConfig, N: int) -> np.ndarray:
+    Ts = cfg.Ts or cfg.dt
+    t = np.arange(N) * Ts
+    if ref.t.size != N or np.max(np.abs(ref.t - t)) > 1e-12:
+        raise DesignError("simulation: the reference must be sampled at the controller period (use reference_grid)")
+    return np.vstack([ref.q_d.T, ref.dq_d.T, ref.ddq_d.T])
+
+
+def reference_grid(cfg: SimConfig) -> np.ndarray:
+    _, N = cfg.steps()
+    return np.arange(N) * (cfg.Ts or cfg.dt)
+
+
+def simulate(plant: Robot, law, ref: Reference, cfg: SimConfig, mode: str = "python", clib=None,
+             c_name: str | None = None) -> SimResult:
+    """Simulate ``plant`` under ``law`` tracking ``ref`` (see the module docstring for ``mode``).
+
+    ``law`` is the controller's CasADi Function for ``python``; for ``sil`` a
+    ``casadi.external`` Function of the compiled package; for ``sil-api`` it is
+    ignored and ``clib`` (a :class:`~rfl_codegen.codegen.build.CLibrary`) with
+    ``c_name`` (the function's name in the package) is called.
+    """
+    m, N = cfg.steps()
+    n = plant.n
+    R = _reference_on_grid(ref, cfg, N)
+    q0, dq0 = _initial(plant, ref, cfg)
+    s0 = initial_sensor_state(cfg.sensors, q0, dq0)
+    t0 = time.perf_counter()
+    if mode in ("python", "sil"):
+        F, ns = _fused_step(plant, law, cfg, expand=(mode == "python"))
+        # building a mapaccum costs time linear in its length: evaluate in chunks of 1000 periods
+        chunk = min(N, 1000)
+        Fc = F.mapaccum(chunk)
+        report_every = max(1, N // 20)
+        xs = np.concatenate([q0, dq0, s0])
+        outs = []
+        done = 0
+        while done < N:
+            L = min(chunk, N - done)
+            FL = Fc if L == chunk else F.mapaccum(L)
+            X, O = FL(xs, R[:, done : done + L])
+            X, O = np.array(X), np.array(O)
+            outs.append(O)
+            xs = X[:, -1]
+            done += L
+            if cfg.progress and (done % report_every < L or done == N):
+                _progress(done, N, time.perf_counter() - t0)
+        O = np.hstack(outs)
+        status = None
+    elif mode == "sil-api":
+        if clib is None or c_name is None:
+            raise DesignError("sil-api needs a compiled package")
+        sense, advance, lims = closed_loop_parts(plant, cfg)
+        x = np.concatenate([q0, dq0])
+        s = np.array(s0)
+        O = np.empty((6 * n, N))
+        status = np.empty(N, dtype=int)
+        for k in range(N):
+            qm, dqm, s_next = (np.array(v).reshape(-1) for v in sense(x[:n], x[n:], s))
+            st, (tau_cmd,) = clib.call(c_name, qm, dqm, R[:n, k], R[n : 2 * n, k], R[2 * n :, k])
+            tau_cmd = tau_cmd.astype(float)
+            tau = np.minimum(np.maximum(tau_cmd, lims[0]), lims[1]) if lims is not None else tau_cmd
+            O[:, k] = np.concatenate([x, qm, dqm, tau_cmd, tau])
+            status[k] = st
+            x = np.array(advance(x, tau)).reshape(-1)
+            s = s_next
+            if cfg.progress and (k + 1) % max(1, N // 20) == 0:
+                _progress(k + 1, N, time.perf_counter() - t0)
+    else:
+        raise DesignError(f"simulation: unknown mode {mode!r} (python, sil, sil-api)")
+    wall = time.perf_counter() - t0
+    if cfg.progress:
+        print(file=sys.stderr)
+    O = O.T
+    return SimResult(
+        t=ref.t, q=O[:, :n], dq=O[:, n : 2 * n], q_meas=O[:, 2 * n : 3 * n], dq_meas=O[:, 3 * n : 4 * n],
+        tau_cmd=O[:, 4 * n : 5 * n], tau=O[:, 5 * n : 6 * n], q_d=ref.q_d, dq_d=ref.dq_d, ddq_d=ref.ddq_d,
+        status=status, mode=mode, wall_time=wall,
+    )
+
+
+def _progress(done: int, total: int, elapsed: float) -> None:
+    frac = done / total
+    bar = "#" * int(30 * frac)
+    eta = elapsed / frac - elapsed if frac > 0 else 0.0
+    print(f"\r[{bar:<30s}] {100 * frac:5.1f}%  {elapsed:5.1f} s elapsed, ~{eta:4.1f} s left", end="", file=sys.stderr)
+
+
+def external_law(pkg_dir, build_dir, name: str) -> ca.Function:
+    """The compiled CasADi function ``name`` of a generated (double) package, as a casadi.external."""
+    from ..codegen.build import compile_casadi_external, load_manifest
+
+    man = load_manifest(pkg_dir)
+    if man["options"]["precision"] != "double":
+        raise DesignError("sil mode loads the package with casadi.external, which is double only: use sil-api for float")
+    so = compile_casadi_external(pkg_dir, build_dir)
+    return ca.external(f"{man['robot']['prefix']}_cg_{name}", str(so))
