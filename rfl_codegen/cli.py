@@ -46,7 +46,14 @@ def _floats(text: str, what: str) -> list[float]:
 def _robot(args):
     from .model import load_robot
 
-    return load_robot(args.robot)
+    return load_robot(args.robot, base=getattr(args, "base", None), tip=getattr(args, "tip", None))
+
+
+def robot_arg(p):
+    """ROBOT plus the URDF chain selection, for every command that takes a robot."""
+    p.add_argument("robot", metavar="ROBOT", help="bundled name, TOML spec or URDF file")
+    p.add_argument("--base", help="URDF: base link of the chain (default: the root link)")
+    p.add_argument("--tip", help="URDF: tip link of the chain (needed when the tree has several)")
 
 
 def _at(robot, text: str | None):
@@ -165,7 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="rfl-codegen",
         description="Robust feedback linearization (Taylor-PD) of robot manipulators, emitted as verified C.",
-        epilog="ROBOT is a bundled name (pendulum1, exo4) or a path to a TOML spec. Errors exit with status 2.",
+        epilog=("ROBOT is a bundled name (pendulum1, exo4, puma560), a TOML spec or a URDF file "
+                "(--base/--tip select the chain). Errors exit with status 2."),
     )
     parser.add_argument("--version", action="version", version=f"rfl-codegen {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -176,13 +184,13 @@ def build_parser() -> argparse.ArgumentParser:
         return p
 
     p = add("info", cmd_info, "List a robot's joints and parameters; at --at, print M, C dq and G.")
-    p.add_argument("robot", metavar="ROBOT")
+    robot_arg(p)
     p.add_argument("--at", help="configuration name or q1,q2,...")
     p.add_argument("--dq", help="joint velocities for C dq (default zero)")
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
     p = add("linearize", cmd_linearize, "The linear model A, B, D, B0 at an operating point (eqs. 3-6).")
-    p.add_argument("robot", metavar="ROBOT")
+    robot_arg(p)
     from .control.linearize import MODELS
 
     p.add_argument("--at", help="operating point: a configuration name or q1,q2,...")
@@ -190,12 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
     p = add("gains", cmd_gains, "PD gains Kp = A Lambda2 - B, Kd = A Lambda1 - D (section 3).")
-    p.add_argument("robot", metavar="ROBOT")
+    robot_arg(p)
     _add_design_opts(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
     p = add("analyze", cmd_analyze, "Stability certificate (section 4) with a remainder bound over a region.")
-    p.add_argument("robot", metavar="ROBOT")
+    robot_arg(p)
     _add_design_opts(p)
     p.add_argument("--region", help="half-widths of the box around O: q=..,dq=..,ddq=.. (a:b:c per joint)")
     p.add_argument("--samples", type=int, default=4096, help="Sobol samples for the remainder estimate")

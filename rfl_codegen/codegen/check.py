@@ -17,7 +17,8 @@ def robot_for_manifest(man: dict, spec_path: str | None = None) -> Robot:
     """The robot a package was generated from: bundled by name, else ``spec_path``."""
     r = man["robot"]
     if spec_path:
-        return Robot(load_spec(spec_path))
+        chain = r.get("chain") or {}
+        return Robot(load_spec(spec_path, base=chain.get("base"), tip=chain.get("tip")))
     if r.get("bundled") and r["name"] in bundled_robots():
         return Robot(load_spec(r["name"]))
     raise RflError(f"package of {r['name']!r} was generated from {r['spec']}, not a bundled robot: give --spec PATH")

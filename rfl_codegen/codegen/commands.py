@@ -128,10 +128,11 @@ def cmd_opcount(args):
 
 
 def add_commands(add, add_design_opts):
+    from ..cli import robot_arg
     from ..control.laws import CONTROLLERS
 
     p = add("generate", cmd_generate, "Emit the controllers and plant functions as dependency-free C into OUT/<robot>/.")
-    p.add_argument("robot", metavar="ROBOT")
+    robot_arg(p)
     p.add_argument("--out", required=True, help="output folder; files go to OUT/<robot>/ and nowhere else")
     p.add_argument("--precision", default="double", choices=("double", "float"), help="C real type (default double)")
     p.add_argument("--controllers", help=f"comma-separated subset of: {', '.join(CONTROLLERS)} (default all)")
@@ -158,7 +159,7 @@ def add_commands(add, add_design_opts):
     p.add_argument("--spec", help="spec file for packages of a non-bundled robot")
 
     p = add("opcount", cmd_opcount, "Operation counts of every controller and plant function, by kind.")
-    p.add_argument("robot", metavar="ROBOT")
+    robot_arg(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
 

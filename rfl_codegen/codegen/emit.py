@@ -320,7 +320,8 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
     manifest = {
         "generator": {"name": "rfl_codegen", "version": __version__, "casadi": ca.__version__},
         "robot": {"name": robot.name, "c_name": cid, "prefix": prefix, "n": n, "joints": robot.joint_names,
-                  "spec": src_name, "bundled": bundled, "spec_sha256": spec.sha256},
+                  "spec": src_name, "bundled": bundled, "spec_sha256": spec.sha256,
+                  "chain": spec.origin},
         "options": opts.as_dict(),
         "operating_point": {"name": design.at_name, "q_l": design.q_l,
                             "dq_l": design.gains["taylor_pd"].lin.point.dq_l,

@@ -17,8 +17,10 @@ def bundled_robots() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
-def load_spec(name_or_path: str | Path) -> RobotSpec:
-    """Load and validate a spec: a bundled robot name or a path to a ``.toml`` file.
+def load_spec(name_or_path: str | Path, base: str | None = None, tip: str | None = None) -> RobotSpec:
+    """Load and validate a spec: a bundled robot name, a ``.toml`` spec or a ``.urdf`` file.
+
+    ``base`` and ``tip`` select the serial chain of a URDF tree (``docs/urdf.md``).
 
     Raises
     ------
@@ -26,6 +28,12 @@ def load_spec(name_or_path: str | Path) -> RobotSpec:
         If the file cannot be read, is not valid TOML (the message gives the
         line), or fails validation.
     """
+    if str(name_or_path).lower().endswith(".urdf"):
+        from .urdf import load_urdf_spec
+
+        return load_urdf_spec(name_or_path, base=base, tip=tip)
+    if base is not None or tip is not None:
+        raise SpecError(str(name_or_path), "--base/--tip", "select a chain of a URDF file; this is a TOML spec")
     text, source = _read(name_or_path)
     sha = hashlib.sha256(text).hexdigest()
     try:
@@ -39,14 +47,12 @@ def load_spec(name_or_path: str | Path) -> RobotSpec:
 
 def _read(name_or_path: str | Path) -> tuple[bytes, str]:
     s = str(name_or_path)
-    if isinstance(name_or_path, str) and "/" not in s and not s.endswith(".toml") and "\\" not in s:
+    if isinstance(name_or_path, str) and "/" not in s and not s.endswith((".toml", ".urdf")) and "\\" not in s:
         if s in bundled_robots():
             res = resources.files("rfl_codegen") / "robots" / f"{s}.toml"
             return res.read_bytes(), f"{s}.toml"
         raise SpecError(s, "", f"no such bundled robot and not a path (bundled: {', '.join(bundled_robots())})")
     path = Path(s)
-    if path.suffix.lower() == ".urdf":
-        raise SpecError(s, "", "URDF input is not supported yet; write a TOML spec (docs/spec.md)")
     try:
         return path.read_bytes(), s
     except FileNotFoundError:

@@ -88,8 +88,9 @@ class Robot:
         return np.array(f(self._vec(q, "q"), self._vec(dq, "dq"), self._vec(tau, "tau"))).reshape(-1)
 
 
-def load_robot(name_or_path: str | Path) -> Robot:
-    """Load a bundled robot by name (``"pendulum1"``, ``"exo4"``) or a TOML spec by path."""
-    return Robot(load_spec(name_or_path))
+def load_robot(name_or_path: str | Path, base: str | None = None, tip: str | None = None) -> Robot:
+    """Load a bundled robot by name (``"pendulum1"``, ``"exo4"``, ``"puma560"``), a TOML spec or a
+    URDF file by path (``base``/``tip`` select the chain of a URDF tree)."""
+    return Robot(load_spec(name_or_path, base=base, tip=tip))
 
 

@@ -89,6 +89,7 @@ class RobotSpec:
     source: str
     sha256: str
     description: str = ""
+    origin: dict | None = None  # e.g. {"format": "urdf", "base": ..., "tip": ...}
 
     @property
     def n(self) -> int:

@@ -89,10 +89,11 @@ def cmd_reproduce(args):
 
 
 def add_commands(add, add_design_opts):
+    from ..cli import robot_arg
     from ..control.laws import CONTROLLERS
 
     p = add("simulate", cmd_simulate, "Closed-loop simulation of the nonlinear robot (RK4, sensors, ZOH, saturation).")
-    p.add_argument("robot", metavar="ROBOT")
+    robot_arg(p)
     p.add_argument("--controller", default="taylor_pd", help=f"one of {', '.join(CONTROLLERS)} (default taylor_pd)")
     p.add_argument("--reference", default="setpoint", help="duffing | setpoint[:v1,...] | exo4 | csv:PATH")
     p.add_argument("--t-end", type=float, default=10.0, help="seconds (default 10)")
