@@ -57,6 +57,8 @@ def main():
             print(f"building the Pinocchio harness for {robot.name} (about a minute)...", file=sys.stderr)
             subprocess.run(["g++", "-O2", "-std=c++17", "-DNDEBUG", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
                             "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30", "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
+                            "-DBOOST_FUSION_INVOKE_MAX_ARITY=12", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
+                            "-DPINOCCHIO_WITH_URDFDOM",
                             "-I", str(pre / "include"), "-I", str(pre / "include" / "eigen3"),
                             "-I", str(pre / "include" / "urdfdom_headers"), "-I", str(pkg),
                             str(src), *objs, "-L", str(pre / "lib"), "-Wl,-rpath," + str(pre / "lib"),

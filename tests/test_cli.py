@@ -95,3 +95,28 @@ def test_examples_in_help_run(tmp_path, monkeypatch):
     for name in ("info", "linearize", "gains"):
         argv = EXAMPLES[name].split()[1:]
         assert main(argv) == 0, name
+
+
+def test_wheel_ships_the_templates(tmp_path):
+    """The design keeps templates/ at top level: an installed wheel must still find them."""
+    import zipfile
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path), str(root)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.fail(f"pip wheel failed: {r.stderr[-2000:]}")
+    wheel = next(tmp_path.glob("rfl_codegen-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    for t in ("c/api.h.jinja2", "c/api.c.jinja2", "c/casadi.c.jinja2", "firmware/startup.c.jinja2",
+              "firmware/mps2_an386.ld", "build/CMakeLists.txt.jinja2", "c/bench.c.jinja2"):
+        assert f"rfl_codegen/templates/{t}" in names, t
+    assert "rfl_codegen/robots/exo4.toml" in names and "rfl_codegen/robots/paper.json" in names
+    # and from an unpacked copy (not the source tree) the generator finds them
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    code = ("import rfl_codegen.codegen.templates as t, sys; p = t.templates_dir(); "
+            "assert str(p).startswith(sys.argv[1]), p; print(p)")
+    r = subprocess.run([sys.executable, "-c", code, str(site)], capture_output=True, text=True,
+                       env={**__import__("os").environ, "PYTHONPATH": str(site)}, cwd=str(tmp_path))
+    assert r.returncode == 0, r.stderr

@@ -181,6 +181,12 @@ def _fn_entry(name, f: ca.Function, cg_name, prefix, real, n, doc, details, para
     }
 
 
+def _matrix_lines(name: str, M: np.ndarray) -> list[str]:
+    rows = ["{ " + ", ".join(f"{x:.6g}" for x in row) + " }" for row in np.atleast_2d(M)]
+    return [f"{name} = {{ {rows[0]}" + ("," if len(rows) > 1 else " }")] + [
+        " " * (len(name) + 5) + r + ("," if i < len(rows) - 2 else " }") for i, r in enumerate(rows[1:])]
+
+
 def _check_lines(expr: str, size: int, prefix: str) -> list[str]:
     """C lines accumulating x - x over an array (unrolled for joint-sized arrays)."""
     if size <= 16:
@@ -231,8 +237,14 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
             params = [{"name": nm, "offset": off, "size": sz} for nm, off, sz in lay.fields]
             details.append(f"p: run-time parameters, see {macro}_{name.upper()}_P_*; start from "
                            f"{prefix}_{name}_default_params.")
+        elif name == "computed_torque":
+            details.append("Lambda1, Lambda2 are constants (the file's header; manifest.json).")
         else:
-            details.append("Gains, A, B, D, B0 and the operating point are constants (see manifest.json).")
+            g = design.gains[name]
+            details.append(f"Gains designed on model {g.lin.model}, constants (also in manifest.json), row-major:")
+            details += _matrix_lines("Kp", g.Kp) + _matrix_lines("Kd", g.Kd)
+            if name == "taylor_pd":
+                details.append("B0 = { " + ", ".join(f"{x:.6g}" for x in g.lin.B0) + " }")
         if opts.saturate:
             details.append("tau is clamped to the spec's torque limits (status SATURATED when it was).")
         entry = _fn_entry(name, f, f"{cg_prefix}_{name}", prefix, real, n, f"{name}: {CONTROLLER_DOC[name]}",

@@ -48,7 +48,15 @@ typedef struct {
 /* u1: Kp e + Kd de + A ddq_dr (double-integrator model (3))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Gains designed on model double-integrator, constants (also in manifest.json), row-major:
+ * Kp = { { 160.468, 0, -40.8363, 0 },
+ *        { 0, 556.555, 0, 173.734 },
+ *        { -163.345, 0, 312.681, 0 },
+ *        { 0, 173.734, 0, 69.712 } }
+ * Kd = { { 5.34893, 0, -2.72242, 0 },
+ *        { 0, 27.8278, 0, 8.68669 },
+ *        { -5.44484, 0, 20.8454, 0 },
+ *        { 0, 8.68669, 0, 3.4856 } }
  */
 int rfl_exo4_u1(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4]);
 int rfl_exo4_u1_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4], rfl_exo4_work *work);
@@ -56,7 +64,15 @@ int rfl_exo4_u1_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
 /* u2: u1 + B q_dr (gravity model (4))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Gains designed on model gravity, constants (also in manifest.json), row-major:
+ * Kp = { { 160.468, 0, -40.8363, 0 },
+ *        { 0, 568.108, 0, 176.589 },
+ *        { -163.345, 0, 324.263, 0 },
+ *        { 0, 176.589, 0, 72.5675 } }
+ * Kd = { { 5.34893, 0, -2.72242, 0 },
+ *        { 0, 27.8278, 0, 8.68669 },
+ *        { -5.44484, 0, 20.8454, 0 },
+ *        { 0, 8.68669, 0, 3.4856 } }
  */
 int rfl_exo4_u2(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4]);
 int rfl_exo4_u2_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4], rfl_exo4_work *work);
@@ -64,7 +80,15 @@ int rfl_exo4_u2_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
 /* u3: u2 + D dq_dr (model (5))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Gains designed on model full-derivative, constants (also in manifest.json), row-major:
+ * Kp = { { 160.468, 0, -40.8363, 0 },
+ *        { 0, 568.108, 0, 176.589 },
+ *        { -163.345, 0, 324.263, 0 },
+ *        { 0, 176.589, 0, 72.5675 } }
+ * Kd = { { 5.34893, 0, -2.72242, 0 },
+ *        { 0, 27.8278, 0, 8.68669 },
+ *        { -5.44484, 0, 20.8454, 0 },
+ *        { 0, 8.68669, 0, 3.4856 } }
  */
 int rfl_exo4_u3(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4]);
 int rfl_exo4_u3_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4], rfl_exo4_work *work);
@@ -72,7 +96,16 @@ int rfl_exo4_u3_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
 /* taylor_pd: Kp e + Kd de + B0 + B q_dr + D dq_dr + A ddq_dr, eq. (8) (model (6))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Gains designed on model taylor, constants (also in manifest.json), row-major:
+ * Kp = { { 160.468, 0, -40.8363, 0 },
+ *        { 0, 568.108, 0, 176.589 },
+ *        { -163.345, 0, 324.263, 0 },
+ *        { 0, 176.589, 0, 72.5675 } }
+ * Kd = { { 5.34893, 0, -2.72242, 0 },
+ *        { 0, 27.8278, 0, 8.68669 },
+ *        { -5.44484, 0, 20.8454, 0 },
+ *        { 0, 8.68669, 0, 3.4856 } }
+ * B0 = { 0, -1.45145, 0, -0.578837 }
  */
 int rfl_exo4_taylor_pd(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4]);
 int rfl_exo4_taylor_pd_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4], rfl_exo4_work *work);
@@ -80,7 +113,7 @@ int rfl_exo4_taylor_pd_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], co
 /* computed_torque: M(q)(ddq_d + Lambda2 e + Lambda1 de) + C(q,dq) dq + G(q) + F dq, eq. (35)
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Lambda1, Lambda2 are constants (the file's header; manifest.json).
  */
 int rfl_exo4_computed_torque(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4]);
 int rfl_exo4_computed_torque_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4], rfl_exo4_work *work);

@@ -48,7 +48,9 @@ typedef struct {
 /* u1: Kp e + Kd de + A ddq_dr (double-integrator model (3))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Gains designed on model double-integrator, constants (also in manifest.json), row-major:
+ * Kp = { { 18.52 } }
+ * Kd = { { 3.704 } }
  */
 int rfl_pendulum1_u1(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1]);
 int rfl_pendulum1_u1_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1], rfl_pendulum1_work *work);
@@ -56,7 +58,9 @@ int rfl_pendulum1_u1_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
 /* u2: u1 + B q_dr (gravity model (4))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Gains designed on model gravity, constants (also in manifest.json), row-major:
+ * Kp = { { 15.92 } }
+ * Kd = { { 3.704 } }
  */
 int rfl_pendulum1_u2(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1]);
 int rfl_pendulum1_u2_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1], rfl_pendulum1_work *work);
@@ -64,7 +68,9 @@ int rfl_pendulum1_u2_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
 /* u3: u2 + D dq_dr (model (5))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Gains designed on model full-derivative, constants (also in manifest.json), row-major:
+ * Kp = { { 15.92 } }
+ * Kd = { { 3.685 } }
  */
 int rfl_pendulum1_u3(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1]);
 int rfl_pendulum1_u3_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1], rfl_pendulum1_work *work);
@@ -72,7 +78,10 @@ int rfl_pendulum1_u3_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
 /* taylor_pd: Kp e + Kd de + B0 + B q_dr + D dq_dr + A ddq_dr, eq. (8) (model (6))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Gains designed on model taylor, constants (also in manifest.json), row-major:
+ * Kp = { { 15.92 } }
+ * Kd = { { 3.685 } }
+ * B0 = { 0 }
  */
 int rfl_pendulum1_taylor_pd(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1]);
 int rfl_pendulum1_taylor_pd_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1], rfl_pendulum1_work *work);
@@ -80,7 +89,7 @@ int rfl_pendulum1_taylor_pd_r(const rfl_pendulum1_real q[1], const rfl_pendulum1
 /* computed_torque: M(q)(ddq_d + Lambda2 e + Lambda1 de) + C(q,dq) dq + G(q) + F dq, eq. (35)
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
- * Gains, A, B, D, B0 and the operating point are constants (see manifest.json).
+ * Lambda1, Lambda2 are constants (the file's header; manifest.json).
  */
 int rfl_pendulum1_computed_torque(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1]);
 int rfl_pendulum1_computed_torque_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1], rfl_pendulum1_work *work);
