@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from rfl_codegen.model.random import random_spec
 from rfl_codegen.model.robot import Robot, load_robot
 
@@ -16,3 +18,10 @@ def scaling_robots(max_n: int = 12):
     for name in ("pendulum1", "exo4", "puma560"):
         out.append((name, load_robot(name), {}))
     return out
+
+
+def fit_exponent(ns, ys, n_min: int = 3) -> float:
+    """p in ys ~ ns^p, least squares on log-log over ns >= n_min."""
+    ns, ys = np.asarray(ns, float), np.asarray(ys, float)
+    keep = ns >= n_min
+    return float(np.polyfit(np.log(ns[keep]), np.log(ys[keep]), 1)[0])

@@ -8,21 +8,19 @@ Run: .venv/bin/python benchmarks/model_build.py [--max-n 12] [--el-max-n 8]
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import casadi as ca
-import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import fit_exponent  # noqa: E402
 
 from rfl_codegen.model.lagrange import LagrangeModel
 from rfl_codegen.model.random import random_spec
 from rfl_codegen.model.robot import Robot
 from rfl_codegen.report.format import table
-
-
-def fit_exponent(ns, ys):
-    ns, ys = np.asarray(ns, float), np.asarray(ys, float)
-    keep = ns >= 3
-    return float(np.polyfit(np.log(ns[keep]), np.log(ys[keep]), 1)[0])
 
 
 def main():

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import fit_exponent as fit  # noqa: E402
 from common import scaling_robots  # noqa: E402
 
 from rfl_codegen.codegen.opcount import count_ops  # noqa: E402
@@ -24,12 +25,6 @@ from rfl_codegen.control.laws import controller_function, make_design  # noqa: E
 from rfl_codegen.report.format import table  # noqa: E402
 
 SERIES = ("taylor_pd", "u1", "computed_torque", "computed_torque_explicit")
-
-
-def fit(ns, ys):
-    ns, ys = np.asarray(ns, float), np.asarray(ys, float)
-    k = ns >= 3
-    return float(np.polyfit(np.log(ns[k]), np.log(ys[k]), 1)[0])
 
 
 def main():
