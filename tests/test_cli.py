@@ -109,7 +109,8 @@ def test_wheel_ships_the_templates(tmp_path):
     wheel = next(tmp_path.glob("rfl_codegen-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     for t in ("c/api.h.jinja2", "c/api.c.jinja2", "c/casadi.c.jinja2", "firmware/startup.c.jinja2",
-              "firmware/mps2_an386.ld", "build/CMakeLists.txt.jinja2", "c/bench.c.jinja2"):
+              "firmware/mps2_an386.ld", "build/CMakeLists.txt.jinja2", "c/bench.c.jinja2",
+              "cpp/pinocchio_bench.cpp.jinja2", "firmware/bench_main.c.jinja2", "c/vectors_main.c.jinja2"):
         assert f"rfl_codegen/templates/{t}" in names, t
     assert "rfl_codegen/robots/exo4.toml" in names and "rfl_codegen/robots/paper.json" in names
     # and from an unpacked copy (not the source tree) the generator finds them

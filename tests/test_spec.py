@@ -141,3 +141,19 @@ def test_cli_malformed_toml_exit_2(tmp_path):
     p = write(tmp_path, "schema = \n")
     r = subprocess.run([sys.executable, "-m", "rfl_codegen", "info", str(p)], capture_output=True, text=True)
     assert r.returncode == 2 and "line 1" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_worked_example_in_docs_loads(tmp_path):
+    """docs/spec.md's worked example is a valid spec (the docs stay true to the code)."""
+    import re
+    from pathlib import Path
+
+    from rfl_codegen import load_robot
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "spec.md").read_text()
+    block = re.search(r"```toml\n(.*?)```", doc, re.S).group(1)
+    p = tmp_path / "planar2.toml"
+    p.write_text(block)
+    r = load_robot(str(p))
+    assert r.n == 2 and r.spec.design.at == "operating_point"
+    assert r.spec.joints[0].limits.torque == (-40.0, 40.0)
