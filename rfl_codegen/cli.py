@@ -75,8 +75,8 @@ def _at(robot, text: str | None):
     return np.array(vals)
 
 
-def _lambdas(args, robot):
-    """(lambda1, lambda2, omega) from the options, falling back to the spec's [design]."""
+def _lambda_options(args):
+    """(lambda1, lambda2, omega) as given on the command line, checked; all None if none was given."""
     if args.omega is not None:
         if args.lambda1 is not None or args.lambda2 is not None:
             raise RflError("give either --omega or --lambda1/--lambda2, not both")
@@ -85,6 +85,14 @@ def _lambdas(args, robot):
         raise RflError("--lambda1 and --lambda2 go together")
     if args.lambda1 is not None:
         return _floats(args.lambda1, "--lambda1"), _floats(args.lambda2, "--lambda2"), None
+    return None, None, None
+
+
+def _lambdas(args, robot):
+    """(lambda1, lambda2, omega) from the options, falling back to the spec's [design]."""
+    given = _lambda_options(args)
+    if any(x is not None for x in given):
+        return given
     d = robot.spec.design
     if d.lambda1 is None or d.lambda2 is None:
         raise RflError(f"{robot.name} has no [design] lambdas: give --lambda1/--lambda2 or --omega")

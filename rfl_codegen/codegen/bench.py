@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import re
-import subprocess
 from pathlib import Path
 
 from ..model.robot import Robot
@@ -82,4 +81,4 @@ def m4f_instructions(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, f
     return res
 
 
-__all__ = ["build_host_bench", "callgrind_instructions", "host_ns_per_call", "m4f_instructions", "subprocess"]
+__all__ = ["build_host_bench", "callgrind_instructions", "host_ns_per_call", "m4f_instructions"]

@@ -5,11 +5,11 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from ..errors import GenerationError, RflError
+from ..errors import RflError
 
 
 def _opts_from_args(args, robot):
-    from ..cli import _at, _floats
+    from ..cli import _at, _lambda_options
     from ..control.laws import CONTROLLERS
     from .emit import GenOptions
 
@@ -18,10 +18,7 @@ def _opts_from_args(args, robot):
         ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     at = _at(robot, args.at) if args.at is not None else None
     at_val = at.tolist() if hasattr(at, "tolist") else at
-    if args.omega is not None and (args.lambda1 is not None or args.lambda2 is not None):
-        raise RflError("give either --omega or --lambda1/--lambda2, not both")
-    if (args.lambda1 is None) != (args.lambda2 is None):
-        raise RflError("--lambda1 and --lambda2 go together")
+    lambda1, lambda2, omega = _lambda_options(args)
     return GenOptions(
         precision=args.precision,
         controllers=ctrls,
@@ -29,9 +26,9 @@ def _opts_from_args(args, robot):
         runtime_params=args.runtime_params,
         saturate=args.saturate,
         at=at_val,
-        lambda1=_floats(args.lambda1, "--lambda1") if args.lambda1 else None,
-        lambda2=_floats(args.lambda2, "--lambda2") if args.lambda2 else None,
-        omega=_floats(args.omega, "--omega") if args.omega else None,
+        lambda1=lambda1,
+        lambda2=lambda2,
+        omega=omega,
         cse=not args.no_cse,
         footprint=args.footprint,
     )
@@ -162,5 +159,3 @@ def add_commands(add, add_design_opts):
     robot_arg(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
-
-__all__ = ["GenerationError", "add_commands"]

@@ -78,9 +78,6 @@ def _per_sample(out: np.ndarray, samples: int) -> np.ndarray:
     return out.reshape(rows, samples, cols).transpose(1, 2, 0).reshape(samples, rows * cols)
 
 
-INPUT_OF = {"q": "q", "dq": "dq", "q_d": "q_d", "dq_d": "dq_d", "ddq_d": "ddq_d", "ddq": "ddq", "tau": "tau"}
-
-
 @dataclass
 class CheckRow:
     function: str
@@ -104,7 +101,7 @@ def reference_outputs(robot: Robot, man: dict, X: dict, dtype) -> dict[str, tupl
     for name, f in man["functions"].items():
         rf = ref["functions"][name]
         in_names = [nm for nm, _ in f["inputs"]]
-        cols = [X[INPUT_OF[nm]] if nm != "p" else np.tile(ref["params"][name], (samples, 1)) for nm in in_names]
+        cols = [X[nm] if nm != "p" else np.tile(ref["params"][name], (samples, 1)) for nm in in_names]
         # the reference sees exactly the values the C sees (rounded to float in float builds)
         cols = [c.astype(dtype).astype(np.float64) for c in cols]
         r_out = _per_sample(np.array(rf.map(samples)(*[c.T for c in cols])), samples)

@@ -24,6 +24,7 @@ from ..control.laws import (
     CONTROLLER_DOC,
     CONTROLLERS,
     INPUTS,
+    TAYLOR_CONTROLLERS,
     ParamLayout,
     controller_function,
     make_design,
@@ -144,7 +145,7 @@ class Package:
     functions: dict[str, ca.Function] = field(default_factory=dict)
 
 
-def _fn_entry(name, f: ca.Function, cg_name, prefix, real, n, doc, details, params=None, saturate=False):
+def _fn_entry(name, f: ca.Function, cg_name, prefix, doc, details, params=None, saturate=False):
     ins = [(f.name_in(i), f.size1_in(i) * f.size2_in(i)) for i in range(f.n_in())]
     outs = [(f.name_out(i), f.size1_out(i) * f.size2_out(i)) for i in range(f.n_out())]
     args, call, inputs = [], [], []
@@ -201,7 +202,7 @@ def affine_propagates(design, name: str) -> bool:
     non-finite under subtraction, sums and products with non-zero finite constants), and
     the C can check the cheap output first and the inputs only to classify a failure.
     """
-    if name not in CONTROLLER_DOC or name == "computed_torque":
+    if name not in TAYLOR_CONTROLLERS:
         return False
     g = design.gains[name]
     L = g.lin
@@ -247,7 +248,7 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
                 details.append("B0 = { " + ", ".join(f"{x:.6g}" for x in g.lin.B0) + " }")
         if opts.saturate:
             details.append("tau is clamped to the spec's torque limits (status SATURATED when it was).")
-        entry = _fn_entry(name, f, f"{cg_prefix}_{name}", prefix, real, n, f"{name}: {CONTROLLER_DOC[name]}",
+        entry = _fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {CONTROLLER_DOC[name]}",
                           details, params, opts.saturate)
         entry["inputs_first"] = opts.runtime_params or not affine_propagates(design, name)
         entries.append(entry)
@@ -263,7 +264,7 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
         for name in PLANT:
             f = pf[name]
             funcs[name] = f
-            entries.append(_fn_entry(name, f, f"{cg_prefix}_{name}", prefix, real, n, f"{name}: {pdoc[name][0]}",
+            entries.append(_fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {pdoc[name][0]}",
                                      pdoc[name][1]))
 
     cg = ca.CodeGenerator(cg_prefix, {"with_export": False, "casadi_int": "int", "casadi_real": real,

@@ -17,7 +17,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .chain import Chain, ChainJoint
+from .chain import Chain
 
 _UNIT_AXES = {
     (1.0, 0.0, 0.0): ("x", 1.0),
@@ -51,20 +51,6 @@ def axis_rotation(axis: np.ndarray, angle) -> ca.SX:
 
 def _skew(v) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def joint_pose(j: ChainJoint, qi) -> tuple[ca.SX, ca.SX]:
-    """(R, p): link frame i in frame i-1 coordinates, as SX."""
-    Rpre, ppre = _const(j.pre[:3, :3]), _const(j.pre[:3, 3])
-    Rpost, ppost = _const(j.post[:3, :3]), _const(j.post[:3, 3])
-    if j.revolute:
-        Rm = axis_rotation(j.axis, qi)
-        R = ca.mtimes([Rpre, Rm, Rpost])
-        p = ppre + ca.mtimes(Rpre, ca.mtimes(Rm, ppost))
-    else:
-        R = ca.mtimes(Rpre, Rpost)
-        p = ppre + ca.mtimes(Rpre, qi * _const(j.axis) + ppost)
-    return R, p
 
 
 @dataclass(frozen=True)

@@ -34,9 +34,9 @@ def _rpy_from_matrix(R: np.ndarray) -> tuple[float, float, float]:
     if cp > 1e-9:
         roll = math.atan2(R[2, 1], R[2, 2])
         yaw = math.atan2(R[1, 0], R[0, 0])
-    else:  # gimbal lock: put everything in roll
+    else:  # gimbal lock: put everything in roll (the same formula for pitch = +pi/2 and -pi/2)
         yaw = 0.0
-        roll = math.atan2(-R[1, 2], R[1, 1]) if sp > 0 else math.atan2(-R[1, 2], R[1, 1])
+        roll = math.atan2(-R[1, 2], R[1, 1])
     return roll, pitch, yaw
 
 

@@ -19,8 +19,6 @@ def fmt_num(x: float, digits: int = 6) -> str:
 def matrix(name: str, a, unit: str = "", digits: int = 6, labels: list[str] | None = None) -> str:
     """An aligned matrix (or vector) block with a title line."""
     a = np.atleast_2d(np.asarray(a, dtype=float))
-    if a.shape[0] == 1 and a.shape[1] > 1 and name.endswith("]"):
-        a = a
     cells = [[fmt_num(float(x), digits) for x in row] for row in a]
     width = max(len(c) for row in cells for c in row)
     head = f"{name}" + (f"  [{unit}]" if unit else "")

@@ -160,7 +160,7 @@ def _fused_step(plant: Robot, law: ca.Function, cfg: SimConfig, expand: bool) ->
     return F, ns
 
 
-def _initial(plant: Robot, ref: Reference, cfg: SimConfig):
+def _initial(ref: Reference, cfg: SimConfig):
     q0 = ref.q_d[0] if cfg.q0 is None else np.asarray(cfg.q0, float)
     dq0 = ref.dq_d[0] if cfg.dq0 is None else np.asarray(cfg.dq0, float)
     return q0, dq0
@@ -191,7 +191,7 @@ def simulate(plant: Robot, law, ref: Reference, cfg: SimConfig, mode: str = "pyt
     m, N = cfg.steps()
     n = plant.n
     R = _reference_on_grid(ref, cfg, N)
-    q0, dq0 = _initial(plant, ref, cfg)
+    q0, dq0 = _initial(ref, cfg)
     s0 = initial_sensor_state(cfg.sensors, q0, dq0)
     t0 = time.perf_counter()
     if mode in ("python", "sil"):
