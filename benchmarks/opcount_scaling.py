@@ -21,7 +21,8 @@ from common import scaling_robots  # noqa: E402
 
 from rfl_codegen.codegen.opcount import count_ops  # noqa: E402
 from rfl_codegen.codegen.opcount_report import computed_torque_explicit  # noqa: E402
-from rfl_codegen.control.laws import controller_function, make_design  # noqa: E402
+from rfl_codegen.control.design import make_design  # noqa: E402
+from rfl_codegen.control.laws import controller_function  # noqa: E402
 from rfl_codegen.report.format import table  # noqa: E402
 
 SERIES = ("taylor_pd", "u1", "computed_torque", "computed_torque_explicit")

@@ -16,6 +16,7 @@ from pathlib import Path
 from rfl_codegen.codegen.build import load_manifest, sources
 from rfl_codegen.codegen.emit import GenOptions, generate
 from rfl_codegen.codegen.templates import template_env
+from rfl_codegen.control.design import make_design
 from rfl_codegen.model.robot import load_robot
 from rfl_codegen.report.format import table
 
@@ -40,8 +41,8 @@ def main():
         for rel, tip in ARMS:
             urdf = pre / "share" / "example-robot-data" / "robots" / rel
             robot = load_robot(str(urdf), tip=tip)
-            _, pkg = generate(robot, Path(tmp) / "gen", GenOptions(controllers=("computed_torque",),
-                                                                    omega=[10.0] * robot.n, at=[0.0] * robot.n))
+            _, pkg = generate(make_design(robot, [0.0] * robot.n, omega=[10.0] * robot.n), Path(tmp) / "gen",
+                              GenOptions(controllers=("computed_torque",)))
             man = load_manifest(pkg)
             prefix = man["robot"]["prefix"]
             src = Path(tmp) / f"{prefix}_bench.cpp"

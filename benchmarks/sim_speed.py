@@ -12,7 +12,8 @@ import time
 
 from rfl_codegen.codegen.build import CLibrary, compile_shared, load_manifest
 from rfl_codegen.codegen.emit import GenOptions, generate
-from rfl_codegen.control.laws import controller_function, make_design
+from rfl_codegen.control.design import make_design
+from rfl_codegen.control.laws import controller_function
 from rfl_codegen.model.robot import load_robot
 from rfl_codegen.report.format import table
 from rfl_codegen.sim.references import make_reference
@@ -26,7 +27,7 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for ctrl in ("taylor_pd", "computed_torque"):
-            _, pkg = generate(exo, f"{tmp}/{ctrl}", GenOptions(controllers=(ctrl,), plant=False))
+            _, pkg = generate(d, f"{tmp}/{ctrl}", GenOptions(controllers=(ctrl,), plant=False))
             for mode, t_end in (("python", 10.0), ("sil", 10.0), ("sil-api", 1.0)):
                 cfg = SimConfig(t_end=t_end, sensors=preset("exo4"))
                 ref = make_reference("exo4", reference_grid(cfg), 4)

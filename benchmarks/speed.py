@@ -28,6 +28,7 @@ from rfl_codegen.codegen.bench import (  # noqa: E402
     m4f_instructions,
 )
 from rfl_codegen.codegen.emit import GenOptions, generate  # noqa: E402
+from rfl_codegen.control.design import make_design  # noqa: E402
 from rfl_codegen.report.format import table  # noqa: E402
 
 CTRL = ("taylor_pd", "computed_torque")
@@ -49,8 +50,8 @@ def main():
             if want and label not in want:
                 continue
             d = Path(tmp) / label
-            pkg, path = generate(robot, d / "gen", GenOptions(precision=args.precision, controllers=CTRL,
-                                                              plant=False, **kw))
+            pkg, path = generate(make_design(robot, **kw), d / "gen",
+                                 GenOptions(precision=args.precision, controllers=CTRL, plant=False))
             exe = build_host_bench(path, robot, d / "host", list(CTRL))
             m4 = m4f_instructions(path, robot, d / "m4f", list(CTRL)) if m4f else {}
             res = {}

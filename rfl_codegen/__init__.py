@@ -1,9 +1,8 @@
 """rfl_codegen: robust feedback linearization of robot manipulators, emitted as C."""
 
+from ._version import __version__
 from .errors import BuildError, DesignError, GenerationError, LinearizationError, RflError, SpecError
 from .model import Robot, RobotSpec, bundled_robots, load_robot, load_spec
-
-__version__ = "0.1.0"
 
 __all__ = [
     "BuildError",

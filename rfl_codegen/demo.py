@@ -14,6 +14,8 @@ from .codegen.bundled import BUNDLED
 from .codegen.crosscheck import crosscheck_library
 from .codegen.emit import GenOptions, generate
 from .codegen.opcount_report import opcount_table
+from .control.design import make_design
+from .control.registry import CONTROLLERS
 from .model.robot import load_robot
 from .report.format import table
 
@@ -28,8 +30,9 @@ def main(argv=None) -> int:
     fw = which("arm-none-eabi-gcc") and which("qemu-system-arm")
     for name in BUNDLED:
         robot = load_robot(name)
+        design = make_design(robot)
         for prec in ("double", "float"):
-            _, path = generate(robot, f"{args.out}/{prec}", GenOptions(precision=prec))
+            _, path = generate(design, f"{args.out}/{prec}", GenOptions(precision=prec))
             print(f"generated {path}/")
             with tempfile.TemporaryDirectory(prefix="rfl-demo-") as tmp:
                 lib = CLibrary(compile_shared(path, tmp), load_manifest(path))
@@ -56,9 +59,9 @@ def main(argv=None) -> int:
     op_rows = []
     for name in BUNDLED:
         robot = load_robot(name)
-        counts = {r["function"]: r for r in opcount_table(robot)}
+        counts = {r["function"]: r for r in opcount_table(make_design(robot))}
         tp = counts["taylor_pd"]
-        for c in ("u1", "u2", "u3", "taylor_pd", "computed_torque"):
+        for c in CONTROLLERS:
             r = counts[c]
             op_rows.append([name, robot.n, c, r["add"], r["mul"], r["div"], r["trig"], r["flops"],
                             f"{r['flops'] / tp['flops']:.2f}"])

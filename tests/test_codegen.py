@@ -23,7 +23,9 @@ from rfl_codegen.codegen.build import (
 from rfl_codegen.codegen.check import check_package
 from rfl_codegen.codegen.crosscheck import FLOAT_RTOL, crosscheck_library, reference_functions, sample_states
 from rfl_codegen.codegen.emit import GenOptions, c_identifier, generate, render_package
-from rfl_codegen.control.laws import CONTROLLERS, ParamLayout, make_design
+from rfl_codegen.control.design import make_design
+from rfl_codegen.control.laws import ParamLayout
+from rfl_codegen.control.registry import CONTROLLERS
 from rfl_codegen.model.lagrange import LagrangeModel
 from rfl_codegen.model.robot import Robot
 from rfl_codegen.model.spec import spec_from_dict
@@ -40,7 +42,7 @@ def packages(tmp_path_factory):
     out = {}
     for prec in PRECS:
         for name in ROBOTS:
-            _, path = generate(load_robot(name), root / prec, GenOptions(precision=prec))
+            _, path = generate(make_design(load_robot(name)), root / prec, GenOptions(precision=prec))
             out[(name, prec)] = path
     return out
 
@@ -187,7 +189,7 @@ def test_overflow_gives_output_status(libs):
 def test_saturation_from_spec_limits(tmp_path):
     need_tool("gcc")
     e = load_robot("exo4")
-    _, path = generate(e, tmp_path / "out", GenOptions(saturate=True, controllers=("taylor_pd",), plant=False))
+    _, path = generate(make_design(e), tmp_path / "out", GenOptions(saturate=True, controllers=("taylor_pd",), plant=False))
     lib = CLibrary(compile_shared(path, tmp_path / "b"), load_manifest(path))
     hi = np.array([j.limits.torque[1] for j in e.spec.joints])
     q = e.configuration("operating_point")
@@ -197,14 +199,14 @@ def test_saturation_from_spec_limits(tmp_path):
     st, (tau,) = lib.call("taylor_pd", q, np.zeros(4), q + 1e-3, np.zeros(4), np.zeros(4))
     assert st == 0
     with pytest.raises(GenerationError, match="no torque limit"):
-        render_package(Robot(_named_spec("nolimits")), GenOptions(saturate=True))
+        render_package(make_design(Robot(_named_spec("nolimits")), lambda1=[10.0], lambda2=[100.0]), GenOptions(saturate=True))
 
 
 def test_runtime_params_match_baked_and_retune(tmp_path, rng):
     need_tool("gcc")
     e = load_robot("exo4")
-    _, path = generate(e, tmp_path / "out", GenOptions(runtime_params=True, controllers=("taylor_pd", "computed_torque"),
-                                                       plant=False))
+    _, path = generate(make_design(e), tmp_path / "out",
+                       GenOptions(runtime_params=True, controllers=("taylor_pd", "computed_torque"), plant=False))
     man = load_manifest(path)
     assert man["functions"]["taylor_pd"]["n_params"] == ParamLayout.for_controller("taylor_pd", 4).size
     lib = CLibrary(compile_shared(path, tmp_path / "b"), man)
@@ -252,7 +254,7 @@ def test_firmware_on_emulated_cortex_m4(packages, tmp_path, prec):
 
 def test_footprint_in_manifest(tmp_path):
     need_tool("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm")
-    _, path = generate(load_robot("exo4"), tmp_path, GenOptions(precision="float", footprint=True))
+    _, path = generate(make_design(load_robot("exo4")), tmp_path, GenOptions(precision="float", footprint=True))
     fp = load_manifest(path)["footprint"]
     assert fp["compiler"].startswith("arm-none-eabi-gcc")
     for name in CONTROLLERS:
@@ -265,11 +267,11 @@ def test_footprint_in_manifest(tmp_path):
 
 def test_generation_is_deterministic_and_relative(tmp_path):
     e = load_robot("exo4")
-    a = render_package(e, GenOptions(precision="float"))
-    b = render_package(load_robot("exo4"), GenOptions(precision="float"))
+    a = render_package(make_design(e), GenOptions(precision="float"))
+    b = render_package(make_design(load_robot("exo4")), GenOptions(precision="float"))
     assert a.files == b.files
-    _, p1 = generate(e, tmp_path / "one")
-    _, p2 = generate(e, tmp_path / "two")
+    _, p1 = generate(make_design(e), tmp_path / "one")
+    _, p2 = generate(make_design(e), tmp_path / "two")
     for f in sorted(p1.iterdir()):
         assert f.read_bytes() == (p2 / f.name).read_bytes(), f.name
         text = f.read_text()
@@ -281,7 +283,7 @@ def test_generate_touches_only_its_folder(tmp_path):
     out = tmp_path / "out"
     (tmp_path / "sibling.txt").write_text("keep")
     before = sorted(str(p) for p in tmp_path.rglob("*"))
-    _, path = generate(load_robot("pendulum1"), out)
+    _, path = generate(make_design(load_robot("pendulum1")), out)
     after = sorted(str(p) for p in tmp_path.rglob("*"))
     added = set(after) - set(before)
     assert all(a.startswith(str(out)) for a in added)
@@ -289,19 +291,19 @@ def test_generate_touches_only_its_folder(tmp_path):
     assert not list(path.glob(".*tmp"))  # no temporaries left behind
     # regenerating with fewer functions removes the files it no longer writes, nothing else
     (path / "user_notes.txt").write_text("mine")
-    generate(load_robot("pendulum1"), out, GenOptions(controllers=("taylor_pd",), plant=False))
+    generate(make_design(load_robot("pendulum1")), out, GenOptions(controllers=("taylor_pd",), plant=False))
     assert (path / "user_notes.txt").exists()
 
 
 def test_failed_generation_writes_nothing(tmp_path):
     with pytest.raises(GenerationError):
-        generate(load_robot("exo4"), tmp_path / "out", GenOptions(controllers=("nope",)))
+        generate(make_design(load_robot("exo4")), tmp_path / "out", GenOptions(controllers=("nope",)))
     assert not (tmp_path / "out").exists()
 
 
 def test_check_detects_stale_files(tmp_path):
     e = load_robot("pendulum1")
-    _, path = generate(e, tmp_path)
+    _, path = generate(make_design(e), tmp_path)
     assert check_package(path) == ([], [])
     src = path / "rfl_pendulum1.c"
     src.write_text(src.read_text() + "\n/* edited */\n")
@@ -363,8 +365,8 @@ def _named_spec(name):
 def test_spec_names_become_safe_c(tmp_path, name, ident):
     assert c_identifier(name) == ident
     assert re.fullmatch(r"[a-z](?:_?[a-z0-9])*", ident)
-    pkg = render_package(Robot(_named_spec(name)), GenOptions(controllers=("taylor_pd",), plant=False,
-                                                               lambda1=[10.0], lambda2=[100.0]))
+    pkg = render_package(make_design(Robot(_named_spec(name)), lambda1=[10.0], lambda2=[100.0]),
+                         GenOptions(controllers=("taylor_pd",), plant=False))
     out = tmp_path / "o"
     out.mkdir()
     for fname, data in pkg.files.items():

@@ -6,7 +6,9 @@ from rfl_codegen import load_robot
 from rfl_codegen.codegen.emit import GenOptions, render_package
 from rfl_codegen.codegen.opcount import count_c_ops, count_ops, trivial_ops
 from rfl_codegen.codegen.opcount_report import opcount_table
-from rfl_codegen.control.laws import TAYLOR_CONTROLLERS, controller_function, make_design
+from rfl_codegen.control.design import make_design
+from rfl_codegen.control.laws import controller_function
+from rfl_codegen.control.registry import TAYLOR_CONTROLLERS
 from rfl_codegen.model.random import random_spec
 from rfl_codegen.model.robot import Robot
 
@@ -23,7 +25,7 @@ def cases():
 @pytest.mark.parametrize("prec", ["double", "float"])
 @pytest.mark.parametrize("label,robot,kw", cases(), ids=[c[0] for c in cases()])
 def test_c_source_counts_equal_casadi_counts(label, robot, kw, prec):
-    pkg = render_package(robot, GenOptions(precision=prec, **kw))
+    pkg = render_package(make_design(robot, **kw), GenOptions(precision=prec))
     src = pkg.files[f"rfl_{pkg.c_name}_casadi.c"].decode()
     for k, (name, f) in enumerate(pkg.functions.items()):
         a = count_ops(f)
@@ -61,8 +63,8 @@ def test_taylor_pd_multiplications_meet_the_lower_limit(robot, name):
 
 def test_exo4_published_sparse_model_reaches_the_limit():
     """With the paper's own sparse A and B the law needs exactly 36 multiplications, one per coefficient."""
+    from rfl_codegen.control.design import Design
     from rfl_codegen.control.gains import design_gains
-    from rfl_codegen.control.laws import Design
     from tests.test_gains import published_lin
 
     e = load_robot("exo4")
@@ -97,7 +99,7 @@ def test_trivial_ops_detects_unfolded_zeros(monkeypatch):
 
 
 def test_computed_torque_three_ways():
-    rows = {r["function"]: r for r in opcount_table(load_robot("exo4"))}
+    rows = {r["function"]: r for r in opcount_table(make_design(load_robot("exo4")))}
     rnea = rows["computed_torque"]["mul"]
     explicit = rows["computed_torque (explicit M, C dq, G, cse)"]["mul"]
     assert rnea < explicit

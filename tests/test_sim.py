@@ -10,7 +10,8 @@ import scipy.integrate
 import scipy.signal
 
 from rfl_codegen import DesignError, load_robot
-from rfl_codegen.control.laws import controller_function, make_design
+from rfl_codegen.control.design import make_design
+from rfl_codegen.control.laws import controller_function
 from rfl_codegen.sim.metrics import mean_abs, mse
 from rfl_codegen.sim.references import duffing, exo4_trajectory, from_csv, make_reference, setpoint
 from rfl_codegen.sim.sensors import SensorConfig, preset, sensor_function
@@ -165,7 +166,7 @@ def test_software_in_the_loop_equals_python(tmp_path, name, refname, sensors):
     ref = make_reference(refname, reference_grid(cfg), robot.n)
     for ctrl in ("taylor_pd", "computed_torque"):
         py = simulate(robot, controller_function(d, ctrl), ref, cfg)
-        _, pkg = generate(robot, tmp_path / ctrl, GenOptions(controllers=(ctrl,), plant=False))
+        _, pkg = generate(d, tmp_path / ctrl, GenOptions(controllers=(ctrl,), plant=False))
         sil = simulate(robot, external_law(pkg, tmp_path / f"ext_{ctrl}", ctrl), ref, cfg, mode="sil")
         lib = CLibrary(compile_shared(pkg, tmp_path / f"b_{ctrl}"), load_manifest(pkg))
         api = simulate(robot, None, ref, cfg, mode="sil-api", clib=lib, c_name=ctrl)
@@ -174,7 +175,7 @@ def test_software_in_the_loop_equals_python(tmp_path, name, refname, sensors):
             assert np.abs(other.tau - py.tau).max() <= 1e-9 * max(1.0, np.abs(py.tau).max())
         assert np.all(api.status == 0)
         # float: reported, not hidden -- and small
-        _, fpkg = generate(robot, tmp_path / f"f_{ctrl}", GenOptions(precision="float", controllers=(ctrl,), plant=False))
+        _, fpkg = generate(d, tmp_path / f"f_{ctrl}", GenOptions(precision="float", controllers=(ctrl,), plant=False))
         flib = CLibrary(compile_shared(fpkg, tmp_path / f"fb_{ctrl}"), load_manifest(fpkg))
         fl = simulate(robot, None, ref, cfg, mode="sil-api", clib=flib, c_name=ctrl)
         diff = np.abs(fl.q - py.q).max()

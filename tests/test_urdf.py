@@ -231,6 +231,7 @@ def test_urdf_robots_through_the_whole_pipeline(tmp_path, rel, tip):
     from rfl_codegen.codegen.check import check_package
     from rfl_codegen.codegen.crosscheck import crosscheck_library
     from rfl_codegen.codegen.emit import GenOptions, generate
+    from rfl_codegen.control.design import make_design
     from rfl_codegen.control.gains import design_gains
     from rfl_codegen.control.linearize import linearize
     from rfl_codegen.control.stability import certify
@@ -246,7 +247,7 @@ def test_urdf_robots_through_the_whole_pipeline(tmp_path, rel, tip):
     cert = certify(g, xi_bar=0.1)
     assert cert.ctrb_rank == 2 * robot.n and cert.riccati.exists
     for prec in ("double", "float"):
-        _, pkg = generate(robot, tmp_path / prec, GenOptions(precision=prec, at=q_l.tolist(), omega=[8.0] * robot.n))
+        _, pkg = generate(make_design(robot, q_l, omega=[8.0] * robot.n), tmp_path / prec, GenOptions(precision=prec))
         lib = CLibrary(compile_shared(pkg, tmp_path / f"b{prec}"), load_manifest(pkg))
         rows = crosscheck_library(lib, robot, samples=300)
         assert all(r.ok for r in rows), rows

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 
+from ..control.design import make_design
 from ..model.robot import load_robot
 from .build import which
 from .emit import GenOptions, generate
@@ -19,7 +20,8 @@ def regenerate(out: str = "generated") -> list:
         print("note: arm-none-eabi-gcc not found; manifests get no footprint", file=sys.stderr)
     for precision in ("double", "float"):
         for name in BUNDLED:
-            _, path = generate(load_robot(name), f"{out}/{precision}", GenOptions(precision=precision, footprint=footprint))
+            design = make_design(load_robot(name))
+            _, path = generate(design, f"{out}/{precision}", GenOptions(precision=precision, footprint=footprint))
             paths.append(path)
             print(f"wrote {path}/")
     return paths

@@ -1,4 +1,4 @@
-"""Staleness check of generated packages: re-render from the manifest and compare bytes."""
+"""Staleness check of generated packages: rebuild robot and design from the manifest, re-render, compare bytes."""
 
 from __future__ import annotations
 
@@ -7,48 +7,39 @@ import json
 from pathlib import Path
 
 from ..errors import RflError, SpecError
-from ..model.load import bundled_robots, load_spec
-from ..model.robot import Robot
 from .build import load_manifest, which
-from .emit import GenOptions, manifest_bytes, render_package
-
-
-def robot_for_manifest(man: dict, spec_path: str | None = None) -> Robot:
-    """The robot a package was generated from: bundled by name, else ``spec_path``."""
-    r = man["robot"]
-    if spec_path:
-        chain = r.get("chain") or {}
-        return Robot(load_spec(spec_path, base=chain.get("base"), tip=chain.get("tip")))
-    if r.get("bundled") and r["name"] in bundled_robots():
-        return Robot(load_spec(r["name"]))
-    raise RflError(f"package of {r['name']!r} was generated from {r['spec']}, not a bundled robot: give --spec PATH")
+from .emit import render_package, with_footprint
+from .manifest import design_from_manifest, options_of, robot_for_manifest
 
 
 def check_package(pkg_dir: str | Path, spec_path: str | None = None) -> tuple[list[str], list[str]]:
-    """Return (problems, notes); no problems means the package is byte-identical to a fresh generation."""
+    """Return (problems, notes); no problems means the package is byte-identical to a fresh generation.
+
+    The robot comes from the manifest (bundled name or recorded source file) unless ``spec_path``
+    is given; the design from the manifest's design record (:func:`design_from_manifest`).
+    """
     pkg_dir = Path(pkg_dir)
     man = load_manifest(pkg_dir)
     problems, notes = [], []
     try:
-        robot = robot_for_manifest(man, spec_path)
+        robot = robot_for_manifest(man, spec_path, pkg_dir)
     except SpecError as exc:
         return [f"spec cannot be loaded: {exc}"], notes
     if robot.spec.sha256 != man["robot"]["spec_sha256"]:
         problems.append(f"spec {man['robot']['spec']} changed (sha256 {man['robot']['spec_sha256'][:12]} -> "
                         f"{robot.spec.sha256[:12]})")
-    opts = GenOptions.from_dict(man["options"])
+    opts = options_of(man)
+    try:
+        design = design_from_manifest(robot, man)
+    except RflError as exc:
+        return problems + [f"design cannot be rebuilt: {exc}"], notes
     keep_footprint = opts.footprint and which("arm-none-eabi-gcc") is None
+    pkg = render_package(design, opts, man["robot"].get("source"))
+    if opts.footprint:
+        pkg = with_footprint(pkg, man.get("footprint") if keep_footprint else None)
     if keep_footprint:
-        opts.footprint = False
-    pkg = render_package(robot, opts)
-    files = dict(pkg.files)
-    if keep_footprint:
-        new_man = dict(pkg.manifest)
-        new_man["options"] = dict(new_man["options"], footprint=True)
-        if "footprint" in man:
-            new_man["footprint"] = man["footprint"]
-        files["manifest.json"] = manifest_bytes(new_man)
         notes.append("arm-none-eabi-gcc not found: footprint not re-measured, kept from the manifest")
+    files = pkg.files
     for name, data in sorted(files.items()):
         p = pkg_dir / name
         if not p.exists():

@@ -21,9 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..control.laws import CONTROLLERS, ParamLayout, controller_function, make_design, plant_functions
+from ..control.laws import ParamLayout, controller_function, plant_functions
 from ..model.robot import Robot
 from .build import CLibrary
+from .manifest import design_from_manifest, options_of
 
 DOUBLE_RTOL = 1e-12
 FLOAT_RTOL = 5e-5
@@ -57,11 +58,11 @@ def sample_states(robot: Robot, count: int, seed: int = 0) -> dict[str, np.ndarr
 
 
 def reference_functions(robot: Robot, manifest: dict) -> dict:
-    """The Python reference of every function in a package, rebuilt from its manifest options."""
-    from .emit import GenOptions
-
-    opts = GenOptions.from_dict(manifest["options"])
-    design = make_design(robot, opts.at, opts.lambda1, opts.lambda2, opts.omega)
+    """The Python reference of every function in a package, from the design its manifest records."""
+    opts = options_of(manifest)
+    design = design_from_manifest(robot, manifest)
+    if opts.controllers is None:
+        opts.controllers = design.controllers
     refs = {}
     for name in opts.controllers:
         refs[name] = controller_function(design, name, runtime_params=opts.runtime_params)
@@ -136,4 +137,4 @@ def crosscheck_library(lib: CLibrary, robot: Robot, samples: int = 1000, seed: i
     return rows
 
 
-__all__ = ["CONTROLLERS", "CheckRow", "crosscheck_library", "reference_functions", "sample_states"]
+__all__ = ["CheckRow", "crosscheck_library", "reference_functions", "sample_states"]

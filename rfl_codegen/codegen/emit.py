@@ -12,126 +12,25 @@ import json
 import os
 import re
 import tempfile
-import unicodedata
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from .. import __version__
-from ..control.laws import (
-    CONTROLLER_DOC,
-    CONTROLLERS,
-    INPUTS,
-    TAYLOR_CONTROLLERS,
-    ParamLayout,
-    controller_function,
-    make_design,
-    plant_functions,
-)
+from .._version import __version__
+from ..control.design import Design
+from ..control.laws import ParamLayout, controller_function, plant_functions
+from ..control.registry import REGISTRY
 from ..errors import GenerationError
-from ..model.robot import Robot
+from .cformat import c_comment, c_identifier, c_literal, float_c
+from .firmware import measure_footprint
+from .manifest import is_bundled, manifest_bytes, source_ref
 from .opcount import count_ops
+from .options import GenOptions
 from .templates import template_env
 
 PLANT = ("inverse_dynamics", "forward_dynamics", "mass_matrix", "coriolis_torque", "gravity_torque")
-PRECISIONS = ("double", "float")
-_MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log", "sqrt",
-         "pow", "fabs", "floor", "ceil", "fmod", "fmin", "fmax", "copysign", "erf", "expm1", "log1p", "hypot")
-_MATH_RE = re.compile(r"(?<![\w.])(" + "|".join(_MATH) + r")\(")
-_LITERAL_RE = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+|\.\d+(?:[eE][+-]?\d+)?)(?![\w.])")
-
-
-def c_identifier(name: str) -> str:
-    """A safe lower-case identifier part from any spec name: ASCII letters, digits and single
-    underscores, starting with a letter.  It is only ever used after the ``rfl_`` prefix, so C
-    keywords ("int", "main") are harmless and kept as they are."""
-    s = unicodedata.normalize("NFKD", name).encode("ascii", "ignore").decode("ascii").lower()
-    s = re.sub(r"[^a-z0-9]+", "_", s).strip("_")
-    s = re.sub(r"_+", "_", s)
-    if not s:
-        s = "robot"
-    if s[0].isdigit():
-        s = "r" + s
-    return s
-
-
-def c_comment(text: str) -> str:
-    """Text safe inside a C block comment: printable ASCII, no comment terminators."""
-    s = unicodedata.normalize("NFKD", text).encode("ascii", "replace").decode("ascii")
-    s = "".join(ch if 32 <= ord(ch) < 127 else "?" for ch in s)
-    return s.replace("*/", "* /").replace("/*", "/ *").replace("??", "? ?")
-
-
-def c_literal(x: float, precision: str) -> str:
-    x = float(x)
-    if not np.isfinite(x):
-        raise GenerationError(f"cannot emit a non-finite constant ({x})")
-    if precision == "float":
-        s = np.format_float_scientific(np.float32(x), unique=True, trim="0")
-        return s + "f"
-    s = repr(x)
-    return s if any(c in s for c in ".en") else s + ".0"
-
-
-def float_c(code: str) -> str:
-    """Make CasADi's C single precision for real: sinf/cosf/... and float literals."""
-    code = _MATH_RE.sub(lambda m: m.group(1) + "f(", code)
-    return _LITERAL_RE.sub(lambda m: c_literal(float(m.group(1)), "float"), code)
-
-
-@dataclass
-class GenOptions:
-    """What to generate.  Stored in the manifest so that ``check`` can regenerate."""
-
-    precision: str = "double"
-    controllers: tuple[str, ...] = CONTROLLERS
-    plant: bool = True
-    runtime_params: bool = False
-    saturate: bool = False
-    at: str | list[float] | None = None
-    lambda1: list[float] | None = None
-    lambda2: list[float] | None = None
-    omega: list[float] | None = None
-    cse: bool = True
-    footprint: bool = False
-
-    def validate(self, robot: Robot) -> None:
-        if self.precision not in PRECISIONS:
-            raise GenerationError(f"--precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
-        bad = [c for c in self.controllers if c not in CONTROLLERS]
-        if bad:
-            raise GenerationError(f"--controllers: unknown {', '.join(bad)} (use: {', '.join(CONTROLLERS)})")
-        if not self.controllers and not self.plant:
-            raise GenerationError("nothing to generate: no controllers and --no-plant")
-        if len(set(self.controllers)) != len(self.controllers):
-            raise GenerationError("--controllers: a controller is listed twice")
-        if self.saturate:
-            for j in robot.spec.joints:
-                if j.limits.torque is None:
-                    raise GenerationError(f"--saturate: joint {j.name!r} has no torque limit in {robot.spec.source}")
-
-    def as_dict(self) -> dict:
-        return {
-            "precision": self.precision,
-            "controllers": list(self.controllers),
-            "plant": self.plant,
-            "runtime_params": self.runtime_params,
-            "saturate": self.saturate,
-            "at": self.at,
-            "lambda1": self.lambda1,
-            "lambda2": self.lambda2,
-            "omega": self.omega,
-            "cse": self.cse,
-            "footprint": self.footprint,
-        }
-
-    @classmethod
-    def from_dict(cls, d: dict) -> GenOptions:
-        d = dict(d)
-        d["controllers"] = tuple(d.get("controllers", ()))
-        return cls(**d)
 
 
 @dataclass
@@ -202,27 +101,45 @@ def affine_propagates(design, name: str) -> bool:
     non-finite under subtraction, sums and products with non-zero finite constants), and
     the C can check the cheap output first and the inputs only to classify a failure.
     """
-    if name not in TAYLOR_CONTROLLERS:
+    spec = REGISTRY[name]
+    if not spec.taylor:
         return False
     g = design.gains[name]
     L = g.lin
     nz = lambda M: np.any(M != 0, axis=0)  # noqa: E731  (columns with a non-zero)
-    B = L.B if name in ("u2", "u3", "taylor_pd") else np.zeros_like(L.B)
-    D = L.D if name in ("u3", "taylor_pd") else np.zeros_like(L.D)
+    B = L.B if spec.uses("B") else np.zeros_like(L.B)
+    D = L.D if spec.uses("D") else np.zeros_like(L.D)
     cols = [nz(g.Kp), nz(g.Kd), nz(g.Kp) | nz(B), nz(g.Kd) | nz(D), nz(L.A)]  # q, dq, q_d, dq_d, ddq_d
     return bool(all(np.all(c) for c in cols))
 
 
-def render_package(robot: Robot, opts: GenOptions) -> Package:
-    """Render every file of the package for ``robot`` in memory (deterministic)."""
-    opts.validate(robot)
+def render_package(design: Design, opts: GenOptions | None = None, source: str | None = None) -> Package:
+    """Render every file of the package of ``design`` in memory (deterministic; no footprint).
+
+    Parameters
+    ----------
+    design : Design
+        The robot, operating point and gains, emitted as they are.
+    opts : GenOptions, optional
+        How to generate (default: every controller of the design, double, with the plant).
+    source : str, optional
+        The robot's source file as the manifest should name it (relative to the package folder,
+        see :func:`~rfl_codegen.codegen.manifest.source_ref`); None for a bundled robot.
+
+    Returns
+    -------
+    Package
+    """
+    robot = design.robot
+    opts = opts or GenOptions()
+    opts.validate(robot, design.controllers)
+    opts = opts.resolved(design.controllers)
     real = opts.precision
     cid = c_identifier(robot.name)
     prefix = f"rfl_{cid}"
     macro = prefix.upper()
     cg_prefix = f"{prefix}_cg"
     n = robot.n
-    design = make_design(robot, opts.at, opts.lambda1, opts.lambda2, opts.omega)
 
     funcs: dict[str, ca.Function] = {}
     entries = []
@@ -238,17 +155,18 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
             params = [{"name": nm, "offset": off, "size": sz} for nm, off, sz in lay.fields]
             details.append(f"p: run-time parameters, see {macro}_{name.upper()}_P_*; start from "
                            f"{prefix}_{name}_default_params.")
-        elif name == "computed_torque":
+        elif not REGISTRY[name].taylor:
             details.append("Lambda1, Lambda2 are constants (the file's header; manifest.json).")
         else:
             g = design.gains[name]
-            details.append(f"Gains designed on model {g.lin.model}, constants (also in manifest.json), row-major:")
+            how = "given by the user, with" if g.method == "given" else "designed on"
+            details.append(f"Gains {how} model {g.lin.model}, constants (also in manifest.json), row-major:")
             details += _matrix_lines("Kp", g.Kp) + _matrix_lines("Kd", g.Kd)
-            if name == "taylor_pd":
+            if REGISTRY[name].uses("B0"):
                 details.append("B0 = { " + ", ".join(f"{x:.6g}" for x in g.lin.B0) + " }")
         if opts.saturate:
             details.append("tau is clamped to the spec's torque limits (status SATURATED when it was).")
-        entry = _fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {CONTROLLER_DOC[name]}",
+        entry = _fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {REGISTRY[name].doc}",
                           details, params, opts.saturate)
         entry["inputs_first"] = opts.runtime_params or not affine_propagates(design, name)
         entries.append(entry)
@@ -293,7 +211,7 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
         "casadi_source": f"{prefix}_casadi.c",
         "casadi_header": f"{prefix}_casadi.h",
     }
-    lam1, lam2 = np.diag(design.lambda1), np.diag(design.lambda2)
+    diag_text = lambda L: None if L is None else ", ".join(f"{x:.6g}" for x in np.diag(L))  # noqa: E731
     ctx = dict(
         banner=banner, prefix=prefix, macro=macro, cg_prefix=cg_prefix, real=real, precision=real, n=n,
         casadi_version=ca.__version__, functions=entries, code=code, sz_w=sz_w, sz_iw=sz_iw,
@@ -301,7 +219,7 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
         need_chk=any(a["size"] > 16 for e in entries for a in e["inputs"] + e["outputs"]),
         joint_comment=c_comment(", ".join(robot.joint_names)),
         q_l_text=", ".join(f"{x:.6g}" for x in design.q_l), at_name=c_comment(design.at_name or ""),
-        lambda1_text=", ".join(f"{x:.6g}" for x in lam1), lambda2_text=", ".join(f"{x:.6g}" for x in lam2),
+        lambda1_text=diag_text(design.lambda1), lambda2_text=diag_text(design.lambda2),
         **files_names,
     )
     if opts.saturate:
@@ -327,22 +245,18 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
     render("build/CMakeLists.txt.jinja2", "CMakeLists.txt")
     render("build/robot.mk.jinja2", f"{prefix}.mk")
 
-    from ..model.load import bundled_robots
-
-    bundled = spec.source == f"{robot.name}.toml" and robot.name in bundled_robots()
+    lin = design.lin
     manifest = {
         "generator": {"name": "rfl_codegen", "version": __version__, "casadi": ca.__version__},
         "robot": {"name": robot.name, "c_name": cid, "prefix": prefix, "n": n, "joints": robot.joint_names,
-                  "spec": src_name, "bundled": bundled, "spec_sha256": spec.sha256,
+                  "spec": src_name, "bundled": is_bundled(robot), "spec_sha256": spec.sha256,
                   "chain": spec.origin},
-        "options": opts.as_dict(),
-        "operating_point": {"name": design.at_name, "q_l": design.q_l,
-                            "dq_l": design.gains["taylor_pd"].lin.point.dq_l,
-                            "ddq_l": design.gains["taylor_pd"].lin.point.ddq_l},
+        "options": {**opts.as_dict(), **design.request},
+        "operating_point": {"name": design.at_name, "q_l": design.q_l, "dq_l": lin.point.dq_l,
+                            "ddq_l": lin.point.ddq_l},
         "lambda1": design.lambda1,
         "lambda2": design.lambda2,
-        "linear_model": {"A": design.gains["taylor_pd"].lin.A, "B": design.gains["taylor_pd"].lin.B,
-                         "D": design.gains["taylor_pd"].lin.D, "B0": design.gains["taylor_pd"].lin.B0},
+        "linear_model": {"A": lin.A, "B": lin.B, "D": lin.D, "B0": lin.B0},
         "gains": {c: {"model": g.lin.model, "Kp": g.Kp, "Kd": g.Kd} for c, g in design.gains.items()
                   if c in opts.controllers},
         "functions": {e["name"]: {"c_name": f"{prefix}_{e['name']}", "inputs": e["signature"]["inputs"],
@@ -351,18 +265,22 @@ def render_package(robot: Robot, opts: GenOptions) -> Package:
         "work": {"sz_w": sz_w, "sz_iw": sz_iw, "bytes": sz_w * (8 if real == "double" else 4) + sz_iw * 4},
         "files": {k: hashlib.sha256(v).hexdigest() for k, v in sorted(files.items())},
     }
-    if opts.footprint:
-        from .firmware import measure_footprint
-
-        manifest["footprint"] = measure_footprint(files, manifest)
+    if design.source != "lambdas":
+        manifest["design"] = {"source": design.source}
+    if source is not None:
+        manifest["robot"]["source"] = source
     files["manifest.json"] = manifest_bytes(manifest)
     return Package(robot.name, cid, files, manifest, funcs)
 
 
-def manifest_bytes(manifest: dict) -> bytes:
-    from ..report.format import to_jsonable
-
-    return (json.dumps(to_jsonable(manifest), indent=2, sort_keys=True) + "\n").encode("utf-8")
+def with_footprint(pkg: Package, footprint: dict | None = None) -> Package:
+    """``pkg`` with its Cortex-M4F footprint in the manifest: measured from the rendered files
+    (arm-none-eabi-gcc), or ``footprint`` as given (e.g. kept from an earlier manifest)."""
+    files = {k: v for k, v in pkg.files.items() if k != "manifest.json"}
+    manifest = dict(pkg.manifest)
+    manifest["footprint"] = footprint if footprint is not None else measure_footprint(files, manifest)
+    files["manifest.json"] = manifest_bytes(manifest)
+    return replace(pkg, files=files, manifest=manifest)
 
 
 def write_package(pkg: Package, out_dir: str | Path) -> Path:
@@ -418,10 +336,29 @@ def _atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
-def generate(robot: Robot, out_dir: str | Path, opts: GenOptions | None = None) -> tuple[Package, Path]:
-    """Render and write the C package of ``robot`` into ``out_dir/<robot>/``."""
-    pkg = render_package(robot, opts or GenOptions())
+def generate(design: Design, out_dir: str | Path, options: GenOptions | None = None) -> tuple[Package, Path]:
+    """Render the C package of ``design``, measure its footprint if asked, and write it to ``out_dir/<robot>/``.
+
+    Parameters
+    ----------
+    design : Design
+        From :func:`~rfl_codegen.control.design.make_design`,
+        :func:`~rfl_codegen.control.design.given_design`, or built by hand.
+    out_dir : str or Path
+        Files go to ``out_dir/<robot>/`` and nowhere else.
+    options : GenOptions, optional
+        How to generate; default :class:`GenOptions()`.
+
+    Returns
+    -------
+    (Package, Path)
+        The rendered package and the folder it was written to.
+    """
+    options = options or GenOptions()
+    pkg = render_package(design, options, source_ref(design.robot, Path(out_dir) / c_identifier(design.robot.name)))
+    if options.footprint:
+        pkg = with_footprint(pkg)
     return pkg, write_package(pkg, out_dir)
 
 
-__all__ = ["GenOptions", "Package", "c_identifier", "generate", "render_package", "write_package", "INPUTS"]
+__all__ = ["GenOptions", "Package", "c_identifier", "generate", "render_package", "with_footprint", "write_package"]

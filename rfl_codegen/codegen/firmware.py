@@ -12,6 +12,7 @@ import numpy as np
 from ..errors import BuildError
 from ..model.robot import Robot
 from .build import CORTEX_M4_FLAGS, STRICT_FLAGS, load_manifest, require, run, sources
+from .cformat import c_literal
 from .crosscheck import CheckRow, compare, reference_outputs, sample_states
 from .templates import template_env
 
@@ -20,8 +21,6 @@ ARM_CC = "arm-none-eabi-gcc"
 
 
 def _fmt_row(row, prec: str) -> str:
-    from .emit import c_literal
-
     return ", ".join(c_literal(float(x), prec) for x in row)
 
 

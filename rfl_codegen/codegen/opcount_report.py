@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from ..control.laws import CONTROLLERS, controller_function, make_design, plant_functions
-from ..model.robot import Robot
+from ..control.design import Design
+from ..control.laws import controller_function, plant_functions
 from .opcount import count_ops
 
 
@@ -22,16 +22,23 @@ def computed_torque_explicit(design, cse: bool = True) -> ca.Function:
                        {"cse": True} if cse else {})
 
 
-def opcount_table(robot: Robot, design=None) -> list[dict]:
-    design = design or make_design(robot)
+def opcount_table(design: Design) -> list[dict]:
+    """Operation counts of every controller of ``design``, computed torque three ways, and the plant functions."""
     rows = []
-    for c in CONTROLLERS:
+    for c in design.controllers:
         rows.append({"function": c, **count_ops(controller_function(design, c))})
+    if "computed_torque" in design.controllers:
+        rows += _computed_torque_rows(design)
+    for name, f in plant_functions(design.robot).items():
+        rows.append({"function": name, **count_ops(f)})
+    return rows
+
+
+def _computed_torque_rows(design: Design) -> list[dict]:
+    rows = []
     rows.append({"function": "computed_torque (RNEA, no cse)",
                  **count_ops(controller_function(design, "computed_torque", cse=False))})
     rows.append({"function": "computed_torque (explicit M, C dq, G, cse)", **count_ops(computed_torque_explicit(design))})
     rows.append({"function": "computed_torque (explicit M, C dq, G, no cse)",
                  **count_ops(computed_torque_explicit(design, cse=False))})
-    for name, f in plant_functions(robot).items():
-        rows.append({"function": name, **count_ops(f)})
     return rows

@@ -17,7 +17,9 @@ name               law                                                         g
 =================  ==========================================================  =========
 
 (The paper's Table 6 writes u2 = u1 + B(q_r - q_l); with e = q_d - q_r that is
-the B q_d term of (8), which is what is implemented.)
+the B q_d term of (8), which is what is implemented.)  Names, terms, models and
+the paper's labels per table are in :mod:`rfl_codegen.control.registry`; the
+gains in a :class:`~rfl_codegen.control.design.Design`.
 
 By default gains, A, B, D, B0 and the operating point are baked in as
 constants, so CasADi folds every exact zero and one.  With
@@ -27,28 +29,16 @@ constants, so CasADi folds every exact zero and one.  With
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from ..errors import DesignError
 from ..model.dynamics import rnea
 from ..model.robot import Robot
-from .gains import Gains, GainWarning, design_gains
-from .linearize import linearize
+from .design import Design
+from .registry import controller
 
-TAYLOR_CONTROLLERS = ("u1", "u2", "u3", "taylor_pd")
-CONTROLLERS = TAYLOR_CONTROLLERS + ("computed_torque",)
-CONTROLLER_MODEL = {"u1": "double-integrator", "u2": "gravity", "u3": "full-derivative", "taylor_pd": "taylor"}
-CONTROLLER_DOC = {
-    "u1": "Kp e + Kd de + A ddq_dr (double-integrator model (3))",
-    "u2": "u1 + B q_dr (gravity model (4))",
-    "u3": "u2 + D dq_dr (model (5))",
-    "taylor_pd": "Kp e + Kd de + B0 + B q_dr + D dq_dr + A ddq_dr, eq. (8) (model (6))",
-    "computed_torque": "M(q)(ddq_d + Lambda2 e + Lambda1 de) + C(q,dq) dq + G(q) + F dq, eq. (35)",
-}
 INPUTS = ("q", "dq", "q_d", "dq_d", "ddq_d")
 MATRIX_PARAMS = {"Kp", "Kd", "A", "B", "D", "lambda1", "lambda2"}
 
@@ -62,8 +52,8 @@ class ParamLayout:
 
     @classmethod
     def for_controller(cls, name: str, n: int) -> ParamLayout:
-        names = ["lambda1", "lambda2", "q_l", "dq_l"] if name == "computed_torque" else [
-            "Kp", "Kd", "A", "B", "D", "B0", "q_l", "dq_l", "ddq_l"]
+        names = ["Kp", "Kd", "A", "B", "D", "B0", "q_l", "dq_l", "ddq_l"] if controller(name).taylor else [
+            "lambda1", "lambda2", "q_l", "dq_l"]
         sizes = {"Kp": n * n, "Kd": n * n, "A": n * n, "B": n * n, "D": n * n, "lambda1": n * n,
                  "lambda2": n * n, "B0": n, "q_l": n, "dq_l": n, "ddq_l": n}
         out, off = [], 0
@@ -90,49 +80,6 @@ class ParamLayout:
         return out
 
 
-@dataclass
-class Design:
-    """Everything a controller needs: per-model linearizations and gains at one point."""
-
-    robot: Robot
-    q_l: np.ndarray
-    lambda1: np.ndarray
-    lambda2: np.ndarray
-    gains: dict[str, Gains]
-    at_name: str | None = None
-
-    def values(self, name: str) -> dict:
-        """The parameter values of one controller (for the run-time layout)."""
-        if name == "computed_torque":
-            g = self.gains["taylor_pd"]
-            return {"lambda1": self.lambda1, "lambda2": self.lambda2, "q_l": g.lin.point.q_l, "dq_l": g.lin.point.dq_l}
-        g = self.gains[name]
-        L = g.lin
-        p = L.point
-        return {"Kp": g.Kp, "Kd": g.Kd, "A": L.A, "B": L.B, "D": L.D, "B0": L.B0, "q_l": p.q_l, "dq_l": p.dq_l,
-                "ddq_l": p.ddq_l}
-
-
-def make_design(robot: Robot, at=None, lambda1=None, lambda2=None, omega=None) -> Design:
-    """Linearize at ``at`` with each model of the paper and design the gains of every controller."""
-    if at is None:
-        at = robot.spec.design.at
-        if at is None:
-            at = np.zeros(robot.n)
-    if lambda1 is None and lambda2 is None and omega is None:
-        d = robot.spec.design
-        if d.lambda1 is None or d.lambda2 is None:
-            raise DesignError(f"{robot.name} has no [design] lambdas: give lambda1/lambda2 or omega")
-        lambda1, lambda2 = d.lambda1, d.lambda2
-    gains = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", GainWarning)
-        for ctrl, model in CONTROLLER_MODEL.items():
-            gains[ctrl] = design_gains(linearize(robot, at, model=model), lambda1, lambda2, omega=omega)
-    g = gains["taylor_pd"]
-    return Design(robot, g.lin.point.q_l, g.lambda1, g.lambda2, gains, at if isinstance(at, str) else None)
-
-
 def _const(a):
     return ca.DM(np.asarray(a, dtype=float))
 
@@ -140,8 +87,8 @@ def _const(a):
 def controller_function(design: Design, name: str, runtime_params: bool = False, fname: str | None = None,
                         cse: bool = True) -> ca.Function:
     """The CasADi Function of controller ``name`` (see the module table)."""
-    if name not in CONTROLLERS:
-        raise DesignError(f"unknown controller {name!r} (use: {', '.join(CONTROLLERS)})")
+    spec = controller(name)
+    design.require(name)
     robot = design.robot
     n = robot.n
     syms = {k: ca.SX.sym(k, n) for k in INPUTS}
@@ -158,16 +105,16 @@ def controller_function(design: Design, name: str, runtime_params: bool = False,
         P = {k: _const(v) for k, v in design.values(name).items()}
     e = q_d - q
     de = dq_d - dq
-    if name == "computed_torque":
+    if not spec.taylor:  # computed torque, eq. (35)
         v = ddq_d + ca.mtimes(P["lambda2"], e) + ca.mtimes(P["lambda1"], de)
         tau = rnea(robot.chain, q, dq, v) + robot.dynamics.friction_of(dq)
     else:
         tau = ca.mtimes(P["Kp"], e) + ca.mtimes(P["Kd"], de) + ca.mtimes(P["A"], ddq_d - P["ddq_l"])
-        if name in ("u2", "u3", "taylor_pd"):
+        if spec.uses("B"):
             tau = tau + ca.mtimes(P["B"], q_d - P["q_l"])
-        if name in ("u3", "taylor_pd"):
+        if spec.uses("D"):
             tau = tau + ca.mtimes(P["D"], dq_d - P["dq_l"])
-        if name == "taylor_pd":
+        if spec.uses("B0"):
             tau = tau + P["B0"]
     opts = {"cse": True} if cse else {}
     # dense outputs: the C API writes every element, structural zeros included

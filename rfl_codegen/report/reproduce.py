@@ -12,9 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control.design import make_design
 from ..control.gains import design_gains
-from ..control.laws import controller_function, make_design
+from ..control.laws import controller_function
 from ..control.linearize import linearize
+from ..control.registry import REGISTRY, labelled
 from ..control.stability import certify, l1_impulse_norm
 from ..model.robot import load_robot
 from ..robots import paper_data
@@ -24,11 +26,17 @@ from ..sim.sensors import preset
 from ..sim.simulate import SimConfig, SimResult, reference_grid, scaled_robot, simulate
 from .format import table
 
-PEND_MODELS = {"u1": "double-integrator", "u2": "gravity", "u3": "full-derivative"}
-PEND_LABEL = {"u1": "A ddq_r = u (3)", "u2": "A ddq_r + B q_r = u (4)", "u3": "A ddq_r + D dq_r + B q_r = u (5)"}
-EXO_CTRL = {"u1": "u1", "u2": "u2", "taylor_pd": "u3", "computed_torque": "u4_computed_torque"}
-EXO_LABEL = {"u1": "u1 = Kp e + Kd de + A ddq_d", "u2": "u2 = u1 + B q_dr", "taylor_pd": "u3 = u2 + B0 (eq. 8)",
-             "computed_torque": "u4 = computed torque (35)"}
+# the paper's labels come from the controller registry; the report adds each model's equation (Table 1)
+# and each law's definition (Table 6), and paper.json's key for Table 6's u4
+_MODEL_EQUATION = {"double-integrator": "A ddq_r = u", "gravity": "A ddq_r + B q_r = u",
+                   "full-derivative": "A ddq_r + D dq_r + B q_r = u"}
+_TABLE6_DEFINITION = {"u1": "Kp e + Kd de + A ddq_d", "u2": "u1 + B q_dr", "u3": "u2 + B0 (eq. 8)",
+                      "u4": "computed torque (35)"}
+_PAPER_KEY = {"u4": "u4_computed_torque"}
+PEND_MODELS = {c: REGISTRY[c].model for c in labelled("table1")}
+PEND_LABEL = {c: f"{_MODEL_EQUATION[REGISTRY[c].model]} {lab}" for c, lab in labelled("table1").items()}
+EXO_CTRL = {c: _PAPER_KEY.get(lab, lab) for c, lab in labelled("table6").items()}
+EXO_LABEL = {c: f"{lab} = {_TABLE6_DEFINITION[lab]}" for c, lab in labelled("table6").items()}
 
 
 @dataclass

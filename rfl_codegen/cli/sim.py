@@ -1,4 +1,4 @@
-"""CLI commands `simulate` and `reproduce` (registered by ``cli.py``)."""
+"""Commands ``simulate`` and ``reproduce``."""
 
 from __future__ import annotations
 
@@ -7,24 +7,25 @@ import tempfile
 
 import numpy as np
 
+from ..codegen.options import PRECISIONS
+from ..control.registry import CONTROLLERS
 from ..errors import RflError
+from .common import add_design_opts, design_from_args, emit, floats, json_opt, load_robot_arg, robot_arg
 
 
 def cmd_simulate(args):
-    from ..cli import _at, _emit, _floats, _lambdas, _robot
-    from ..control.laws import CONTROLLERS, controller_function, make_design
-    from .metrics import mean_abs, mse
-    from .references import make_reference
-    from .sensors import preset
-    from .simulate import SimConfig, external_law, reference_grid, scaled_robot, simulate
+    from ..control.laws import controller_function
+    from ..sim.metrics import mean_abs, mse
+    from ..sim.references import make_reference
+    from ..sim.sensors import preset
+    from ..sim.simulate import SimConfig, external_law, reference_grid, scaled_robot, simulate
 
-    robot = _robot(args)
+    robot = load_robot_arg(args)
     if args.controller not in CONTROLLERS:
         raise RflError(f"--controller: unknown {args.controller!r} (use: {', '.join(CONTROLLERS)})")
-    l1, l2, om = _lambdas(args, robot)
-    design = make_design(robot, _at(robot, args.at) if args.at else None, l1, l2, om)
+    design = design_from_args(args, robot)
     plant = scaled_robot(robot, args.mismatch) if args.mismatch != 1.0 else robot
-    q0 = _floats(args.q0, "--q0") if args.q0 else None
+    q0 = floats(args.q0, "--q0") if args.q0 else None
     if q0 is not None and len(q0) != robot.n:
         raise RflError(f"--q0: {robot.name} has {robot.n} joints, got {len(q0)} values")
     cfg = SimConfig(t_end=args.t_end, dt=args.dt, Ts=args.ts, sensors=preset(args.sensors),
@@ -36,11 +37,11 @@ def cmd_simulate(args):
     with tempfile.TemporaryDirectory(prefix="rfl-sim-") as tmp:
         if args.sil or args.sil_api:
             from ..codegen.build import CLibrary, compile_shared, load_manifest
-            from ..codegen.emit import GenOptions, generate
+            from ..codegen.emit import generate
+            from ..codegen.options import GenOptions
 
-            opts = GenOptions(precision=args.precision, controllers=(args.controller,), plant=False, at=design.q_l.tolist(),
-                              lambda1=np.diag(design.lambda1).tolist(), lambda2=np.diag(design.lambda2).tolist())
-            _, pkg = generate(robot, f"{tmp}/gen", opts)
+            opts = GenOptions(precision=args.precision, controllers=(args.controller,), plant=False)
+            _, pkg = generate(design, f"{tmp}/gen", opts)
             if args.sil:
                 res = simulate(plant, external_law(pkg, f"{tmp}/ext", args.controller), ref, cfg, mode="sil")
                 mode = "sil"
@@ -76,7 +77,7 @@ def cmd_simulate(args):
 
         _plot(args.plot, [Run(args.controller, res)], f"{robot.name}: {args.controller} tracking {ref.name}")
         text += f"\nplot: {args.plot}"
-    _emit(args, payload, text)
+    emit(args, payload, text)
     return 0
 
 
@@ -88,10 +89,8 @@ def cmd_reproduce(args):
     return 0
 
 
-def add_commands(add, add_design_opts):
-    from ..cli import robot_arg
-    from ..control.laws import CONTROLLERS
-
+def register(add) -> None:
+    """Add simulate and reproduce with ``add(name, func, help) -> parser``."""
     p = add("simulate", cmd_simulate, "Closed-loop simulation of the nonlinear robot (RK4, sensors, ZOH, saturation).")
     robot_arg(p)
     p.add_argument("--controller", default="taylor_pd", help=f"one of {', '.join(CONTROLLERS)} (default taylor_pd)")
@@ -103,19 +102,16 @@ def add_commands(add, add_design_opts):
     p.add_argument("--mismatch", type=float, default=1.0, help="plant masses and inertias scaled by this factor")
     p.add_argument("--no-saturate", action="store_true", help="ignore the spec's torque limits")
     p.add_argument("--q0", help="initial joint positions (default: the reference at t = 0)")
-    p.add_argument("--at", help="operating point of the design (default: the spec's)")
-    p.add_argument("--lambda1", help="Lambda1 diagonal (default: the spec's [design])")
-    p.add_argument("--lambda2", help="Lambda2 diagonal")
-    p.add_argument("--omega", help="per-joint natural frequency instead of the Lambdas")
+    add_design_opts(p, model=False)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--sil", action="store_true", help="the generated C (CasADi part) in the loop, double")
     g.add_argument("--sil-api", action="store_true", help="the generated C API through ctypes (any precision)")
-    p.add_argument("--precision", default="double", choices=("double", "float"), help="for --sil-api")
+    p.add_argument("--precision", default="double", choices=PRECISIONS, help="for --sil-api")
     p.add_argument("--k", type=float, default=100.0, help="MSE scaling factor (the paper's k = 100)")
     p.add_argument("--window", type=float, default=None, help="metrics over the last WINDOW seconds")
     p.add_argument("--plot", help="write a PNG of the tracking")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    json_opt(p)
 
     p = add("reproduce", cmd_reproduce, "Reproduce the paper's experiments in simulation: report.md plus figures.")
     p.add_argument("--out", default="build/reproduce", help="output folder (default build/reproduce)")

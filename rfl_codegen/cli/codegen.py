@@ -1,46 +1,30 @@
-"""CLI commands of the C generator: generate, check, crosscheck, opcount (registered by ``cli.py``)."""
+"""Commands of the C generator: generate, check, crosscheck, opcount."""
 
 from __future__ import annotations
 
 import tempfile
 from pathlib import Path
 
+from ..codegen.options import PRECISIONS, GenOptions
+from ..control.registry import CONTROLLERS
 from ..errors import RflError
+from .common import add_design_opts, design_from_args, emit, json_opt, load_robot_arg, robot_arg
 
 
-def _opts_from_args(args, robot):
-    from ..cli import _at, _lambda_options
-    from ..control.laws import CONTROLLERS
-    from .emit import GenOptions
-
-    ctrls = tuple(CONTROLLERS)
+def _gen_options(args) -> GenOptions:
+    ctrls = None
     if args.controllers:
         ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-    at = _at(robot, args.at) if args.at is not None else None
-    at_val = at.tolist() if hasattr(at, "tolist") else at
-    lambda1, lambda2, omega = _lambda_options(args)
-    return GenOptions(
-        precision=args.precision,
-        controllers=ctrls,
-        plant=not args.no_plant,
-        runtime_params=args.runtime_params,
-        saturate=args.saturate,
-        at=at_val,
-        lambda1=lambda1,
-        lambda2=lambda2,
-        omega=omega,
-        cse=not args.no_cse,
-        footprint=args.footprint,
-    )
+    return GenOptions(precision=args.precision, controllers=ctrls, plant=not args.no_plant,
+                      runtime_params=args.runtime_params, saturate=args.saturate, cse=not args.no_cse,
+                      footprint=args.footprint)
 
 
 def cmd_generate(args):
-    from ..cli import _robot
-    from .emit import generate
+    from ..codegen.emit import generate
 
-    robot = _robot(args)
-    opts = _opts_from_args(args, robot)
-    pkg, path = generate(robot, args.out, opts)
+    robot = load_robot_arg(args)
+    pkg, path = generate(design_from_args(args, robot), args.out, _gen_options(args))
     print(f"wrote {path}/ ({', '.join(sorted(pkg.files))})")
     for f in pkg.manifest["functions"].values():
         ops = f["ops"]
@@ -62,7 +46,7 @@ def find_packages(root: Path) -> list[Path]:
 
 
 def cmd_check(args):
-    from .check import check_package
+    from ..codegen.check import check_package
 
     stale_any = False
     for pkg_dir in find_packages(Path(args.dir)):
@@ -81,10 +65,10 @@ def cmd_check(args):
 
 
 def cmd_crosscheck(args):
+    from ..codegen.build import CLibrary, compile_shared, load_manifest
+    from ..codegen.crosscheck import crosscheck_library
+    from ..codegen.manifest import robot_for_manifest
     from ..report.format import table
-    from .build import CLibrary, compile_shared, load_manifest
-    from .check import robot_for_manifest
-    from .crosscheck import crosscheck_library
 
     if args.samples < 1:
         raise RflError("--samples: at least 1")
@@ -92,13 +76,13 @@ def cmd_crosscheck(args):
     rows_out = []
     for pkg_dir in find_packages(Path(args.dir)):
         man = load_manifest(pkg_dir)
-        robot = robot_for_manifest(man, args.spec)
+        robot = robot_for_manifest(man, args.spec, pkg_dir)
         with tempfile.TemporaryDirectory(prefix="rfl-crosscheck-") as tmp:
             if args.target == "host":
                 lib = CLibrary(compile_shared(pkg_dir, tmp), man)
                 rows = crosscheck_library(lib, robot, samples=args.samples, seed=args.seed)
             else:
-                from .firmware import crosscheck_firmware
+                from ..codegen.firmware import crosscheck_firmware
 
                 rows = crosscheck_firmware(pkg_dir, robot, tmp, samples=args.samples, seed=args.seed)
         for r in rows:
@@ -112,31 +96,25 @@ def cmd_crosscheck(args):
 
 
 def cmd_opcount(args):
-    from ..cli import _emit, _robot
+    from ..codegen.opcount_report import opcount_table
     from ..report.format import table
-    from .opcount_report import opcount_table
 
-    robot = _robot(args)
-    rows = opcount_table(robot)
+    robot = load_robot_arg(args)
+    rows = opcount_table(design_from_args(args, robot))
     headers = ["function", "add", "mul", "div", "trig", "sqrt", "other", "flops"]
     text = table(headers, [[r["function"]] + [r[k] for k in headers[1:]] for r in rows])
-    _emit(args, {"robot": robot.name, "n": robot.n, "functions": rows}, text)
+    emit(args, {"robot": robot.name, "n": robot.n, "functions": rows}, text)
     return 0
 
 
-def add_commands(add, add_design_opts):
-    from ..cli import robot_arg
-    from ..control.laws import CONTROLLERS
-
+def register(add) -> None:
+    """Add generate, check, crosscheck and opcount with ``add(name, func, help) -> parser``."""
     p = add("generate", cmd_generate, "Emit the controllers and plant functions as dependency-free C into OUT/<robot>/.")
     robot_arg(p)
     p.add_argument("--out", required=True, help="output folder; files go to OUT/<robot>/ and nowhere else")
-    p.add_argument("--precision", default="double", choices=("double", "float"), help="C real type (default double)")
+    p.add_argument("--precision", default="double", choices=PRECISIONS, help="C real type (default double)")
     p.add_argument("--controllers", help=f"comma-separated subset of: {', '.join(CONTROLLERS)} (default all)")
-    p.add_argument("--at", help="operating point: configuration name or q1,q2,... (default: the spec's design point)")
-    p.add_argument("--lambda1", help="Lambda1 diagonal (default: the spec's [design])")
-    p.add_argument("--lambda2", help="Lambda2 diagonal (default: the spec's [design])")
-    p.add_argument("--omega", help="per-joint natural frequency: Lambda1 = 2w, Lambda2 = w^2")
+    add_design_opts(p, model=False)
     p.add_argument("--runtime-params", action="store_true", help="pass gains and operating point at run time")
     p.add_argument("--saturate", action="store_true", help="clamp tau to the spec's torque limits")
     p.add_argument("--no-plant", action="store_true", help="omit the plant functions (inverse/forward dynamics, M, C dq, G)")
@@ -146,16 +124,17 @@ def add_commands(add, add_design_opts):
 
     p = add("check", cmd_check, "Exit 1, naming the files, if generated output is stale against spec and generator.")
     p.add_argument("dir", metavar="DIR", help="a package folder or a folder of packages (e.g. generated/)")
-    p.add_argument("--spec", help="spec file for packages of a non-bundled robot")
+    p.add_argument("--spec", help="spec file (default: the bundled robot or the source the manifest names)")
 
     p = add("crosscheck", cmd_crosscheck, "Compile generated C and compare it with the Python reference.")
     p.add_argument("dir", metavar="DIR", help="a package folder or a folder of packages")
     p.add_argument("--target", default="host", choices=("host", "cortex-m4"), help="host gcc or emulated Cortex-M4F")
     p.add_argument("--samples", type=int, default=1000, help="seeded random states (default 1000)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--spec", help="spec file for packages of a non-bundled robot")
+    p.add_argument("--spec", help="spec file (default: the bundled robot or the source the manifest names)")
 
     p = add("opcount", cmd_opcount, "Operation counts of every controller and plant function, by kind.")
     robot_arg(p)
-    p.add_argument("--json", action="store_true", help="machine-readable output")
+    add_design_opts(p, model=False)
+    json_opt(p)
 

@@ -1,0 +1,157 @@
+"""What every command shares: the robot argument, the design options, parsing helpers, output.
+
+The design options (``--at``, ``--model``, ``--lambda1``, ``--lambda2``,
+``--omega``) are declared once, by :func:`add_design_opts`, and read once, by
+:func:`design_from_args` (every controller, each on its own model) or
+:func:`gains_from_args` (one model's gains).
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+
+from ..errors import RflError
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with the project's error format: one line, status 2."""
+
+    def error(self, message):
+        self.exit(2, f"rfl-codegen: error: {message}\n")
+
+
+def floats(text: str, what: str) -> list[float]:
+    """Comma- (or semicolon-) separated numbers from option ``what``."""
+    try:
+        vals = [float(x) for x in text.replace(";", ",").split(",") if x.strip()]
+    except ValueError:
+        raise RflError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if not vals:
+        raise RflError(f"{what}: no values given")
+    return vals
+
+
+def robot_arg(p: argparse.ArgumentParser) -> None:
+    """ROBOT plus the URDF chain selection, for every command that takes a robot."""
+    p.add_argument("robot", metavar="ROBOT", help="bundled name, TOML spec or URDF file")
+    p.add_argument("--base", help="URDF: base link of the chain (default: the root link)")
+    p.add_argument("--tip", help="URDF: tip link of the chain (needed when the tree has several)")
+
+
+def json_opt(p: argparse.ArgumentParser) -> None:
+    """``--json``: machine-readable output (docs/cli.md)."""
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+
+
+def load_robot_arg(args):
+    """The robot named by ROBOT, --base, --tip."""
+    from ..model import load_robot
+
+    return load_robot(args.robot, base=getattr(args, "base", None), tip=getattr(args, "tip", None))
+
+
+def parse_at(robot, text: str | None):
+    """--at: a configuration name or comma-separated joint values; the spec's design point when None."""
+    from ..control.design import default_at
+
+    if text is None:
+        return default_at(robot)
+    if text in robot.spec.configurations:
+        return text
+    if text and (text[0].isalpha() or text[0] == "_") and not text.lower().startswith(("inf", "nan")):
+        have = ", ".join(robot.spec.configurations) or "none"
+        raise RflError(f"--at: no configuration named {text!r} in {robot.name} (have: {have})")
+    vals = floats(text, "--at")
+    if len(vals) != robot.n:
+        raise RflError(f"--at: {robot.name} has {robot.n} joints, got {len(vals)} values")
+    if not all(np.isfinite(vals)):
+        raise RflError("--at: values must be finite")
+    return np.array(vals)
+
+
+def add_design_opts(p: argparse.ArgumentParser, *, model: bool = True, lambdas: bool = True,
+                    model_default: str = "taylor") -> None:
+    """Declare the design options, the one definition every command that needs gains uses.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+    model : bool
+        Declare ``--model`` (commands that design one model's gains); commands that
+        design every controller on its own model (generate, simulate, opcount) leave it out.
+    lambdas : bool
+        Declare ``--lambda1``, ``--lambda2``, ``--omega`` (``linearize`` needs no gains).
+    model_default : str
+        Default of ``--model``.
+    """
+    from ..control.linearize import MODELS
+
+    p.add_argument("--at", help="operating point: a configuration name or q1,q2,... (default: the spec's design point)")
+    if model:
+        p.add_argument("--model", default=model_default, choices=MODELS, help=f"linear model (default {model_default})")
+    if lambdas:
+        p.add_argument("--lambda1", help="Lambda1 diagonal, comma-separated (or one value for all joints; "
+                                         "default: the spec's [design])")
+        p.add_argument("--lambda2", help="Lambda2 diagonal, comma-separated (or one value for all joints)")
+        p.add_argument("--omega", help="per-joint natural frequency w: Lambda1 = 2w, Lambda2 = w^2")
+
+
+def lambda_options(args) -> tuple[list | None, list | None, list | None]:
+    """(lambda1, lambda2, omega) as given on the command line, checked; all None if none was given."""
+    if args.omega is not None:
+        if args.lambda1 is not None or args.lambda2 is not None:
+            raise RflError("give either --omega or --lambda1/--lambda2, not both")
+        return None, None, floats(args.omega, "--omega")
+    if (args.lambda1 is None) != (args.lambda2 is None):
+        raise RflError("--lambda1 and --lambda2 go together")
+    if args.lambda1 is not None:
+        return floats(args.lambda1, "--lambda1"), floats(args.lambda2, "--lambda2"), None
+    return None, None, None
+
+
+def _lambdas_or_spec(args, robot):
+    given = lambda_options(args)
+    if any(x is not None for x in given):
+        return given
+    d = robot.spec.design
+    if d.lambda1 is None or d.lambda2 is None:
+        raise RflError(f"{robot.name} has no [design] lambdas: give --lambda1/--lambda2 or --omega")
+    return list(d.lambda1), list(d.lambda2), None
+
+
+def design_from_args(args, robot):
+    """The :class:`~rfl_codegen.control.design.Design` the design options ask for (every controller,
+    each on its own model); unset options fall back to the spec's ``[design]``."""
+    from ..control.design import make_design
+
+    at = parse_at(robot, args.at) if args.at is not None else None
+    lambda1, lambda2, omega = lambda_options(args)
+    if lambda1 is None and omega is None:
+        _lambdas_or_spec(args, robot)  # the CLI's message when the spec has no [design]
+    return make_design(robot, at, lambda1, lambda2, omega)
+
+
+def gains_from_args(args, robot):
+    """The :class:`~rfl_codegen.control.gains.Gains` of ``--model`` at ``--at`` for the Lambdas."""
+    from ..control.gains import design_gains
+    from ..control.linearize import linearize
+
+    lin = linearize(robot, parse_at(robot, args.at), model=args.model)
+    l1, l2, om = _lambdas_or_spec(args, robot)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return design_gains(lin, l1, l2, omega=om)
+
+
+def emit(args, payload: dict, text: str) -> None:
+    """Print ``payload`` as JSON under ``--json``, else ``text``."""
+    from ..report.format import dumps
+
+    print(dumps(payload) if getattr(args, "json", False) else text)
+
+
+__all__ = ["Parser", "add_design_opts", "design_from_args", "emit", "floats", "gains_from_args", "json_opt",
+           "lambda_options", "load_robot_arg", "parse_at", "robot_arg"]

@@ -1,0 +1,94 @@
+"""Generation options: how to emit a design, apart from the design itself (imports nothing else of codegen)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..errors import GenerationError
+from ..model.robot import Robot
+
+PRECISIONS = ("double", "float")
+
+
+@dataclass
+class GenOptions:
+    """How to generate (the design, its operating point and gains, is a separate record).
+
+    Attributes
+    ----------
+    precision : str
+        C real type, ``"double"`` or ``"float"``.
+    controllers : tuple of str or None
+        Controllers to emit; None: every controller the design can drive.
+    plant : bool
+        Also emit inverse/forward dynamics, M, C dq, G.
+    runtime_params : bool
+        Gains, linear model and operating point as a run-time parameter struct.
+    saturate : bool
+        Clamp tau to the spec's torque limits.
+    cse : bool
+        CasADi's common-subexpression elimination.
+    footprint : bool
+        Measure Cortex-M4F flash/RAM/stack after rendering (needs arm-none-eabi-gcc).
+    """
+
+    precision: str = "double"
+    controllers: tuple[str, ...] | None = None
+    plant: bool = True
+    runtime_params: bool = False
+    saturate: bool = False
+    cse: bool = True
+    footprint: bool = False
+
+    def resolved(self, available: tuple[str, ...]) -> GenOptions:
+        """A copy with ``controllers`` filled in from ``available`` (the design's) when None."""
+        from dataclasses import replace
+
+        return self if self.controllers is not None else replace(self, controllers=tuple(available))
+
+    def validate(self, robot: Robot, available: tuple[str, ...]) -> None:
+        """Raise GenerationError for options that cannot be generated for ``robot`` and a design
+        that drives the controllers ``available``."""
+        from ..control.registry import CONTROLLERS
+
+        if self.precision not in PRECISIONS:
+            raise GenerationError(f"--precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        ctrls = tuple(available) if self.controllers is None else tuple(self.controllers)
+        bad = [c for c in ctrls if c not in CONTROLLERS]
+        if bad:
+            raise GenerationError(f"--controllers: unknown {', '.join(bad)} (use: {', '.join(CONTROLLERS)})")
+        missing = [c for c in ctrls if c not in available]
+        if missing:
+            raise GenerationError(f"--controllers: the design has nothing for {', '.join(missing)} "
+                                  f"(it drives: {', '.join(available) or 'none'})")
+        if not ctrls and not self.plant:
+            raise GenerationError("nothing to generate: no controllers and --no-plant")
+        if len(set(ctrls)) != len(ctrls):
+            raise GenerationError("--controllers: a controller is listed twice")
+        if self.saturate:
+            for j in robot.spec.joints:
+                if j.limits.torque is None:
+                    raise GenerationError(f"--saturate: joint {j.name!r} has no torque limit in {robot.spec.source}")
+
+    def as_dict(self) -> dict:
+        """The options as plain JSON values (``controllers`` as a list)."""
+        return {
+            "precision": self.precision,
+            "controllers": None if self.controllers is None else list(self.controllers),
+            "plant": self.plant,
+            "runtime_params": self.runtime_params,
+            "saturate": self.saturate,
+            "cse": self.cse,
+            "footprint": self.footprint,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> GenOptions:
+        """The inverse of :meth:`as_dict`; unknown keys (a manifest's design request) are ignored."""
+        kw = {k: d[k] for k in ("precision", "plant", "runtime_params", "saturate", "cse", "footprint") if k in d}
+        if d.get("controllers") is not None:
+            kw["controllers"] = tuple(d["controllers"])
+        return cls(**kw)
+
+
+__all__ = ["PRECISIONS", "GenOptions"]
