@@ -10,6 +10,7 @@ ends in one line on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from .._version import __version__
@@ -68,6 +69,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rfl-codegen: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into e.g. head, which closed early
+        sys.stdout = open(os.devnull, "w")  # no second error at interpreter exit
+        return 0
     return int(rc or 0)
 
 

@@ -18,6 +18,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import yourdfpy  # a runtime dependency (this module is imported only for a URDF)
 
 from ..errors import SpecError
 from .chain import rpy_matrix
@@ -94,10 +95,6 @@ def load_urdf_spec(path: str | Path, base: str | None = None, tip: str | None = 
         raise SpecError(source, "", "file not found") from None
     except OSError as exc:
         raise SpecError(source, "", f"cannot read: {exc.strerror}") from None
-    try:
-        import yourdfpy
-    except ImportError:  # pragma: no cover - a dependency
-        raise SpecError(source, "", "URDF support needs the yourdfpy package (pip install yourdfpy)") from None
     # yourdfpy silently recovers from broken XML: refuse it first, with its line (a well-formedness
     # check by the standard library's parser; the URDF itself is read by yourdfpy)
     import xml.etree.ElementTree as ET
