@@ -1,0 +1,760 @@
+"""Rigorous interval upper bounds for CasADi SX expressions.
+
+Three layers:
+
+* :class:`IntervalFunction` walks the algorithm of an SX ``ca.Function`` once
+  (``instruction_id`` / ``instruction_input`` / ``instruction_output`` /
+  ``instruction_constant``) into a compact program and evaluates it in
+  interval arithmetic with outward rounding on many boxes at once: the
+  operands are numpy rows, one column per box (kernels in
+  :mod:`.interval_ops`).
+* :class:`CentredForm` encloses ``g = W f`` (``W`` optional) on a box ``X`` by
+  the natural extension intersected with the mean-value form
+  ``g(X) in G([c, c]) + J(X) (X - c)``, ``J`` CasADi's exact Jacobian of ``g``
+  evaluated in intervals and ``c`` the box centre (itself evaluated as a point
+  interval, so the rounding of ``g(c)`` is accounted for).
+* :func:`bound_max_abs` runs branch-and-bound bisection on a box and returns
+  rigorous upper bounds on ``max |g_k|`` (and on ``max ||g||_2``), beside
+  lower bounds that are themselves rigorous (the smallest ``|g_k|`` over the
+  interval enclosure of ``g`` at points actually evaluated: Sobol points,
+  vertices, box centres and local maximisers).
+
+The bounds hold for the function as the CasADi graph computes it in exact
+real arithmetic with its constants as stored doubles; the input box is the
+set of reals ``lo <= x <= hi`` for the given doubles.  Any operation the
+evaluator does not know raises :class:`UnsupportedOperationError`, naming it.
+A possible domain error (division by an interval containing zero, ``sqrt`` or
+``log`` of a negative number, ``tan`` across a pole) makes the enclosure
+``[-inf, inf]`` and the bound reports that it cannot be certified.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+import scipy.optimize
+from scipy.stats import qmc
+
+from . import interval_ops as iv
+
+__all__ = [
+    "UnsupportedOperationError",
+    "IntervalFunction",
+    "CentredForm",
+    "MaxAbsBound",
+    "bound_max_abs",
+    "interval_eval",
+]
+
+
+class UnsupportedOperationError(ValueError):
+    """The expression graph contains an operation the interval evaluator does not implement.
+
+    Attributes
+    ----------
+    op : str
+        CasADi's name of the operation, e.g. ``"OP_FMOD"``.
+    """
+
+    def __init__(self, op: str, function: str = ""):
+        self.op = op
+        where = f" in CasADi Function {function!r}" if function else ""
+        super().__init__(f"interval evaluation: unsupported operation {op}{where}; no enclosure is computed "
+                         "rather than a possibly wrong one")
+
+
+OP_NAMES = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
+
+_UNARY = {
+    "OP_NEG": iv.neg, "OP_SQ": iv.sq, "OP_TWICE": iv.twice, "OP_SQRT": iv.sqrt, "OP_SIN": iv.sin,
+    "OP_COS": iv.cos, "OP_TAN": iv.tan, "OP_EXP": iv.exp, "OP_LOG": iv.log, "OP_FABS": iv.fabs,
+    "OP_SIGN": iv.sign, "OP_INV": iv.inv, "OP_ATAN": iv.atan, "OP_ASIN": iv.asin, "OP_ACOS": iv.acos,
+    "OP_TANH": iv.tanh, "OP_SINH": iv.sinh, "OP_COSH": iv.cosh, "OP_ASINH": iv.asinh, "OP_ACOSH": iv.acosh,
+    "OP_ATANH": iv.atanh, "OP_EXPM1": iv.expm1, "OP_LOG1P": iv.log1p, "OP_ERF": iv.erf,
+    "OP_FLOOR": iv.floor, "OP_CEIL": iv.ceil, "OP_NOT": iv.not_, "OP_ASSIGN": iv.assign,
+}
+_BINARY = {
+    "OP_ADD": iv.add, "OP_SUB": iv.sub, "OP_MUL": iv.mul, "OP_DIV": iv.div, "OP_POW": iv.pow_,
+    "OP_FMIN": iv.fmin, "OP_FMAX": iv.fmax, "OP_ATAN2": iv.atan2, "OP_HYPOT": iv.hypot,
+    "OP_LT": iv.lt, "OP_LE": iv.le, "OP_EQ": iv.eq, "OP_NE": iv.ne, "OP_AND": iv.and_, "OP_OR": iv.or_,
+    "OP_IF_ELSE_ZERO": iv.if_else_zero,
+}
+#: Operations after which CasADi's derivative is not a valid mean-value slope (kinks, jumps, branch cuts).
+NONSMOOTH = frozenset({
+    "OP_FABS", "OP_SIGN", "OP_FMIN", "OP_FMAX", "OP_FLOOR", "OP_CEIL", "OP_LT", "OP_LE", "OP_EQ",
+    "OP_NE", "OP_NOT", "OP_AND", "OP_OR", "OP_IF_ELSE_ZERO", "OP_ATAN2",
+})
+#: Every operation the evaluator implements (besides OP_INPUT, OP_OUTPUT, OP_CONST, OP_CONSTPOW).
+SUPPORTED = frozenset(_UNARY) | frozenset(_BINARY) | {"OP_INPUT", "OP_OUTPUT", "OP_CONST", "OP_CONSTPOW"}
+
+_INPUT, _OUTPUT, _CONST = 0, 1, 2
+
+
+def _as_sx_function(f: ca.Function) -> ca.Function:
+    if not isinstance(f, ca.Function):
+        raise TypeError(f"expected a casadi.Function, got {type(f).__name__}")
+    if f.is_a("SXFunction"):
+        return f
+    try:
+        return f.expand()
+    except Exception as exc:  # noqa: BLE001 - CasADi raises RuntimeError with its own text
+        raise TypeError(f"interval evaluation needs an SX Function (expand() of {f.name()!r} failed: {exc})") from None
+
+
+def flatten(f: ca.Function, weights=None) -> tuple[ca.SX, ca.SX]:
+    """The inputs of ``f`` as one dense column ``z`` and its outputs as one dense column (times ``weights``).
+
+    Inputs are stacked in order, each column-major; outputs likewise, each
+    densified (structural zeros become exact zeros).
+    """
+    f = _as_sx_function(f)
+    ins = [f.sx_in(i) for i in range(f.n_in())]
+    for i, x in enumerate(ins):
+        if not x.is_dense():
+            raise ValueError(f"interval evaluation: input {f.name_in(i)!r} of {f.name()!r} is sparse; use dense inputs")
+    z = ca.vertcat(*[ca.vec(x) for x in ins]) if ins else ca.SX(0, 1)
+    outs = f.call(ins)
+    y = ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])
+    if weights is not None:
+        W = np.atleast_2d(np.asarray(weights, dtype=float))
+        if W.shape[1] != y.shape[0] or not np.all(np.isfinite(W)):
+            raise ValueError(f"weights must be a finite matrix with {y.shape[0]} columns, got shape {W.shape}")
+        y = ca.mtimes(ca.DM(W), y)
+    return z, y
+
+
+class IntervalFunction:
+    """A CasADi SX Function compiled for vectorised interval evaluation.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        An SX Function (an MX Function is ``expand()``-ed).  Its inputs, each
+        dense, are stacked into one vector of ``n_in`` entries (column-major);
+        its outputs, densified, into one vector of ``n_out`` entries.
+    cse : bool
+        Apply CasADi's common-subexpression elimination first (exact; fewer
+        instructions).
+
+    Attributes
+    ----------
+    n_in, n_out : int
+    ops : dict
+        Operation name -> count, in the compiled program.
+    smooth : bool
+        False when the graph has an operation (``fabs``, ``sign``, ``fmin``,
+        comparisons, ``if_else``, ``atan2`` ...) after which a derivative is not
+        a valid mean-value slope.
+
+    Raises
+    ------
+    UnsupportedOperationError
+        When the algorithm contains an operation without an interval kernel.
+    """
+
+    def __init__(self, f: ca.Function, cse: bool = True):
+        f = _as_sx_function(f)
+        z, y = flatten(f)
+        f = ca.Function(f.name(), [z], [ca.cse(y) if cse else y])
+        self.name = f.name()
+        self._compile(f)
+
+    def _compile(self, f: ca.Function) -> None:
+        offs_in = np.cumsum([0] + [f.nnz_in(i) for i in range(f.n_in())])
+        for i in range(f.n_in()):
+            if not f.sparsity_in(i).is_dense():
+                raise ValueError(f"interval evaluation: input {i} of {f.name()!r} is sparse; use dense inputs")
+        # output nonzero -> dense, stacked position
+        pos_out, off = [], 0
+        for i in range(f.n_out()):
+            sp = f.sparsity_out(i)
+            rows, cols = sp.get_triplet()
+            pos_out.append(off + np.asarray(cols, dtype=int) * sp.size1() + np.asarray(rows, dtype=int))
+            off += sp.numel()
+        self.n_in, self.n_out = int(offs_in[-1]), int(off)
+        prog, consts, ops = [], {}, {}
+        for k in range(f.n_instructions()):
+            name = OP_NAMES.get(f.instruction_id(k), f"OP_{f.instruction_id(k)}")
+            ops[name] = ops.get(name, 0) + 1
+            i_in, i_out = f.instruction_input(k), f.instruction_output(k)
+            if name == "OP_INPUT":
+                prog.append((_INPUT, i_out[0], int(offs_in[i_in[0]] + i_in[1]), 0, None))
+                consts.pop(i_out[0], None)
+            elif name == "OP_OUTPUT":
+                prog.append((_OUTPUT, int(pos_out[i_out[0]][i_out[1]]), i_in[0], 0, None))
+            elif name == "OP_CONST":
+                c = float(f.instruction_constant(k))
+                if not math.isfinite(c):
+                    raise ValueError(f"interval evaluation: non-finite constant {c} in {f.name()!r}")
+                prog.append((_CONST, i_out[0], 0, 0, np.float64(c)))
+                consts[i_out[0]] = c
+            elif name in ("OP_CONSTPOW", "OP_POW") and i_in[1] in consts:
+                prog.append((_kernel_const(iv.pow_const), i_out[0], i_in[0], 0, consts[i_in[1]]))
+                consts.pop(i_out[0], None)
+            elif name == "OP_CONSTPOW":
+                prog.append((_binary(iv.pow_), i_out[0], i_in[0], i_in[1], None))
+                consts.pop(i_out[0], None)
+            elif name in _BINARY:
+                a, b = i_in[0], i_in[1]
+                kern = _specialise(name, a, b, consts)
+                if kern is None:
+                    prog.append((_binary(_BINARY[name]), i_out[0], a, b, None))
+                else:
+                    prog.append((kern[0], i_out[0], kern[1], 0, kern[2]))
+                consts.pop(i_out[0], None)
+            elif name in _UNARY:
+                prog.append((_unary(_UNARY[name]), i_out[0], i_in[0], 0, None))
+                consts.pop(i_out[0], None)
+            else:
+                raise UnsupportedOperationError(name, f.name())
+        self.ops = ops
+        self.smooth = not (NONSMOOTH & set(ops))
+        self.n_work = int(f.sz_w())
+        self._prog = prog
+
+    def eval_raw(self, lo, hi):
+        """Interval evaluation on ``N`` boxes; poisoned (not enclosed) entries are NaN.
+
+        Parameters
+        ----------
+        lo, hi : ndarray, shape (n_in, N) or (n_in,) for one box
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (n_out, N)
+        """
+        lo = np.asarray(lo, dtype=float)
+        hi = np.asarray(hi, dtype=float)
+        if lo.ndim <= 1 and hi.ndim <= 1:  # one box
+            lo, hi = lo.reshape(-1, 1), hi.reshape(-1, 1)
+        if lo.shape != hi.shape or lo.shape[0] != self.n_in:
+            raise ValueError(f"expected lo, hi of shape ({self.n_in}, N), got {lo.shape} and {hi.shape}")
+        N = lo.shape[1]
+        L = [None] * max(self.n_work, 1)
+        H = [None] * max(self.n_work, 1)
+        out_lo = np.zeros((self.n_out, N))
+        out_hi = np.zeros((self.n_out, N))
+        with np.errstate(all="ignore"):
+            for fn, o, a, b, c in self._prog:
+                if fn is _INPUT:
+                    L[o], H[o] = lo[a], hi[a]
+                elif fn is _CONST:
+                    L[o] = H[o] = c
+                elif fn is _OUTPUT:
+                    out_lo[o], out_hi[o] = L[a], H[a]
+                else:
+                    L[o], H[o] = fn(L[a], H[a], L[b], H[b], c)
+        return out_lo, out_hi
+
+    def eval(self, lo, hi):
+        """Interval enclosure on ``N`` boxes: ``lo, hi`` of shape (n_out, N); not enclosed -> [-inf, inf].
+
+        Parameters
+        ----------
+        lo, hi : array_like, shape (n_in, N) or (n_in,)
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (n_out, N)
+        """
+        ol, oh = self.eval_raw(lo, hi)
+        bad = np.isnan(ol) | np.isnan(oh)
+        ol[bad], oh[bad] = -np.inf, np.inf
+        return ol, oh
+
+    __call__ = eval
+
+    def __repr__(self) -> str:
+        return f"IntervalFunction({self.name!r}, n_in={self.n_in}, n_out={self.n_out}, instructions={len(self._prog)})"
+
+
+def _unary(kernel):
+    def run(al, ah, _bl, _bh, _c):
+        return kernel(al, ah)
+
+    run.__name__ = kernel.__name__
+    return run
+
+
+def _binary(kernel):
+    def run(al, ah, bl, bh, _c):
+        return kernel(al, ah, bl, bh)
+
+    run.__name__ = kernel.__name__
+    return run
+
+
+def _kernel_const(kernel):
+    def run(al, ah, _bl, _bh, c):
+        return kernel(al, ah, c)
+
+    run.__name__ = kernel.__name__
+    return run
+
+
+def _rconst(kernel):
+    def run(bl, bh, _x, _y, c):
+        return kernel(c, bl, bh)
+
+    return run
+
+
+def _specialise(name, a, b, consts):
+    """(kernel, operand register, constant) for a binary op with one constant operand, else None."""
+    ca_, cb = consts.get(a), consts.get(b)
+    if (ca_ is None) == (cb is None):
+        return None
+    if name == "OP_MUL":
+        return (_kernel_const(iv.mul_const), b, ca_) if cb is None else (_kernel_const(iv.mul_const), a, cb)
+    if name == "OP_ADD":
+        return (_kernel_const(iv.add_const), b, ca_) if cb is None else (_kernel_const(iv.add_const), a, cb)
+    if name == "OP_SUB":
+        return (_kernel_const(iv.sub_const), a, cb) if ca_ is None else (_rconst(iv.rsub_const), b, ca_)
+    if name == "OP_DIV" and cb is not None and cb != 0.0:
+        return (_kernel_const(iv.div_const), a, cb)
+    return None
+
+
+def interval_eval(f: ca.Function, lo, hi):
+    """Enclose the stacked outputs of ``f`` over boxes ``[lo, hi]`` (shape (n_in, N)); see IntervalFunction."""
+    return IntervalFunction(f).eval(lo, hi)
+
+
+# ---------------------------------------------------------------- centred form
+
+
+class CentredForm:
+    """Enclosure of ``g(z) = W f(z)`` on boxes: natural extension intersected with the mean-value form.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        SX Function; its inputs stacked are ``z`` (``n_in`` entries), its
+        outputs stacked and densified are ``f`` (see :func:`flatten`).
+    weights : array_like, optional
+        A (p, n_out) matrix ``W``; the enclosed function is ``W f`` (W's
+        entries exact as given).  Default: the identity.
+
+    Notes
+    -----
+    For each box ``X`` with centre ``c`` (a double inside ``X``),
+    ``g(x) = g(c) + J(xi)(x - c)`` for some ``xi`` in ``X`` per component (mean
+    value theorem, ``g`` smooth), so ``g(X) in G([c, c]) + J(X) (X - c)``.
+    The form is used only when the graph is smooth (:attr:`smooth`);
+    otherwise the natural extension alone, which is always valid.
+    """
+
+    def __init__(self, f: ca.Function, weights=None):
+        z, y = flatten(f, weights)
+        self.n_in, self.n_out = int(z.shape[0]), int(y.shape[0])
+        self.values = IntervalFunction(ca.Function("g", [z], [y]))
+        self.smooth = self.values.smooth
+        if self.smooth and self.n_in:
+            J = ca.densify(ca.jacobian(y, z))
+            self.both = IntervalFunction(ca.Function("g_jac", [z], [ca.vertcat(y, ca.vec(J))]))
+        else:
+            self.both = None
+        self.numeric = ca.Function("g_num", [z], [y])
+
+    def natural(self, lo, hi):
+        """Natural interval extension: ``lo, hi`` of shape (p, N), NaN where not enclosed."""
+        return self.values.eval_raw(lo, hi)
+
+    def enclose(self, lo, hi):
+        """Enclose ``g`` on boxes ``[lo, hi]`` (shape (n_in, N)).
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (p, N)
+            The enclosure; NaN where it could not be enclosed.
+        c_lo, c_hi : ndarray, shape (p, N)
+            Enclosure of ``g`` at the box centres (rigorous point values).
+        jmag : ndarray, shape (p, n_in, N) or None
+            ``|J(X)|`` entrywise magnitude (NaN where not enclosed), for bisection.
+        c : ndarray, shape (n_in, N)
+            The centres.
+        """
+        lo = np.asarray(lo, dtype=float)
+        hi = np.asarray(hi, dtype=float)
+        N, n, p = lo.shape[1], self.n_in, self.n_out
+        c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
+        if self.both is None:
+            both_lo, both_hi = self.values.eval_raw(np.hstack([lo, c]), np.hstack([hi, c]))
+            return both_lo[:, :N], both_hi[:, :N], both_lo[:, N:], both_hi[:, N:], None, c
+        bl, bh = self.both.eval_raw(np.hstack([lo, c]), np.hstack([hi, c]))
+        nat_lo, nat_hi = bl[:p, :N], bh[:p, :N]
+        c_lo, c_hi = bl[:p, N:], bh[:p, N:]
+        # J is stored column-major: entry (i, j) at p + j * p + i
+        J_lo = bl[p:, :N].reshape(n, p, N).transpose(1, 0, 2)
+        J_hi = bh[p:, :N].reshape(n, p, N).transpose(1, 0, 2)
+        with np.errstate(all="ignore"):
+            d_lo, d_hi = iv.down(lo - c), iv.up(hi - c)  # X - c, shape (n, N)
+            t_lo, t_hi = iv.mul(J_lo, J_hi, d_lo[None], d_hi[None])  # (p, n, N)
+            s_lo, s_hi = c_lo, c_hi
+            for j in range(n):
+                s_lo, s_hi = iv.add(s_lo, s_hi, t_lo[:, j], t_hi[:, j])
+            bad = np.isnan(s_lo) | np.isnan(s_hi)
+            lo_out = np.where(np.isnan(nat_lo), np.nan, np.where(bad, nat_lo, np.maximum(nat_lo, s_lo)))
+            hi_out = np.where(np.isnan(nat_hi), np.nan, np.where(bad, nat_hi, np.minimum(nat_hi, s_hi)))
+            jmag = np.maximum(np.abs(J_lo), np.abs(J_hi))
+        return lo_out, hi_out, c_lo, c_hi, jmag, c
+
+
+# ---------------------------------------------------------------- branch and bound
+
+
+@dataclass(frozen=True, eq=False)
+class MaxAbsBound:
+    """Result of :func:`bound_max_abs`: rigorous upper bounds beside rigorous sampled lower bounds.
+
+    Attributes
+    ----------
+    upper : ndarray, shape (p,)
+        ``upper[k] >= max over the box of |g_k|`` (``inf`` if not certified).
+    lower : ndarray, shape (p,)
+        ``lower[k] <= |g_k(argmax[k])| <= max |g_k|``, from evaluated points.
+    argmax : ndarray, shape (p, n_in)
+        Where ``lower`` was found.
+    norm_upper, norm_lower : float or None
+        The same for ``||g||_2`` when asked for (``norm=True``).
+    norm_argmax : ndarray or None
+    boxes : int
+        Boxes evaluated (the root, and two per bisection).
+    active : int
+        Boxes left undivided when it stopped.
+    converged : bool
+        Every bound met ``upper <= (1 + rtol) lower + atol``.
+    stopped_by : str
+        ``"tolerance"``, ``"max_boxes"``, ``"max_seconds"``, or ``"point boxes"`` (only
+        zero-width boxes are left above the tolerance: rounding limits it).
+    certified : bool
+        Every upper bound is finite (no possible domain error in the box).
+    reason : str
+        Why it is not certified, or ``""``.
+    seconds : float
+    rtol, atol : float
+    method : str
+    """
+
+    upper: np.ndarray
+    lower: np.ndarray
+    argmax: np.ndarray
+    norm_upper: float | None
+    norm_lower: float | None
+    norm_argmax: np.ndarray | None
+    boxes: int
+    active: int
+    converged: bool
+    stopped_by: str
+    certified: bool
+    reason: str
+    seconds: float
+    rtol: float
+    atol: float
+    method: str = field(repr=False)
+
+    @property
+    def gap(self) -> np.ndarray:
+        """``upper - lower`` per component."""
+        return self.upper - self.lower
+
+    @property
+    def ratio(self) -> np.ndarray:
+        """``upper / lower`` per component (inf where lower is 0 and upper is not)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = self.upper / self.lower
+        return np.where((self.upper == 0) & (self.lower == 0), 1.0, r)
+
+    def as_dict(self) -> dict:
+        def fl(x):
+            return [float(v) for v in np.asarray(x).reshape(-1)]
+
+        d = {
+            "upper": fl(self.upper), "lower": fl(self.lower), "gap": fl(self.gap), "ratio": fl(self.ratio),
+            "argmax": [fl(a) for a in self.argmax],
+            "boxes": self.boxes, "active_boxes": self.active, "converged": self.converged,
+            "stopped_by": self.stopped_by, "certified": self.certified, "reason": self.reason,
+            "seconds": self.seconds, "rtol": self.rtol, "atol": self.atol, "method": self.method,
+        }
+        if self.norm_upper is not None:
+            d["norm"] = {"upper": float(self.norm_upper), "lower": float(self.norm_lower),
+                         "argmax": fl(self.norm_argmax)}
+        return d
+
+    def __repr__(self) -> str:
+        up = np.array2string(np.asarray(self.upper), precision=4)
+        lo = np.array2string(np.asarray(self.lower), precision=4)
+        nm = f", norm {self.norm_upper:.4g} (>= {self.norm_lower:.4g})" if self.norm_upper is not None else ""
+        state = "converged" if self.converged else f"stopped by {self.stopped_by}"
+        cert = "" if self.certified else ", NOT certified"
+        return (f"MaxAbsBound(upper {up}, lower {lo}{nm}; {self.boxes} boxes, {state}, "
+                f"{self.seconds:.2f} s{cert})")
+
+
+def _stack_box(lo, hi, n_in):
+    def flat(v):
+        if isinstance(v, (list, tuple)):
+            return np.concatenate([np.atleast_1d(np.asarray(x, dtype=float)).reshape(-1, order="F") for x in v])
+        return np.atleast_1d(np.asarray(v, dtype=float)).reshape(-1, order="F")
+
+    lo, hi = flat(lo), flat(hi)
+    if lo.shape != (n_in,) or hi.shape != (n_in,):
+        raise ValueError(f"box: expected {n_in} lower and upper values, got {lo.size} and {hi.size}")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError("box: bounds must be finite")
+    if np.any(lo > hi):
+        raise ValueError(f"box: lo > hi at index {int(np.argmax(lo > hi))}")
+    return lo, hi
+
+
+def _mig(lo, hi):
+    """Smallest |x| over enclosures (0 where they contain 0, NaN -> 0)."""
+    m = np.where(lo > 0, lo, np.where(hi < 0, -hi, 0.0))
+    return np.where(np.isnan(m), 0.0, m)
+
+
+def _mag(lo, hi):
+    """Largest |x| over enclosures (NaN -> inf)."""
+    m = np.maximum(-lo, hi)
+    return np.where(np.isnan(m), np.inf, m)
+
+
+def _norm_up(mag):
+    """Upper bound on sqrt(sum mag_i^2) over axis 0, rounded outward."""
+    with np.errstate(all="ignore"):
+        s = np.zeros(mag.shape[1:])
+        for row in mag:
+            s = iv.up(s + iv.up(row * row))
+        return iv.up(np.sqrt(s))
+
+
+def _norm_down(mig):
+    with np.errstate(all="ignore"):
+        s = np.zeros(mig.shape[1:])
+        for row in mig:
+            s = np.maximum(iv.down(s + np.maximum(iv.down(row * row), 0.0)), 0.0)
+        return np.maximum(iv.down(np.sqrt(s)), 0.0)
+
+
+def bound_max_abs(f, lo, hi, *, weights=None, norm: bool = False, rtol: float = 0.05, atol: float = 0.0,
+                  max_boxes: int = 200_000, max_seconds: float = 30.0, batch: int = 256, samples: int = 1024,
+                  vertices: bool | None = None, local_search: bool = True, starts: int = 2,
+                  seed: int = 0) -> MaxAbsBound:
+    """Rigorous upper bounds on ``max |g_k(z)|`` (and ``max ||g(z)||_2``) over a box, ``g = W f``.
+
+    Parameters
+    ----------
+    f : casadi.Function or CentredForm
+        SX Function; its inputs stacked (each dense, column-major) are ``z``,
+        its outputs stacked and densified are ``f``.  A prepared
+        :class:`CentredForm` is reused as is (``weights`` must then be None).
+    lo, hi : array_like
+        The box, ``n_in`` values each (or one array per input of ``f``).
+    weights : array_like, optional
+        A (p, n_out) matrix ``W`` applied exactly (its doubles as given), e.g.
+        a computed ``A^-1`` for ``eta = A^-1 eps_f``.
+    norm : bool
+        Also bound the Euclidean norm of ``g``.
+    rtol, atol : float
+        Stop when every bound satisfies ``upper <= (1 + rtol) * lower + atol``.
+    max_boxes, max_seconds : int, float
+        Budgets.  When one stops the search, the upper bounds are still valid
+        (the maximum over the boxes not yet divided), only looser.
+    batch : int
+        Boxes bisected per vectorised pass.
+    samples : int
+        Scrambled Sobol points (rounded up to a power of two) for the lower bound.
+    vertices : bool, optional
+        Also evaluate the box's vertices (default: when there are <= 4096).
+    local_search : bool
+        L-BFGS-B maximisation of each ``g_k^2`` (and ``||g||^2``) from the best
+        ``starts`` points, with CasADi gradients; the results are then
+        enclosed, so the lower bound stays rigorous.
+    seed : int
+        Sobol scrambling seed.
+
+    Returns
+    -------
+    MaxAbsBound
+
+    Notes
+    -----
+    Each box is enclosed by :class:`CentredForm`.  The search keeps a list of
+    boxes and, per target (component ``k`` or the norm), bisects those whose
+    bound exceeds ``(1 + rtol) * lower + atol``, the worst first, ``batch`` at
+    a time.  A box is split at its midpoint along the dimension ``j``
+    maximising ``width_j * |J_kj(X)|`` (its share of the mean-value excess),
+    ``J`` the interval Jacobian row of the target that selected it (for the
+    norm, ``sum_i |g_i| |J_ij|``).  Boxes that no target needs any more are
+    retired, their bounds kept in a running maximum, so the final upper bound
+    is the maximum over a cover of the box.
+    """
+    t0 = time.perf_counter()
+    if isinstance(f, CentredForm):
+        if weights is not None:
+            raise ValueError("weights: pass them to CentredForm, not with a prepared one")
+        form = f
+    else:
+        form = CentredForm(f, weights)
+    n, p = form.n_in, form.n_out
+    lo, hi = _stack_box(lo, hi, n)
+    T = p + (1 if norm else 0)  # targets: components, then the norm
+    width0 = hi - lo
+    free = width0 > 0
+
+    lower = np.zeros(T)
+    argmax = np.tile(lo + 0.5 * width0, (T, 1))
+
+    def update_lower(pts, g_lo, g_hi):
+        """pts (n, K); g enclosures (p, K) at those points."""
+        if pts.shape[1] == 0:
+            return
+        mig = _mig(g_lo, g_hi)
+        vals = np.vstack([mig, _norm_down(mig)[None]]) if norm else mig
+        best = np.argmax(vals, axis=1)
+        for t in range(T):
+            v = vals[t, best[t]]
+            if v > lower[t]:
+                lower[t] = v
+                argmax[t] = pts[:, best[t]]
+
+    # --- lower bound: Sobol points, vertices, local search
+    pts = [lo[:, None] + 0.5 * width0[:, None]]
+    if samples > 0 and n > 0:
+        m = 1 << max(1, int(math.ceil(math.log2(samples))))
+        sob = qmc.Sobol(d=n, scramble=True, seed=seed).random(m)
+        pts.append((lo + sob * width0).T)
+    nfree = int(free.sum())
+    if vertices is None:
+        vertices = nfree <= 12
+    if vertices and 0 < nfree <= 16:
+        bits = (np.arange(1 << nfree)[:, None] >> np.arange(nfree)[None]) & 1
+        V = np.tile(lo, (1 << nfree, 1))
+        V[:, free] = np.where(bits == 1, hi[free], lo[free])
+        pts.append(V.T)
+    P = np.clip(np.hstack(pts), lo[:, None], hi[:, None])
+    g_lo, g_hi = form.values.eval_raw(P, P)
+    update_lower(P, g_lo, g_hi)
+    if local_search and nfree > 0:
+        gnum = np.array(form.numeric.map(P.shape[1])(P))
+        vals = np.abs(gnum)
+        if norm:
+            vals = np.vstack([vals, np.sqrt(np.sum(gnum**2, axis=0))[None]])
+        z = ca.SX.sym("z", n)
+        gz = form.numeric(z)
+        found = []
+        for t in range(T):
+            obj = ca.sumsqr(gz) if t == p else gz[t] ** 2
+            fg = ca.Function("obj", [z], [obj, ca.gradient(obj, z)])
+
+            def neg(x, fg=fg):
+                v, g = fg(x)
+                return -float(v), -np.array(g).reshape(-1)
+
+            for k in np.argsort(vals[t])[::-1][:starts]:
+                try:
+                    res = scipy.optimize.minimize(neg, P[:, k], jac=True, method="L-BFGS-B",
+                                                  bounds=list(zip(lo, hi)), options={"maxiter": 200})
+                    found.append(np.clip(res.x, lo, hi))
+                except (ValueError, RuntimeError, FloatingPointError):
+                    pass
+        if found:
+            F = np.array(found).T
+            g_lo, g_hi = form.values.eval_raw(F, F)
+            update_lower(F, g_lo, g_hi)
+
+    # --- branch and bound
+    def evaluate(blo, bhi):
+        """Per-target upper bounds (T, N) and bisection dimension per target (T, N)."""
+        with np.errstate(all="ignore"):
+            return _evaluate(blo, bhi)
+
+    def _evaluate(blo, bhi):
+        e_lo, e_hi, c_lo, c_hi, jmag, c = form.enclose(blo, bhi)
+        update_lower(c, c_lo, c_hi)
+        mag = _mag(e_lo, e_hi)
+        ub = np.vstack([mag, _norm_up(mag)[None]]) if norm else mag
+        w = bhi - blo  # (n, N)
+        if jmag is None:
+            score = np.broadcast_to((w / np.where(free, width0, 1.0)[:, None])[None], (T, n, w.shape[1]))
+        else:
+            s = jmag * w[None]  # (p, n, N)
+            if norm:
+                s = np.concatenate([s, np.nansum(mag[:, None, :] * s, axis=0)[None]], axis=0)
+            fallback = (w / np.where(free, width0, 1.0)[:, None])[None]
+            ok = np.isfinite(s).all(axis=1, keepdims=True) & (s.max(axis=1, keepdims=True) > 0)
+            score = np.where(ok, s, fallback)
+        score = np.where(free[None, :, None], score, -1.0)
+        return ub, np.argmax(score, axis=1)
+
+    ub, dim = evaluate(lo[:, None], hi[:, None])
+    A_lo, A_hi = lo[:, None].copy(), hi[:, None].copy()
+    boxes = 1
+    retired = np.zeros(T)
+    stopped_by = "tolerance"
+    while True:
+        thr = np.maximum((1.0 + rtol) * lower + atol, 1e-300)
+        U = np.maximum(retired, ub.max(axis=1) if ub.shape[1] else 0.0)
+        need = U > thr
+        if not need.any():
+            break
+        over = (ub > thr[:, None]) & need[:, None]  # (T, N)
+        keep = over.any(axis=0)
+        if not keep.all():
+            retired = np.maximum(retired, ub[:, ~keep].max(axis=1))
+            A_lo, A_hi, ub, dim, over = A_lo[:, keep], A_hi[:, keep], ub[:, keep], dim[:, keep], over[:, keep]
+        if boxes >= max_boxes:
+            stopped_by = "max_boxes"
+            break
+        if time.perf_counter() - t0 >= max_seconds:
+            stopped_by = "max_seconds"
+            break
+        ratio = np.where(over, ub / thr[:, None], 0.0)
+        tsel = np.argmax(ratio, axis=0)
+        prio = ratio[tsel, np.arange(ratio.shape[1])]
+        splittable = (A_hi > A_lo).any(axis=0)
+        prio = np.where(splittable, prio, -1.0)
+        k = min(batch, int(np.sum(prio > 0)), max(1, (max_boxes - boxes) // 2))
+        if k <= 0:  # only point boxes left over the threshold: nothing more to gain
+            stopped_by = "point boxes"
+            break
+        sel = np.argpartition(-prio, k - 1)[:k] if k < prio.size else np.arange(prio.size)
+        d = dim[tsel[sel], sel]
+        s_lo, s_hi = A_lo[:, sel], A_hi[:, sel]
+        cols = np.arange(k)
+        mid = np.clip(s_lo[d, cols] + 0.5 * (s_hi[d, cols] - s_lo[d, cols]), s_lo[d, cols], s_hi[d, cols])
+        l_hi = s_hi.copy()
+        l_hi[d, cols] = mid
+        r_lo = s_lo.copy()
+        r_lo[d, cols] = mid
+        c_lo, c_hi = np.hstack([s_lo, r_lo]), np.hstack([l_hi, s_hi])
+        c_ub, c_dim = evaluate(c_lo, c_hi)
+        boxes += 2 * k
+        rest = np.ones(A_lo.shape[1], dtype=bool)
+        rest[sel] = False
+        A_lo, A_hi = np.hstack([A_lo[:, rest], c_lo]), np.hstack([A_hi[:, rest], c_hi])
+        ub, dim = np.hstack([ub[:, rest], c_ub]), np.hstack([dim[:, rest], c_dim])
+
+    U = np.maximum(retired, ub.max(axis=1) if ub.shape[1] else 0.0)
+    certified = bool(np.all(np.isfinite(U)))
+    reason = "" if certified else (
+        "an enclosure is unbounded or undefined on part of the box (division by an interval containing zero, "
+        "a domain error such as sqrt or log of a negative number, tan across a pole, or overflow)")
+    converged = bool(np.all(U <= np.maximum((1.0 + rtol) * lower + atol, 1e-300)))
+    method = ("interval branch-and-bound: natural extension intersected with the mean-value form "
+              "(CasADi Jacobian in intervals), outward rounding" if form.smooth else
+              "interval branch-and-bound: natural extension only (the graph has non-smooth operations), "
+              "outward rounding")
+    method += f"; lower bound from {P.shape[1]} Sobol/vertex points, box centres and local search"
+    return MaxAbsBound(
+        upper=U[:p].copy(), lower=lower[:p].copy(), argmax=argmax[:p].copy(),
+        norm_upper=float(U[p]) if norm else None, norm_lower=float(lower[p]) if norm else None,
+        norm_argmax=argmax[p].copy() if norm else None,
+        boxes=boxes, active=int(A_lo.shape[1]), converged=converged, stopped_by=stopped_by if not converged
+        else "tolerance", certified=certified, reason=reason, seconds=time.perf_counter() - t0,
+        rtol=float(rtol), atol=float(atol), method=method,
+    )
