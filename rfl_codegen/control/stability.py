@@ -69,11 +69,28 @@ def obsv_matrix(AK, C) -> np.ndarray:
 
 
 def finite_gramian(A, Q, T: float) -> np.ndarray:
-    """W(T) = int_0^T e^{A s} Q e^{A' s} ds by Van Loan's block exponential."""
+    """W(T) = int_0^T e^{A s} Q e^{A' s} ds.
+
+    For a Hurwitz A by the Lyapunov form W(T) = W - e^{A T} W e^{A' T}, W the
+    infinite-horizon Gramian (A W + W A' = -Q): every factor decays, so long
+    windows cannot overflow (Van Loan's block exponential contains e^{-A T},
+    which overflows for T |lambda| > 700).  Otherwise by Van Loan's block
+    exponential; a window over which the Gramian itself overflows is refused
+    with a :class:`DesignError` naming it.
+    """
     nx = A.shape[0]
-    H = np.block([[A, Q], [np.zeros((nx, nx)), -A.T]])
-    E = sla.expm(H * T)
-    W = E[:nx, nx:] @ E[:nx, :nx].T
+    if is_hurwitz(A):
+        W = lyapunov(A.T, Q)
+        E = sla.expm(A * T)
+        W = W - E @ W @ E.T
+    else:
+        H = np.block([[A, Q], [np.zeros((nx, nx)), -A.T]])
+        with np.errstate(all="ignore"):
+            E = sla.expm(H * T)
+            W = E[:nx, nx:] @ E[:nx, :nx].T
+    if not np.all(np.isfinite(W)):
+        raise DesignError(f"the Gramian over T = {T:g} s overflows (A has eigenvalues with real part up to "
+                          f"{float(np.max(np.linalg.eigvals(A).real)):.4g}); choose a shorter --T")
     return 0.5 * (W + W.T)
 
 
@@ -114,7 +131,13 @@ def solve_riccati(AK, Q, R) -> RiccatiResult:
         return RiccatiResult(False, None, Q, R, math.inf,
                              "the Hamiltonian has eigenvalues on the imaginary axis: no stabilizing solution "
                              "for this Q and R (R too large for this A_K; reduce R or Q)")
-    T, U, sdim = sla.schur(H, output="real", sort="lhp")
+    try:
+        T, U, sdim = sla.schur(H, output="real", sort="lhp")
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        # LAPACK's reordering fails when eigenvalues sit too close to the imaginary axis to be sorted
+        return RiccatiResult(False, None, Q, R, math.inf,
+                             f"no stabilizing solution for this Q and R: the Hamiltonian's stable subspace cannot "
+                             f"be separated ({exc})")
     if sdim != nx:
         return RiccatiResult(False, None, Q, R, math.inf, f"stable subspace has dimension {sdim}, not {nx}")
     U11, U21 = U[:nx, :nx], U[nx:, :nx]
@@ -189,7 +212,7 @@ class Certificate:
     obsv_rank: int
     C: np.ndarray
     T: float
-    Wc_T: np.ndarray
+    Wc_T: np.ndarray | None
     Wo_T: np.ndarray
     Wc_inf: np.ndarray | None
     Wo_inf: np.ndarray | None
@@ -254,7 +277,7 @@ class Certificate:
             "obsv_rank": self.obsv_rank,
             "T": self.T,
             "gramians": {
-                "Wc_T_eig": np.linalg.eigvalsh(self.Wc_T),
+                "Wc_T_eig": None if self.Wc_T is None else np.linalg.eigvalsh(self.Wc_T),
                 "Wo_T_eig": np.linalg.eigvalsh(self.Wo_T),
                 "Wc_inf": self.Wc_inf,
                 "Wo_inf": self.Wo_inf,
@@ -359,7 +382,11 @@ def certify(
     if not T > 0:
         raise DesignError("T must be > 0")
 
-    Wc_T = finite_gramian(A2, B2 @ B2.T, T)
+    try:
+        Wc_T = finite_gramian(A2, B2 @ B2.T, T)
+    except DesignError as exc:  # A_2 may be unstable: its Gramian genuinely grows like e^{2 Re(lambda) T}
+        Wc_T = None
+        notes.append(f"controllability Gramian (14) not reported: {exc}")
     Wo_T = finite_gramian(AK.T, C.T @ C, T)
     Wc_inf = lyapunov(A2.T, B2 @ B2.T) if is_hurwitz(A2) else None
     if Wc_inf is None:
@@ -390,14 +417,20 @@ def certify(
     alpha_paper = math.sqrt(arg) if arg >= 0 else math.nan
     gamma2_paper = -math.log(alpha_paper) / T if 0 < alpha_paper < 1 else math.nan
     rho = 1.0 - beta1 / po[-1]
-    gamma2 = -math.log(rho) / (2.0 * T) if 0 < rho < 1 else math.inf
-    kappa2 = math.sqrt(po[-1] / (po[0] * rho)) if rho > 0 else math.inf
+    if 0 < rho < 1 and math.isfinite(rho):
+        gamma2 = -math.log(rho) / (2.0 * T)
+        kappa2 = math.sqrt(po[-1] / (po[0] * rho))
+    else:
+        # rho >= 1: no contraction over this window; rho <= 0: beta1 > lambda_max(P) cannot hold in exact
+        # arithmetic (W_O(T) <= W_O(inf) = P), so the Gramian was not resolved. Neither gives a rate.
+        gamma2 = kappa2 = math.nan
+        notes.append(f"observability rate (30) not available for T = {T:g} s (rho = {rho:.4g}): choose another --T")
 
     mu = mu_ult = mu2_paper = mu2 = mu2_l1 = None
     if xi_bar is not None:
         xi_bar = float(xi_bar)
         E = np.vstack([np.zeros((n, n)), np.eye(n)])
-        mu2 = kappa2 * xi_bar / gamma2
+        mu2 = kappa2 * xi_bar / gamma2 if math.isfinite(gamma2) else None
         mu2_l1 = xi_bar * l1_impulse_norm(AK, E)
         if ric.exists:
             qmin = np.linalg.eigvalsh(Qr)[0]

@@ -46,14 +46,56 @@ def setpoint(t: np.ndarray, value, n: int) -> Reference:
     return Reference("setpoint", t, np.tile(v, (N, 1)), np.zeros((N, n)), np.zeros((N, n)))
 
 
+def _exo4_terms(t, sin, cos):
+    """(36) and its exact derivatives, per joint, for numpy or CasADi sin/cos."""
+    w = np.pi / 3
+    s, c = sin(w * t), cos(w * t)
+    q = [0.3 * s, np.pi / 2 - 0.4 * c, -0.2 - 0.55 * s, 0.35 + 0.2 * c]
+    dq = [0.3 * w * c, 0.4 * w * s, -0.55 * w * c, -0.2 * w * s]
+    ddq = [-0.3 * w * w * s, 0.4 * w * w * c, 0.55 * w * w * s, -0.2 * w * w * c]
+    return q, dq, ddq
+
+
 def exo4_trajectory(t: np.ndarray) -> Reference:
     """The exoskeleton trajectories (36) of section 5.2, with exact derivatives."""
-    w = np.pi / 3
-    s, c = np.sin(w * t), np.cos(w * t)
-    q = np.stack([0.3 * s, np.pi / 2 - 0.4 * c, -0.2 - 0.55 * s, 0.35 + 0.2 * c], axis=1)
-    dq = np.stack([0.3 * w * c, 0.4 * w * s, -0.55 * w * c, -0.2 * w * s], axis=1)
-    ddq = np.stack([-0.3 * w * w * s, 0.4 * w * w * c, 0.55 * w * w * s, -0.2 * w * w * c], axis=1)
+    q, dq, ddq = (np.stack(x, axis=1) for x in _exo4_terms(np.asarray(t, dtype=float), np.sin, np.cos))
     return Reference("exo4", t, q, dq, ddq)
+
+
+@dataclass(frozen=True)
+class SymbolicReference:
+    """A reference known in closed form: ``f(t) -> (q_d, dq_d, ddq_d)`` as a CasADi SX Function.
+
+    ``period`` is its period in seconds (None if constant), so that one period
+    covers all time.
+    """
+
+    name: str
+    f: object  # casadi.Function
+    period: float | None
+
+
+def symbolic_reference(spec: str, n: int, robot_name: str = "") -> SymbolicReference | None:
+    """The closed form of ``setpoint[...]`` and ``exo4``; None for references known only on samples.
+
+    The certificate encloses a closed-form reference rigorously over a whole
+    period; ``duffing`` (an ODE solution) and ``csv:`` files are samples.
+    """
+    import casadi as ca
+
+    t = ca.SX.sym("t")
+    if spec.startswith("setpoint"):
+        ref = make_reference(spec, np.zeros(1), n, robot_name)
+        z = ca.DM.zeros(n)
+        f = ca.Function("ref", [t], [ca.DM(ref.q_d[0]) + 0 * t, z + 0 * t, z + 0 * t], ["t"], ["q_d", "dq_d", "ddq_d"])
+        return SymbolicReference(ref.name, f, None)
+    if spec == "exo4":
+        make_reference(spec, np.zeros(1), n, robot_name)  # the same checks
+        q, dq, ddq = (ca.vertcat(*x) for x in _exo4_terms(t, ca.sin, ca.cos))
+        return SymbolicReference("exo4", ca.Function("ref", [t], [q, dq, ddq], ["t"], ["q_d", "dq_d", "ddq_d"]), 6.0)
+    if not spec.startswith("csv:"):
+        make_reference(spec, np.array([0.0, 1e-3]), n, robot_name)  # unknown names and wrong sizes fail here
+    return None
 
 
 def from_csv(path: str | Path, t: np.ndarray, n: int) -> Reference:
