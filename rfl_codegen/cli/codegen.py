@@ -34,15 +34,9 @@ def cmd_generate(args):
 
 
 def find_packages(root: Path) -> list[Path]:
-    root = Path(root)
-    if (root / "manifest.json").is_file():
-        return [root]
-    if not root.is_dir():
-        raise RflError(f"{root}: no such folder")
-    found = sorted(p.parent for p in root.rglob("manifest.json"))
-    if not found:
-        raise RflError(f"{root}: no generated package (manifest.json) below it")
-    return found
+    from ..codegen.check import find_packages as find
+
+    return find(root)
 
 
 def cmd_check(args):
@@ -72,11 +66,13 @@ def cmd_crosscheck(args):
 
     if args.samples < 1:
         raise RflError("--samples: at least 1")
+    if args.seed < 0:
+        raise RflError(f"--seed: must be 0 or more, got {args.seed}")
     failed = False
     rows_out = []
     for pkg_dir in find_packages(Path(args.dir)):
         man = load_manifest(pkg_dir)
-        robot = robot_for_manifest(man, args.spec, pkg_dir)
+        robot = robot_for_manifest(man, args.spec, pkg_dir, strict=True)
         with tempfile.TemporaryDirectory(prefix="rfl-crosscheck-") as tmp:
             if args.target == "host":
                 lib = CLibrary(compile_shared(pkg_dir, tmp), man)

@@ -44,13 +44,21 @@ def run(cmd: list[str], cwd: str | Path | None = None, timeout: float = 300) -> 
 
 
 def load_manifest(pkg_dir: str | Path) -> dict:
+    """A package's manifest.json, checked for the shape the tools read (BuildError in one line if not)."""
+    from .manifest import validate_manifest
+
     p = Path(pkg_dir) / "manifest.json"
     try:
-        return json.loads(p.read_text())
+        man = json.loads(p.read_text())
     except FileNotFoundError:
         raise BuildError(f"{pkg_dir}: no manifest.json (not a generated package)") from None
+    except IsADirectoryError:
+        raise BuildError(f"{p} is a folder, not the package's manifest") from None
+    except OSError as exc:
+        raise BuildError(f"{p}: cannot read ({exc.strerror})") from None
     except ValueError as exc:
         raise BuildError(f"{p}: not valid JSON ({exc})") from None
+    return validate_manifest(man, p)
 
 
 def sources(pkg_dir: Path, manifest: dict) -> list[Path]:

@@ -4,27 +4,78 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 
+from .. import fsatomic
 from ..errors import RflError, SpecError
 from .build import load_manifest, which
 from .emit import render_package, with_footprint
 from .manifest import design_from_manifest, options_of, robot_for_manifest
+
+_TMP = re.compile(r"^\..+\.[A-Za-z0-9_]{6,}\.tmp$")  # per-file temporaries of earlier versions
+
+
+def _looks_generated(d: Path) -> bool:
+    """A folder that held a package (API header beside its CasADi header), with or without manifest."""
+    return any(h.name.endswith("_casadi.h") and (d / (h.name[: -len("_casadi.h")] + ".h")).is_file()
+               for h in d.glob("rfl_*_casadi.h"))
+
+
+def _hidden(p: Path, root: Path) -> bool:
+    return any(part.startswith(".") for part in p.relative_to(root).parts)
+
+
+def find_packages(root: str | Path) -> list[Path]:
+    """The package folders at or below ``root`` (a folder with manifest.json, or with the generated
+    headers but no manifest); hidden folders, such as an interrupted generate's leftovers, are not
+    descended into.  RflError in one line if there is none."""
+    root = Path(root)
+    if root.is_dir() and ((root / "manifest.json").exists() or _looks_generated(root)):
+        return [root]
+    if not root.is_dir():
+        olds = [p for p in fsatomic.leftovers(root) if fsatomic.OLD_TAG in p.name]
+        if olds:
+            raise RflError(f"{root} is missing: a generate was interrupted while swapping it in; the old package "
+                           f"is in {olds[-1].name} and the next generate into {root.parent} puts it back")
+        raise RflError(f"{root}: no such folder")
+    found = sorted({p.parent for p in root.rglob("manifest.json") if not _hidden(p.parent, root)}
+                   | {d for d in root.rglob("*") if d.is_dir() and not _hidden(d, root) and _looks_generated(d)})
+    if not found:
+        raise RflError(f"{root}: no generated package (manifest.json) below it")
+    return found
 
 
 def check_package(pkg_dir: str | Path, spec_path: str | None = None) -> tuple[list[str], list[str]]:
     """Return (problems, notes); no problems means the package is byte-identical to a fresh generation.
 
     The robot comes from the manifest (bundled name or recorded source file) unless ``spec_path``
-    is given; the design from the manifest's design record (:func:`design_from_manifest`).
+    is given; the design from the manifest's design record (:func:`design_from_manifest`).  Every
+    entry of the folder that the generator does not produce is a problem (hidden files, folders,
+    temporary files); leftovers of an interrupted generate beside the folder are a note.
+
+    Raises
+    ------
+    RflError
+        If the manifest is not one (one line), or ``spec_path`` cannot be loaded.
     """
     pkg_dir = Path(pkg_dir)
+    notes = [f"{p.name} beside it is left from an interrupted generate (the next generate removes it)"
+             for p in fsatomic.leftovers(pkg_dir)]
+    mf = pkg_dir / "manifest.json"
+    if not mf.exists():
+        return ["manifest.json: missing (it names what generated the other files; regenerate)"], notes
+    if mf.is_dir():
+        return ["manifest.json: a folder, not the package's manifest (remove it and regenerate)"], notes
     man = load_manifest(pkg_dir)
-    problems, notes = [], []
-    try:
-        robot = robot_for_manifest(man, spec_path, pkg_dir)
-    except SpecError as exc:
-        return [f"spec cannot be loaded: {exc}"], notes
+    problems = []
+    if spec_path:
+        robot = robot_for_manifest(man, spec_path, pkg_dir)  # an unloadable --spec is the user's error
+    else:
+        try:
+            robot = robot_for_manifest(man, None, pkg_dir)
+        except SpecError as exc:
+            return [f"spec cannot be loaded: {exc}"], notes
     if robot.spec.sha256 != man["robot"]["spec_sha256"]:
         problems.append(f"spec {man['robot']['spec']} changed (sha256 {man['robot']['spec_sha256'][:12]} -> "
                         f"{robot.spec.sha256[:12]})")
@@ -33,8 +84,13 @@ def check_package(pkg_dir: str | Path, spec_path: str | None = None) -> tuple[li
         design = design_from_manifest(robot, man)
     except RflError as exc:
         return problems + [f"design cannot be rebuilt: {exc}"], notes
+    except (KeyError, TypeError, ValueError) as exc:
+        return problems + [f"design cannot be rebuilt from manifest.json ({type(exc).__name__}: {exc})"], notes
     keep_footprint = opts.footprint and which("arm-none-eabi-gcc") is None
-    pkg = render_package(design, opts, man["robot"].get("source"))
+    try:
+        pkg = render_package(design, opts, man["robot"].get("source"))
+    except RflError as exc:
+        return problems + [f"cannot be regenerated with the recorded options: {exc}"], notes
     if opts.footprint:
         pkg = with_footprint(pkg, man.get("footprint") if keep_footprint else None)
     if keep_footprint:
@@ -44,12 +100,22 @@ def check_package(pkg_dir: str | Path, spec_path: str | None = None) -> tuple[li
         p = pkg_dir / name
         if not p.exists():
             problems.append(f"{name}: missing")
+        elif p.is_dir():
+            problems.append(f"{name}: a folder, not the generated file")
         elif p.read_bytes() != data:
             problems.append(f"{name}: differs from a fresh generation ({_why(name, p.read_bytes(), data)})")
-    listed = set(json.loads((pkg_dir / "manifest.json").read_text()).get("files", {}))
+    listed = set(json.loads(mf.read_text()).get("files", {}))
     for p in sorted(pkg_dir.iterdir()):
-        if p.is_file() and p.name not in files and (p.name in listed or not p.name.startswith(".")):
+        if p.name in files:
+            continue
+        if _TMP.match(p.name):
+            problems.append(f"{p.name}: temporary file left by an interrupted generate")
+        elif p.is_dir():
+            problems.append(f"{p.name}/: a folder the generator does not produce")
+        elif p.name in listed:
             problems.append(f"{p.name}: not produced by the generator any more")
+        else:
+            problems.append(f"{p.name}: not produced by the generator")
     return problems, notes
 
 
@@ -59,3 +125,6 @@ def _why(name: str, old: bytes, new: bytes) -> str:
         if x != y:
             return f"first difference at line {i + 1}"
     return f"sha256 {hashlib.sha256(old).hexdigest()[:12]} vs {hashlib.sha256(new).hexdigest()[:12]}"
+
+
+__all__ = ["check_package", "find_packages"]

@@ -1,7 +1,7 @@
 """Emit dependency-free C: CasADi's code generator wrapped in Jinja2 templates.
 
 The flow is ``render_package`` (everything in memory, deterministic) then
-``write_package`` (atomic, inside the output folder only).  ``rfl-codegen
+``write_package`` (all at once, inside the output folder only).  ``rfl-codegen
 check`` re-renders from the manifest and compares bytes.
 """
 
@@ -11,13 +11,14 @@ import hashlib
 import json
 import os
 import re
-import tempfile
+import shutil
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from .. import fsatomic
 from .._version import __version__
 from ..control.design import Design
 from ..control.laws import ParamLayout, controller_function, plant_functions
@@ -284,56 +285,111 @@ def with_footprint(pkg: Package, footprint: dict | None = None) -> Package:
 
 
 def write_package(pkg: Package, out_dir: str | Path) -> Path:
-    """Write ``pkg`` into ``out_dir/<c_name>/`` atomically, file by file.
+    """Write ``pkg`` into ``out_dir/<c_name>/``, all at once.
 
-    Each file is written to a temporary file in the same folder and renamed
-    over the target, so a reader never sees half a file.  Files of an earlier
-    generation that this one no longer produces are removed; nothing outside
-    ``out_dir/<c_name>/`` is touched.
+    The package is built complete in a hidden sibling folder and swapped in
+    (:func:`~rfl_codegen.fsatomic.replace_folder`: Linux ``RENAME_EXCHANGE``,
+    else two renames repaired on the next run), so at every instant the folder
+    holds the complete old package or the complete new one.  A lock beside it
+    refuses a second concurrent generate into the same folder; leftovers of an
+    interrupted run are removed (or, after the fallback's gap, the old package
+    put back) before writing.  Files in the folder that no generation produced
+    (a user's notes) are carried over, hard-linked; the old package's files,
+    and temporary files of earlier versions, are not.  Nothing outside
+    ``out_dir/<c_name>/`` is touched but the lock file and the temporary sibling.
     """
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise GenerationError(f"--out: {out} exists and is not a folder")
+    out = fsatomic.writable_folder(out_dir, "--out")
     target = out / pkg.c_name
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise GenerationError(f"--out: cannot create {target}: {exc.strerror}") from None
-    old = set()
-    mf = target / "manifest.json"
-    if mf.exists():
+    with fsatomic.folder_lock(target):
         try:
-            old = set(json.loads(mf.read_text()).get("files", {}))
-        except (OSError, ValueError):
-            old = set()
-    # manifest last: it names the files that are complete
-    order = [k for k in sorted(pkg.files) if k != "manifest.json"] + ["manifest.json"]
-    for name in order:
-        _atomic_write(target / name, pkg.files[name])
-    for name in sorted(old - set(pkg.files)):
-        p = target / name
-        if p.is_file() and p.parent == target:
-            p.unlink()
+            fsatomic.recover_folder(target)
+        except OSError as exc:
+            raise GenerationError(f"--out: cannot repair the leftovers beside {target}: {exc.strerror}") from None
+        keep = _user_files(target, pkg)
+        if _unchanged(target, pkg):
+            return target
+        try:
+            staged = fsatomic.new_folder(target)
+        except OSError as exc:
+            raise GenerationError(f"--out: cannot write into {out}: {exc.strerror}") from None
+        try:
+            for name in sorted(pkg.files):
+                _write_new(staged / name, pkg.files[name])
+            for src in keep:
+                _carry(src, staged / src.name)
+            os.chmod(staged, 0o755)
+            fsatomic.replace_folder(staged, target)
+        except OSError as exc:
+            shutil.rmtree(staged, ignore_errors=True)
+            raise GenerationError(f"--out: cannot write {target}: {exc.strerror or exc}") from None
+        except BaseException:
+            shutil.rmtree(staged, ignore_errors=True)
+            raise
     return target
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    if path.exists() and path.read_bytes() == data:
-        return
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+_OLD_TMP = re.compile(r"^\..+\.[A-Za-z0-9_]{6,}\.tmp$")  # per-file temporaries of earlier versions
+
+
+def _user_files(target: Path, pkg: Package) -> list[Path]:
+    """Entries of an existing package folder to carry into the new one (refusing what cannot be replaced)."""
+    if not target.exists():
+        return []
+    if not target.is_dir():
+        raise GenerationError(f"--out: {target} exists and is not a folder")
+    if not os.access(target, os.W_OK | os.X_OK):
+        raise GenerationError(f"--out: package folder {target} is read-only")
+    old = set()
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
+        man = json.loads((target / "manifest.json").read_text())
+        if isinstance(man, dict) and isinstance(man.get("files"), dict):
+            old = set(man["files"])
+    except (OSError, ValueError):
+        pass
+    keep = []
+    for p in sorted(target.iterdir()):
+        if p.name in pkg.files and p.is_dir():
+            raise GenerationError(f"--out: {p} is a folder where the package's file {p.name} belongs; remove it")
+        if p.name in pkg.files or p.name in old or p.name == "manifest.json" or _OLD_TMP.match(p.name):
+            continue
+        keep.append(p)
+    return keep
+
+
+def _unchanged(target: Path, pkg: Package) -> bool:
+    """True if ``target`` already holds exactly ``pkg``'s files (then nothing is rewritten)."""
+    try:
+        if any((target / k).read_bytes() != v for k, v in pkg.files.items()):
+            return False
+        old = json.loads((target / "manifest.json").read_text())["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    names = {p.name for p in target.iterdir()}
+    return set(old) <= set(pkg.files) and not any(_OLD_TMP.match(n) for n in names)
+
+
+def _write_new(path: Path, data: bytes) -> None:
+    with open(path, "xb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.chmod(path, 0o644)
+
+
+def _carry(src: Path, dst: Path) -> None:
+    """Hard-link (else copy) a user's file or folder into the new package folder."""
+    def link(a, b):
         try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+            os.link(a, b)
+        except OSError:
+            shutil.copy2(a, b)
+
+    if src.is_dir() and not src.is_symlink():
+        shutil.copytree(src, dst, symlinks=True, copy_function=link)
+    elif src.is_symlink():
+        os.symlink(os.readlink(src), dst)
+    else:
+        link(src, dst)
 
 
 def generate(design: Design, out_dir: str | Path, options: GenOptions | None = None) -> tuple[Package, Path]:

@@ -30,6 +30,67 @@ def manifest_bytes(manifest: dict) -> bytes:
     return (json.dumps(to_jsonable(manifest), indent=2, sort_keys=True) + "\n").encode("utf-8")
 
 
+_TABLE, _LIST, _STR, _INT = dict, list, str, int
+# what check, crosscheck and firmware read from a manifest: key -> type (None: optional key may be null)
+_SHAPE = {
+    "generator": _TABLE, "robot": _TABLE, "options": _TABLE, "functions": _TABLE, "files": _TABLE, "work": _TABLE,
+}
+_ROBOT_SHAPE = {"name": _STR, "prefix": _STR, "n": _INT, "spec": _STR, "spec_sha256": _STR}
+_OPTIONAL = {"gains": _TABLE, "design": _TABLE, "footprint": _TABLE, "operating_point": _TABLE}
+
+
+def validate_manifest(man, where) -> dict:
+    """``man`` if it has the shape of a package manifest, else RflError in one line naming ``where``
+    and the first key that is missing or of the wrong type."""
+    def bad(key, want):
+        kind = {dict: "a table", list: "a list", str: "a string", int: "an integer"}[want]
+        return RflError(f"{where}: not a package manifest: {key} must be {kind}")
+
+    if not isinstance(man, dict):
+        raise RflError(f"{where}: not a package manifest (a JSON table is needed, got {type(man).__name__})")
+    for k, t in _SHAPE.items():
+        if not isinstance(man.get(k), t):
+            raise bad(k, t)
+    for k, t in _OPTIONAL.items():
+        if k in man and not isinstance(man[k], t):
+            raise bad(k, t)
+    for k, t in _ROBOT_SHAPE.items():
+        v = man["robot"].get(k)
+        if not isinstance(v, t) or isinstance(v, bool):
+            raise bad(f"robot.{k}", t)
+    if man["robot"]["n"] < 1:
+        raise RflError(f"{where}: not a package manifest: robot.n must be at least 1")
+    for k in ("chain",):
+        if man["robot"].get(k) is not None and not isinstance(man["robot"][k], dict):
+            raise bad(f"robot.{k}", _TABLE)
+    for k in ("source",):
+        if man["robot"].get(k) is not None and not isinstance(man["robot"][k], str):
+            raise bad(f"robot.{k}", _STR)
+    opts = man["options"]
+    if opts.get("precision") not in ("double", "float"):
+        raise RflError(f"{where}: not a package manifest: options.precision must be \"double\" or \"float\"")
+    if opts.get("controllers") is not None and not (isinstance(opts["controllers"], list)
+                                                      and all(isinstance(c, str) for c in opts["controllers"])):
+        raise bad("options.controllers", _LIST)
+    for name, f in man["functions"].items():
+        if not isinstance(f, dict):
+            raise bad(f"functions.{name}", _TABLE)
+        if not isinstance(f.get("c_name"), str):
+            raise bad(f"functions.{name}.c_name", _STR)
+        for io in ("inputs", "outputs"):
+            v = f.get(io)
+            if not (isinstance(v, list) and all(isinstance(a, list) and len(a) == 2 and isinstance(a[0], str)
+                                                and isinstance(a[1], int) for a in v)):
+                raise RflError(f"{where}: not a package manifest: functions.{name}.{io} must be a list of "
+                               "[name, size] pairs")
+        if not f["outputs"]:
+            raise RflError(f"{where}: not a package manifest: functions.{name}.outputs is empty")
+    for c, g in man.get("gains", {}).items():
+        if not isinstance(g, dict):
+            raise bad(f"gains.{c}", _TABLE)
+    return man
+
+
 def is_bundled(robot: Robot) -> bool:
     """True if ``robot`` was loaded from a bundled spec by name."""
     spec = robot.spec
@@ -59,16 +120,30 @@ def design_from_manifest(robot: Robot, man: dict) -> Design:
     return make_design(robot, req["at"], req["lambda1"], req["lambda2"], req["omega"])
 
 
-def robot_for_manifest(man: dict, spec_path: str | None = None, pkg_dir: str | Path | None = None) -> Robot:
+def robot_for_manifest(man: dict, spec_path: str | None = None, pkg_dir: str | Path | None = None,
+                       strict: bool = False) -> Robot:
     """The robot a package was generated from: ``spec_path`` if given, else bundled by name, else the
     source file the manifest names (relative to ``pkg_dir``), with the URDF chain it records.
 
     Raises
     ------
     RflError
-        If the robot cannot be found, or its source changed since generation (crosscheck needs the
-        same robot; ``check`` reports a changed spec as stale instead, see ``check_package``).
+        If the robot cannot be found; with ``strict`` (crosscheck, which needs the very robot) also if
+        it is not the one the package was generated from (``check`` reports a changed spec as stale).
     """
+    robot = _robot_for_manifest(man, spec_path, pkg_dir)
+    if strict:
+        r = man["robot"]
+        what = f"--spec {spec_path}" if spec_path else f"the spec of {r['name']!r}"
+        if robot.n != r["n"]:
+            raise RflError(f"{what} has {robot.n} joints; the package was generated for {r['n']}")
+        if robot.spec.sha256 != r["spec_sha256"]:
+            raise RflError(f"{what} (sha256 {robot.spec.sha256[:12]}) is not the spec the package was generated "
+                           f"from (sha256 {r['spec_sha256'][:12]}): regenerate it, or give that spec")
+    return robot
+
+
+def _robot_for_manifest(man: dict, spec_path: str | None, pkg_dir) -> Robot:
     r = man["robot"]
     chain = r.get("chain") or {}
     if spec_path:
@@ -84,4 +159,5 @@ def robot_for_manifest(man: dict, spec_path: str | None = None, pkg_dir: str | P
     raise RflError(f"package of {r['name']!r} was generated from {r['spec']}, not a bundled robot: give --spec PATH")
 
 
-__all__ = ["design_from_manifest", "is_bundled", "manifest_bytes", "options_of", "robot_for_manifest", "source_ref"]
+__all__ = ["design_from_manifest", "is_bundled", "manifest_bytes", "options_of", "robot_for_manifest", "source_ref",
+           "validate_manifest"]
