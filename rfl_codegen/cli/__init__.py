@@ -3,7 +3,7 @@
 This package imports the library and nothing in the library imports it
 (``tests/test_layers.py``).  ``common`` holds what the commands share (the
 robot argument and the one definition of the design options); ``model``,
-``codegen`` and ``sim`` register their commands.  Every error a user can cause
+``analyze``, ``codegen`` and ``sim`` register their commands.  Every error a user can cause
 ends in one line on stderr and exit status 2.
 """
 
@@ -15,14 +15,14 @@ import sys
 
 from .._version import __version__
 from ..errors import RflError
-from . import codegen, model, sim
+from . import analyze, codegen, model, sim
 from .common import Parser
 
 EXAMPLES = {
     "info": "rfl-codegen info exo4 --at operating_point",
     "linearize": "rfl-codegen linearize exo4 --at operating_point --model taylor",
     "gains": "rfl-codegen gains pendulum1 --at operating_point --lambda1 20 --lambda2 100",
-    "analyze": "rfl-codegen analyze exo4 --at operating_point --region q=0.1,dq=0.5,ddq=2",
+    "analyze": "rfl-codegen analyze exo4 --reference exo4 --uncertainty mass=0.2",
     "generate": "rfl-codegen generate exo4 --out build/gen --precision float",
     "check": "rfl-codegen check generated/",
     "crosscheck": "rfl-codegen crosscheck generated/exo4_double --samples 1000",
@@ -49,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
         return p
 
     model.register(add)
+    analyze.register(add)
     codegen.register(add)
     sim.register(add)
     return parser

@@ -1,4 +1,4 @@
-"""Commands on the model and its design: info, linearize, gains, analyze."""
+"""Commands on the model and its design: info, linearize, gains (analyze is in :mod:`.analyze`)."""
 
 from __future__ import annotations
 
@@ -37,24 +37,8 @@ def cmd_gains(args):
     emit(args, gains.as_dict(), gains_text(gains))
 
 
-def cmd_analyze(args):
-    from ..control.remainder import make_region, parse_region, remainder_bound
-    from ..control.stability import certify
-    from ..report.text import analysis_text
-
-    robot = load_robot_arg(args)
-    gains = gains_from_args(args, robot)
-    region = parse_region(args.region, robot.n) if args.region else make_region(robot.n)
-    if args.samples < 16:
-        raise RflError("--samples: at least 16")
-    rb = remainder_bound(gains.lin, region, samples=args.samples)
-    cert = certify(gains, xi_bar=rb.xi_bar, T=args.T)
-    payload = {"gains": gains.as_dict(), "remainder": rb.as_dict(), "certificate": cert.as_dict()}
-    emit(args, payload, analysis_text(gains, rb, cert))
-
-
 def register(add) -> None:
-    """Add info, linearize, gains and analyze with ``add(name, func, help) -> parser``."""
+    """Add info, linearize and gains with ``add(name, func, help) -> parser``."""
     p = add("info", cmd_info, "List a robot's joints and parameters; at --at, print M, C dq and G.")
     robot_arg(p)
     p.add_argument("--at", help="configuration name or q1,q2,...")
@@ -69,12 +53,4 @@ def register(add) -> None:
     p = add("gains", cmd_gains, "PD gains Kp = A Lambda2 - B, Kd = A Lambda1 - D (section 3).")
     robot_arg(p)
     add_design_opts(p)
-    json_opt(p)
-
-    p = add("analyze", cmd_analyze, "Stability certificate (section 4) with a remainder bound over a region.")
-    robot_arg(p)
-    add_design_opts(p)
-    p.add_argument("--region", help="half-widths of the box around O: q=..,dq=..,ddq=.. (a:b:c per joint)")
-    p.add_argument("--samples", type=int, default=4096, help="Sobol samples for the remainder estimate")
-    p.add_argument("--T", type=float, default=None, help="Gramian window of (28), seconds")
     json_opt(p)

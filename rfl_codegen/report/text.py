@@ -135,3 +135,122 @@ def analysis_text(g, rb, c) -> str:
     for note in c.notes:
         lines.append(f"note: {note}")
     return "\n".join(lines)
+
+
+
+
+# ------------------------------------------------------------------ analyze: the tracking certificate
+
+
+def _vec(x, d=4) -> str:
+    return "n/a" if x is None else "[" + ", ".join(fmt_num(float(v), d) for v in np.asarray(x).reshape(-1)) + "]"
+
+
+def _section4_bounds(c, tube_norm):
+    """The section-4 norm bounds, each labelled valid, vacuous (larger than the certified tube) or not a bound."""
+    out = {}
+    for key, label in (("mu", "paper's mu (22): V' < 0 outside, the ball is not invariant: not a bound"),
+                       ("mu_ultimate", "valid ultimate radius from (22)"),
+                       ("mu2_paper", "paper's mu2 (32): not validly derived, not shown to be a bound (docs/stability.md)"),
+                       ("mu2", "valid closed form kappa2 xi_bar / gamma2"),
+                       ("mu2_l1", "valid L1 bound xi_bar * int ||e^{A_K s} E|| ds")):
+        v = getattr(c, key)
+        if v is None or not np.isfinite(v):
+            status = "not available"
+        elif key == "mu":
+            status = "not a bound"
+        elif key == "mu2_paper":
+            status = "unproven"
+        elif tube_norm is not None and v > tube_norm:
+            status = "vacuous (larger than the certified tube)"
+        else:
+            status = "valid"
+        out[key] = {"value": v, "status": status, "label": label}
+    return out
+
+
+def tracking_payload(tc, sampled, cert, gains) -> dict:
+    """The JSON of ``analyze`` (docs/cli.md): verdict first, the section-4 certificate under ``certificate``."""
+    d = tc.as_dict()
+    rem = d.pop("remainder")
+    rem["sampled"] = sampled.as_dict() if sampled is not None else None
+    out = {
+        "verdict": d.pop("verdict"),
+        "reasons": d.pop("reasons"),
+        "tracking_bound": d.pop("tracking_bound"),
+        "velocity_bound": d.pop("velocity_bound"),
+        "region": d.pop("region"),
+        "remainder": rem,
+        "tracking": d,
+    }
+    if cert is not None:
+        c = cert.as_dict()
+        tube = None if tc.tracking_bound is None else float(np.linalg.norm(np.r_[tc.tracking_bound, tc.velocity_bound]))
+        c["bounds"] = {"xi_bar": tc.eta_norm_upper, "xi_bar_kind": "rigorous upper bound" if tc.certified else
+                       "none (no certified remainder bound)", **_section4_bounds(cert, tube)}
+        out["certificate"] = c
+    if gains is not None:
+        out["gains"] = gains.as_dict()
+    return out
+
+
+def tracking_text(tc, sampled, cert, gains) -> str:
+    """The text of ``analyze``: the verdict on the first line."""
+    n = len(tc.joint_names)
+    lines = []
+    if tc.certified:
+        lines.append(f"certified: |q_d - q| <= {_vec(tc.tracking_bound)} rad per joint for all t "
+                     f"({tc.controller}, reference {tc.reference}, uncertainty {tc.uncertainty})")
+    else:
+        lines.append(f"not certified ({tc.controller}, reference {tc.reference}, uncertainty {tc.uncertainty})")
+    for r in tc.reasons:
+        lines.append(f"  reason: {r}")
+    lines.append("")
+    if tc.certified:
+        names = tc.joint_names
+        lines.append(table(["joint", "|e| bound [rad]", "|de| bound [rad/s]", "|eta| upper", "|eta| sampled",
+                            "|tau| upper [N m]"],
+                           [[names[j], fmt_num(tc.tracking_bound[j], 4), fmt_num(tc.velocity_bound[j], 4),
+                             fmt_num(tc.eta_upper[j], 4), fmt_num(tc.eta_lower[j], 4), fmt_num(tc.torque_upper[j], 4)]
+                            for j in range(n)]))
+        reg = tc.region
+        lines.append(f"region (reference plus error tube): q in {_vec(reg['q']['lo'])} .. {_vec(reg['q']['hi'])}")
+        lines.append(f"  dq in {_vec(reg['dq']['lo'])} .. {_vec(reg['dq']['hi'])}")
+        lines.append(f"  ddq in {_vec(reg['ddq']['lo'])} .. {_vec(reg['ddq']['hi'])}")
+    lines.append(f"reference enclosure: {tc.reference_enclosure}")
+    lines.append(f"remainder eta = A^-1 eps_f along the loop: {tc.remainder_method}")
+    dec = tc.decay
+    lines.append(f"decay: ||x(t)|| <= {fmt_num(dec['overshoot'], 4)} exp(-{fmt_num(dec['rate'], 4)} t) ||x(0)|| "
+                 f"(valid; {dec['fraction_of_slowest']:.0%} of the slowest pole {fmt_num(dec['slowest_pole'], 4)})")
+    for note in tc.notes:
+        lines.append(f"assumes: {note}")
+    lines.append(f"({tc.seconds:.1f} s; {len(tc.iterations)} iterations)")
+    if sampled is not None:
+        lines.append("")
+        lines.append(f"sampled remainder over the same box around O: xi_bar = {fmt_num(sampled.xi_bar, 5)} "
+                     f"[{sampled.label}]")
+    if cert is not None:
+        lines.append("")
+        lines.append("section 4 of the paper (closed loop A_K with input xi = [0; -eta]):")
+        ev = cert.eig_AK
+        lines.append(f"  A_K eigenvalues: {', '.join(f'{z.real:.4g}{z.imag:+.4g}j' for z in ev)}")
+        lines.append(f"  rank of controllability matrix (13): {cert.ctrb_rank} of {2 * cert.n};"
+                     f" observability matrix (26): {cert.obsv_rank} of {2 * cert.n}")
+        lines.append(f"  Theorem 1 (Q = I): decay rate gamma1/2 = {fmt_num(cert.gamma1 / 2, 4)} 1/s (valid)")
+        lines.append(f"  Theorem 2: {cert.riccati.reason}")
+        lines.append(f"  Theorems 3-4 (T = {cert.T:.4g} s): valid rho = {fmt_num(cert.rho, 5)}, gamma2 = "
+                     f"{fmt_num(cert.gamma2, 4)} 1/s; the paper's alpha, gamma2 use beta2 (not valid)")
+        tube = None if tc.tracking_bound is None else float(np.linalg.norm(np.r_[tc.tracking_bound, tc.velocity_bound]))
+        xi = "rigorous" if tc.certified else "none: no certified bound on eta"
+        lines.append(f"  norm bounds with xi_bar = {fmt_num(tc.eta_norm_upper, 5) if tc.eta_norm_upper else 'n/a'} "
+                     f"({xi}):")
+        for key, b in _section4_bounds(cert, tube).items():
+            v = "n/a" if b["value"] is None else fmt_num(b["value"], 4)
+            lines.append(f"    {key} = {v}: {b['status']} ({b['label']})")
+        for note in cert.notes:
+            lines.append(f"  note: {note}")
+    return "\n".join(lines)
+
+
+__all__ = ["UNITS", "analysis_text", "gains_text", "info_payload", "info_text", "linearization_text", "tracking_payload",
+           "tracking_text"]

@@ -1,0 +1,85 @@
+"""``rfl-codegen analyze``: the tracking certificate and its verdict, then the section-4 analysis."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import RflError
+from .common import add_design_opts, design_from_args, emit, json_opt, load_robot_arg, robot_arg
+
+
+def _default_reference(design) -> str:
+    """A set-point at the operating point: regulation at O."""
+    return "setpoint:" + ",".join(repr(float(x)) for x in design.lin.point.q_l)
+
+
+def cmd_analyze(args):
+    from ..control.certificate import certify_tracking
+    from ..control.registry import controller
+    from ..control.remainder import make_region, parse_region, remainder_bound
+    from ..control.stability import certify
+    from ..model.uncertain import parse_uncertainty
+    from ..report.text import tracking_payload, tracking_text
+
+    robot = load_robot_arg(args)
+    design = design_from_args(args, robot)
+    ctrl = args.controller
+    controller(ctrl)
+    design.require(ctrl)
+    unc = parse_uncertainty(args.uncertainty)
+    if not (args.budget > 0 and np.isfinite(args.budget)):
+        raise RflError("--budget: seconds must be a finite number > 0")
+    if args.samples < 16:
+        raise RflError("--samples: at least 16")
+    if args.T is not None and not (args.T > 0 and np.isfinite(args.T)):
+        raise RflError("--T: the Gramian window must be a finite number of seconds > 0")
+    user_region = parse_region(args.region, robot.n) if args.region else None
+    reference = args.reference or _default_reference(design)
+    tc = certify_tracking(design, ctrl, reference, uncertainty=unc, region=user_region, budget=args.budget)
+    # the sampled search of the remainder eps_f over the box the certificate covers (or the user's box)
+    p = design.lin.point
+    if tc.region is not None:
+        hw = {k: np.maximum(np.asarray(tc.region[k]["hi"]) - c, c - np.asarray(tc.region[k]["lo"]))
+              for k, c in (("q", p.q_l), ("dq", p.dq_l), ("ddq", p.ddq_l))}
+        sregion = make_region(robot.n, **hw)
+    else:
+        sregion = user_region or make_region(robot.n)
+    if controller(ctrl).taylor:
+        gains = design.gains[ctrl]
+        sampled = remainder_bound(gains.lin, sregion, samples=args.samples)
+        cert = certify(gains, xi_bar=tc.eta_norm_upper, T=args.T)
+    else:  # computed torque: the section-4 analysis of its own loop, e'' + L1 e' + L2 e = -eta
+        gains, sampled = None, None
+        n = robot.n
+        Z = np.zeros((n, n))
+        cert = certify(A=np.eye(n), B=Z, D=Z, Kp=design.lambda2, Kd=design.lambda1, xi_bar=tc.eta_norm_upper,
+                       T=args.T)
+    emit(args, tracking_payload(tc, sampled, cert, gains), tracking_text(tc, sampled, cert, gains))
+    return 0
+
+
+def register(add) -> None:
+    """Add ``analyze`` with ``add(name, func, help) -> parser``."""
+    p = add("analyze", cmd_analyze,
+            "Certify tracking: a guaranteed per-joint error bound for a controller, reference and parameter "
+            "uncertainty (rigorous interval bound of the remainder along the closed loop), then the section-4 "
+            "analysis (ranks, Gramians, Lyapunov and Riccati) with its bounds computed from that bound.")
+    robot_arg(p)
+    add_design_opts(p)
+    p.add_argument("--controller", default="taylor_pd",
+                   help="taylor_pd (eq. 8; default), u1, u2, u3 or computed_torque (eq. 35)")
+    p.add_argument("--reference", help="exo4 (36), setpoint[:v,...], duffing (34), csv:FILE "
+                                       "(default: a set-point at the operating point)")
+    p.add_argument("--uncertainty", help="plant parameter box: mass=REL (each link's mass, first and second "
+                                         "moments scaled by its own factor in [1-REL, 1+REL]), payload=KG "
+                                         "(a point mass up to KG at the tip)")
+    p.add_argument("--region", help="a box around O to check the certified region against: q=..,dq=..,ddq=.. "
+                                    "(a:b:c per joint); checked, not trusted")
+    p.add_argument("--budget", type=float, default=30.0, help="seconds for the bound's iteration (default 30; the "
+                                                              "amplitude search on failure takes as much again)")
+    p.add_argument("--samples", type=int, default=4096, help="Sobol samples of the sampled remainder search")
+    p.add_argument("--T", type=float, default=None, help="Gramian window of (28), seconds")
+    json_opt(p)
+
+
+__all__ = ["cmd_analyze", "register"]

@@ -1,0 +1,289 @@
+"""The tracking certificate (issue 12): rigorous pieces, soundness against simulation, verdicts, CLI."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from rfl_codegen import load_robot
+from rfl_codegen.cli import main
+from rfl_codegen.control.certificate import ClosedLoop, certify_tracking, decay_rate, l1_gain_matrix
+from rfl_codegen.control.design import make_design
+from rfl_codegen.control.interval_linalg import isolve
+from rfl_codegen.control.laws import controller_function
+from rfl_codegen.model.random import random_spec
+from rfl_codegen.model.robot import Robot
+from rfl_codegen.model.uncertain import Uncertainty, parse_uncertainty, payload_robot
+from rfl_codegen.sim.references import Reference, exo4_trajectory, make_reference
+from rfl_codegen.sim.sensors import preset
+from rfl_codegen.sim.simulate import SimConfig, reference_grid, simulate
+
+
+def _AK(l1, l2):
+    n = len(l1)
+    return np.block([[np.zeros((n, n)), np.eye(n)], [-np.diag(l2), -np.diag(l1)]])
+
+
+def test_l1_gain_is_an_upper_bound_close_to_the_closed_form():
+    """Critically damped joint: int t w^2 e^{-wt}/w^2 dt = 1/w^2 (e), int |(1 - wt) e^{-wt}| dt = 2/(e w) (de)."""
+    w = np.array([10.0, 40.0])
+    AK = _AK(2 * w, w**2)
+    E = np.vstack([np.zeros((2, 2)), np.eye(2)])
+    up, est = l1_gain_matrix(AK, E)
+    exact_e, exact_de = 1 / w**2, 2 / (math.e * w)
+    assert np.all(up[[0, 1], [0, 1]] >= exact_e) and np.all(up[[0, 1], [0, 1]] <= 1.02 * exact_e)
+    assert np.all(up[[2, 3], [0, 1]] >= exact_de) and np.all(up[[2, 3], [0, 1]] <= 1.02 * exact_de)
+    assert up[0, 1] <= 1e-4 * up[0, 0] and up[1, 0] <= 1e-4 * up[1, 1]  # decoupled: only the tail's norm bound
+    assert np.all(est <= up)
+
+
+def test_l1_gain_bounds_a_coupled_loop_from_above():
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        n = 2
+        M = rng.normal(size=(n, n))
+        AK = np.block([[np.zeros((n, n)), np.eye(n)], [-(30 * np.eye(n) + 5 * M), -(12 * np.eye(n) + M)]])
+        if np.max(np.linalg.eigvals(AK).real) >= 0:
+            continue
+        E = np.vstack([np.zeros((n, n)), np.eye(n)])
+        up, _ = l1_gain_matrix(AK, E)
+        s = np.linspace(0, 40 / -np.max(np.linalg.eigvals(AK).real), 200001)
+        h = np.array([sla.expm(AK * x) @ E for x in s[::100]])
+        fine = np.trapezoid(np.abs(h), s[::100], axis=0)
+        assert np.all(up >= 0.999 * fine)
+
+
+def test_decay_rate_is_a_lyapunov_certificate():
+    AK = _AK([120.0, 80.0], [3600.0, 1600.0])
+    d = decay_rate(AK)
+    a = d["rate"]
+    P = sla.solve_continuous_lyapunov((AK + a * np.eye(4)).T, -np.eye(4))
+    assert np.linalg.eigvalsh(AK.T @ P + P @ AK + 2 * a * P).max() < 0
+    assert a == pytest.approx(0.9 * 40.0)
+    # the free response never leaves the stated envelope
+    x0 = np.array([1.0, -0.5, 0.0, 3.0])
+    for t in np.linspace(0, 0.3, 61):
+        assert np.linalg.norm(sla.expm(AK * t) @ x0) <= d["overshoot"] * math.exp(-a * t) * np.linalg.norm(x0) + 1e-12
+
+
+def test_isolve_encloses_every_solution_and_refuses_singular_sets():
+    rng = np.random.default_rng(7)
+    K, n = 20, 3
+    Mc = np.array([np.eye(n) * 3 + 0.3 * rng.normal(size=(n, n)) for _ in range(K)])
+    r = 0.02
+    B = rng.normal(size=(K, n, 2))
+    lo, hi, beta = isolve(Mc - r, Mc + r, B - 0.01, B + 0.01)
+    assert np.all(beta < 1)
+    for _ in range(200):
+        M = Mc + rng.uniform(-r, r, Mc.shape)
+        b = B + rng.uniform(-0.01, 0.01, B.shape)
+        x = np.linalg.solve(M, b)
+        assert np.all(lo <= x) and np.all(x <= hi)
+    lo, hi, beta = isolve(np.zeros((1, 2, 2)) - 1, np.zeros((1, 2, 2)) + 1, np.ones((1, 2, 1)), np.ones((1, 2, 1)))
+    assert np.all(np.isnan(lo)) and beta[0] >= 1
+
+
+def test_closed_loop_enclosure_contains_the_exact_eta():
+    """[eta] over random boxes contains eta at random points (exo4, Taylor-PD and computed torque, uncertain)."""
+    robot = load_robot("exo4")
+    design = make_design(robot)
+    rng = np.random.default_rng(3)
+    ref = exo4_trajectory(rng.uniform(0, 6, 8))
+    for ctrl, unc in (("taylor_pd", Uncertainty()), ("computed_torque", Uncertainty(0.1, 0.2))):
+        loop = ClosedLoop(design, ctrl, unc)
+        T = np.r_[np.full(4, 0.004), np.full(4, 0.02)]
+        for k in range(8):
+            c = np.concatenate([ref.q_d[k], ref.dq_d[k], ref.ddq_d[k]])
+            lo, hi = c[:, None] - 1e-4, c[:, None] + 1e-4
+            el, eh, ul, uh = loop.enclose(lo, hi, T)
+            if not np.all(np.isfinite(el)):
+                continue
+            plo, phi = loop.par_box
+            for _ in range(20):
+                z = lo[:, 0] + rng.random(12) * (hi[:, 0] - lo[:, 0])
+                e, de = rng.uniform(-T[:4], T[:4]), rng.uniform(-T[4:], T[4:])
+                par = plo + rng.random(plo.size) * (phi - plo)
+                eta = np.array(loop.f_eta(z[:4], z[4:8], z[8:], e, de, par)).ravel()
+                assert np.all(el[:, 0] <= eta + 1e-12) and np.all(eta <= eh[:, 0] + 1e-12), (ctrl, eta, el, eh)
+
+
+def _sim_max_error(plant, design, ctrl, ref_name, t_end, q0=None, ref_obj=None):
+    cfg = SimConfig(t_end=t_end, sensors=preset("ideal"), saturate=False,
+                    q0=None if q0 is None else np.asarray(q0, float), dq0=None)
+    ref = ref_obj(reference_grid(cfg)) if ref_obj else make_reference(ref_name, reference_grid(cfg), plant.n, plant.name)
+    r = simulate(plant, controller_function(design, ctrl), ref, cfg)
+    return np.max(np.abs(r.e), axis=0), np.max(np.abs(r.de), axis=0)
+
+
+def test_pendulum_setpoint_certified_tight_and_sound():
+    p = load_robot("pendulum1")
+    d = make_design(p, "operating_point", [20.0], [100.0])
+    tc = certify_tracking(d, "taylor_pd", "setpoint", budget=10)
+    assert tc.certified, tc.reasons
+    e_max, de_max = _sim_max_error(p, d, "taylor_pd", "setpoint", 3.0, q0=[math.pi / 4])
+    assert np.all(e_max <= tc.tracking_bound) and np.all(de_max <= tc.velocity_bound)
+    assert np.all(tc.tracking_bound <= 10 * e_max)  # the acceptance ratio; measured 1.07
+    # the bound's upper and sampled remainder bracket the steady-state value 2.6 sin(pi/4)... exactly
+    assert np.all(tc.eta_lower <= tc.eta_upper)
+
+
+def test_uncertain_plants_stay_inside_the_bound():
+    """mass=0.2, payload=0.05 on the pendulum: vertices of the parameter box never leave the certified bound."""
+    p = load_robot("pendulum1")
+    d = make_design(p, "operating_point", [20.0], [100.0])
+    unc = parse_uncertainty("mass=0.2,payload=0.05")
+    tc = certify_tracking(d, "taylor_pd", "setpoint:0.5", uncertainty=unc, budget=10)
+    assert tc.certified, tc.reasons
+    for s, mp in ((0.8, 0.0), (1.2, 0.0), (0.8, 0.05), (1.2, 0.05), (1.0, 0.025)):
+        e_max, _ = _sim_max_error(payload_robot(p, [s], mp), d, "taylor_pd", "setpoint:0.5", 2.0, q0=[0.5])
+        assert np.all(e_max <= tc.tracking_bound), (s, mp, e_max, tc.tracking_bound)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_soundness_on_random_robots_gains_and_setpoints(seed):
+    rng = np.random.default_rng(100 + seed)
+    robot = Robot(random_spec(2, seed=seed))
+    w = rng.uniform(8.0, 20.0, 2)
+    d = make_design(robot, np.zeros(2), omega=w)
+    target = np.round(rng.uniform(-0.15, 0.15, 2), 6)  # exactly what the reference string says
+    ref = "setpoint:" + ",".join(f"{x:.6f}" for x in target)
+    tc = certify_tracking(d, "taylor_pd", ref, budget=10, find_amplitude=False)
+    if not tc.certified:
+        assert tc.reasons
+        return
+    e_max, de_max = _sim_max_error(robot, d, "taylor_pd", ref, 2.0, q0=target)
+    assert np.all(e_max <= tc.tracking_bound), (e_max, tc.tracking_bound)
+    assert np.all(de_max <= tc.velocity_bound)
+
+
+def test_exo4_reference_36_not_certified_with_reason_and_amplitude_that_holds():
+    robot = load_robot("exo4")
+    d = make_design(robot)
+    tc = certify_tracking(d, "taylor_pd", "exo4", budget=8)
+    assert tc.verdict == "not certified"
+    assert any("loop gain" in r for r in tc.reasons), tc.reasons
+    a = tc.amplitude
+    assert a is not None and 0 < a < 1
+    # the certified amplitude: certified, and the simulated loop stays inside its bound
+    tca = certify_tracking(d, "taylor_pd", "exo4", budget=8, find_amplitude=False)
+    assert not tca.certified
+    from rfl_codegen.control import certificate as cm
+
+    ref = cm._Reference("exo4", d, 10.0)
+    loop = cm.ClosedLoop(d, "taylor_pd", Uncertainty())
+    E = np.vstack([np.zeros((4, 4)), np.eye(4)])
+    H, _ = l1_gain_matrix(cm._intended_AK(d, "taylor_pd"), E)
+    ok, tube, b, its, why = cm._fixed_point(loop, ref, H, a, budget=8)
+    assert ok, why
+    q_l = d.lin.point.q_l
+
+    def scaled(t):
+        r = exo4_trajectory(t)
+        return Reference("exo4*a", t, q_l + a * (r.q_d - q_l), a * r.dq_d, a * r.ddq_d)
+
+    e_max, de_max = _sim_max_error(robot, d, "taylor_pd", None, 6.0, q0=scaled(np.zeros(1)).q_d[0], ref_obj=scaled)
+    assert np.all(e_max <= tube[:4]) and np.all(de_max <= tube[4:])
+
+
+def test_sampled_reference_is_never_certified():
+    p = load_robot("pendulum1")
+    d = make_design(p, "operating_point", [20.0], [100.0])
+    tc = certify_tracking(d, "taylor_pd", "duffing", budget=5, t_end=5.0)
+    assert tc.verdict == "not certified"
+    assert any("samples" in r for r in tc.reasons)
+
+
+def test_user_region_is_checked_not_trusted():
+    from rfl_codegen.control.remainder import make_region
+
+    p = load_robot("pendulum1")
+    d = make_design(p, "operating_point", [20.0], [100.0])
+    tc = certify_tracking(d, "taylor_pd", "setpoint", region=make_region(1, q=0.1), budget=5)
+    assert tc.verdict == "not certified" and any("--region" in r for r in tc.reasons)
+    tc = certify_tracking(d, "taylor_pd", "setpoint", region=make_region(1, q=1.0, dq=1.0, ddq=10.0), budget=5)
+    assert tc.certified
+
+
+def test_cli_analyze_json_verdict_and_keys(capsys):
+    rc = main(["analyze", "pendulum1", "--lambda1", "20", "--lambda2", "100", "--reference", "setpoint", "--json",
+               "--samples", "64"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    for k in ("schema", "verdict", "reasons", "tracking_bound", "velocity_bound", "region", "remainder", "certificate"):
+        assert k in out, k
+    assert out["verdict"] == "certified"
+    assert set(out["remainder"]) >= {"upper", "lower", "method", "sampled"}
+    assert out["remainder"]["upper"][0] >= out["remainder"]["lower"][0]
+    b = out["certificate"]["bounds"]
+    assert b["mu2_l1"]["status"] in ("valid", "vacuous (larger than the certified tube)")
+    assert b["mu"]["status"] == "not a bound" and b["mu2_paper"]["status"] == "unproven"
+    assert b["xi_bar_kind"] == "rigorous upper bound"
+
+
+def test_cli_analyze_first_line_is_the_verdict(capsys):
+    rc = main(["analyze", "pendulum1", "--lambda1", "20", "--lambda2", "100", "--reference", "setpoint:0.3",
+               "--samples", "64"])
+    assert rc == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("certified: |q_d - q| <= [")
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["--uncertainty", "mass=2"], "mass must be in"),
+    (["--uncertainty", "weight=1"], "unknown key"),
+    (["--budget", "0"], "--budget"),
+    (["--controller", "nope"], "nope"),
+    (["--reference", "setpoint:1,2,3"], "set-point"),
+])
+def test_cli_analyze_bad_options_one_line_exit_2(capsys, argv, msg):
+    rc = main(["analyze", "pendulum1", "--lambda1", "20", "--lambda2", "100", *argv])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert msg in err and len(err.strip().splitlines()) == 1
+
+
+def test_analyze_long_gramian_window_is_not_overflowed(capsys):
+    """`analyze exo4 --T 1.0` printed rho = 4.3e39 as valid: the Lyapunov form keeps 0 < rho < 1."""
+    from rfl_codegen.control.stability import certify
+
+    g = make_design(load_robot("exo4")).gains["taylor_pd"]
+    for T in (1.0, 10.0):
+        c = certify(g, xi_bar=1.0, T=T)
+        assert 0 < c.rho < 1 and np.isfinite(c.gamma2) and np.isfinite(c.kappa2) and c.kappa2 >= 1
+        # W_O(T) <= W_O(inf) = P: lambda_max(P) - beta2 >= 0 (docs/stability.md)
+        assert np.linalg.eigvalsh(c.P_obs)[-1] - c.beta2 >= -1e-9 * c.beta2
+
+
+def test_riccati_reordering_failure_is_a_reported_fact():
+    """docs/spec.md's planar2 example with --omega 10 crashed in LAPACK's Schur reordering."""
+    from rfl_codegen.control.stability import certify
+
+    doc = """schema = 1
+name = "planar2"
+gravity = [0.0, -9.81, 0.0]
+[[joints]]
+name = "shoulder"
+type = "revolute"
+dh = { a = 0.7, alpha = 0.0, d = 0.0, theta = 0.0 }
+mass = 2.0
+com = [-0.4, 0.0, 0.0]
+inertia = { ixx = 1e-4, iyy = 0.05, izz = 0.05 }
+[[joints]]
+name = "elbow"
+type = "revolute"
+dh = { a = 0.6, alpha = 0.0, d = 0.0, theta = 0.0 }
+mass = 1.0
+com = [-0.3, 0.0, 0.0]
+inertia = { ixx = 1e-4, iyy = 0.02, izz = 0.02 }
+"""
+    import tomllib
+
+    from rfl_codegen.model.spec import spec_from_dict
+
+    robot = Robot(spec_from_dict(tomllib.loads(doc), "planar2.toml", "0"))
+    for om in (10.0, 20.0):
+        d = make_design(robot, np.zeros(2), omega=[om, om])
+        c = certify(d.gains["taylor_pd"], xi_bar=1.0)
+        assert isinstance(c.riccati.reason, str)
