@@ -47,12 +47,14 @@ def test_linearize_and_gains_json():
 
 
 def test_analyze_json_says_estimate():
-    rc, out, err = run("analyze", "pendulum1", "--region", "q=0.5,dq=1,ddq=2", "--samples", "256", "--json")
+    """The sampled remainder search stays an estimate beside the certificate's rigorous bound."""
+    rc, out, err = run("analyze", "pendulum1", "--region", "q=0.5,dq=1,ddq=5", "--samples", "256", "--json")
     assert rc == 0, err
     d = json.loads(out)
-    assert d["remainder"]["kind"] == "estimate"
+    assert d["verdict"] == "certified"
+    assert d["remainder"]["sampled"]["kind"] == "estimate"
     assert d["certificate"]["riccati"]["exists"] is True
-    assert d["certificate"]["bounds"]["mu2_l1"] > 0
+    assert d["certificate"]["bounds"]["mu2_l1"]["value"] > 0
     rc, out, _ = run("analyze", "pendulum1", "--samples", "256")
     assert "estimate" in out and "Theorem 1" in out and "not valid" in out
 
