@@ -63,7 +63,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        rc = args.func(args)
+        import numpy as np
+
+        # overflow on the way (a mass of 1e300, gravity -1e308) ends in a one-line error from the
+        # finite checks of the design or the generator, not in numpy warnings on stderr
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            rc = args.func(args)
     except RflError as exc:
         print(f"rfl-codegen: error: {exc}", file=sys.stderr)
         return 2

@@ -43,12 +43,31 @@ def c_literal(x: float, precision: str) -> str:
     """``x`` as a C literal of ``precision`` ("double" or "float"), exactly round-tripping."""
     x = float(x)
     if not np.isfinite(x):
-        raise GenerationError(f"cannot emit a non-finite constant ({x})")
+        raise GenerationError(f"cannot emit a non-finite constant ({x}): check the spec and the design options")
     if precision == "float":
-        s = np.format_float_scientific(np.float32(x), unique=True, trim="0")
+        with np.errstate(over="ignore"):
+            f = np.float32(x)
+        if not np.isfinite(f):
+            raise GenerationError(f"the constant {x!r} does not fit a C float (largest "
+                                  f"{float(np.finfo(np.float32).max):.8g}): check the spec and the design options "
+                                  "(gains, Lambdas), or use --precision double")
+        s = np.format_float_scientific(f, unique=True, trim="0")
         return s + "f"
     s = repr(x)
     return s if any(c in s for c in ".en") else s + ".0"
+
+
+_NONFINITE_RE = re.compile(r"(?<![\w.])(inf|nan|INFINITY|NAN|HUGE_VAL)(?!\w)")
+
+
+def require_finite_code(code: str) -> str:
+    """``code`` unchanged if it has no non-finite constant (CasADi writes ``inf``/``nan`` for a constant
+    that overflowed while it simplified); else GenerationError naming the first."""
+    m = _NONFINITE_RE.search(re.sub(r"/\*.*?\*/", "", code, flags=re.S))
+    if m:
+        raise GenerationError(f"a constant of the generated code is {m.group(1)} (it overflowed the C double): check "
+                              "the spec and the design options (gains, Lambdas)")
+    return code
 
 
 def float_c(code: str) -> str:
@@ -57,4 +76,4 @@ def float_c(code: str) -> str:
     return _LITERAL_RE.sub(lambda m: c_literal(float(m.group(1)), "float"), code)
 
 
-__all__ = ["c_comment", "c_identifier", "c_literal", "float_c"]
+__all__ = ["c_comment", "c_identifier", "c_literal", "float_c", "require_finite_code"]

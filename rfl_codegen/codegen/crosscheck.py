@@ -1,7 +1,8 @@
 """Compiled C against the Python reference, on seeded states within the spec's limits.
 
 The reference is the CasADi Function of the same controller or plant
-function, evaluated numerically in Python (never the generated code);
+function, evaluated numerically in Python (never the generated code), its torques
+clamped to the spec's limits when the package saturates, as the C does;
 ``tests/test_crosscheck.py`` checks that reference against independent
 formulas (numpy Taylor-PD, Euler-Lagrange computed torque).
 
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..control.laws import ParamLayout, controller_function, plant_functions
+from ..control.registry import REGISTRY
 from ..model.robot import Robot
 from .build import CLibrary
 from .manifest import design_from_manifest, options_of
@@ -97,6 +99,7 @@ class CheckRow:
 def reference_outputs(robot: Robot, man: dict, X: dict, dtype) -> dict[str, tuple[list, np.ndarray]]:
     """Per function: (input columns as the C sees them, reference outputs), one sample per row."""
     ref = reference_functions(robot, man)
+    saturate = bool(man["options"].get("saturate"))
     samples = len(X["q"])
     out = {}
     for name, f in man["functions"].items():
@@ -106,6 +109,11 @@ def reference_outputs(robot: Robot, man: dict, X: dict, dtype) -> dict[str, tupl
         # the reference sees exactly the values the C sees (rounded to float in float builds)
         cols = [c.astype(dtype).astype(np.float64) for c in cols]
         r_out = _per_sample(np.array(rf.map(samples)(*[c.T for c in cols])), samples)
+        if saturate and name in REGISTRY:
+            # the C clamps tau to the spec's torque limits, written as literals of its precision
+            lo, hi = (np.array([j.limits.torque[k] for j in robot.spec.joints]).astype(dtype).astype(np.float64)
+                      for k in (0, 1))
+            r_out = np.clip(r_out, lo, hi)
         out[name] = (cols, r_out)
     return out
 

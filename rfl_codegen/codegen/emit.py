@@ -24,7 +24,7 @@ from ..control.design import Design
 from ..control.laws import ParamLayout, controller_function, plant_functions
 from ..control.registry import REGISTRY
 from ..errors import GenerationError
-from .cformat import c_comment, c_identifier, c_literal, float_c
+from .cformat import c_comment, c_identifier, c_literal, float_c, require_finite_code
 from .firmware import measure_footprint
 from .manifest import is_bundled, manifest_bytes, source_ref
 from .opcount import count_ops
@@ -197,6 +197,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     code = re.sub(r"if \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)", r"\2", code)
     # casadi_real/casadi_int are defined once, by our template
     code = re.sub(r"^#ifndef casadi_(real|int)\n#define casadi_\1 \w+\n#endif\n\n?", "", code, flags=re.M)
+    code = require_finite_code(code)
     if real == "float":
         code = float_c(code)
 

@@ -3,7 +3,6 @@ plus the flash/RAM/stack footprint of a package."""
 
 from __future__ import annotations
 
-import re
 import tempfile
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from ..model.robot import Robot
 from .build import CORTEX_M4_FLAGS, STRICT_FLAGS, load_manifest, require, run, sources
 from .cformat import c_literal
 from .crosscheck import CheckRow, compare, reference_outputs, sample_states
+from .stack import load_call_graph, stack_of
 from .templates import template_env
 
 QEMU = "qemu-system-arm"
@@ -148,7 +148,12 @@ def _sym(table: dict[str, int], name: str) -> int:
 
 
 def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
-    """Flash, RAM and stack of the package on a Cortex-M4F (arm-none-eabi-gcc -O2, -fstack-usage)."""
+    """Flash, RAM and stack of the package on a Cortex-M4F (arm-none-eabi-gcc -O2).
+
+    ``stack_bytes`` is the deepest path of frames from the plain entry point through the compiler's
+    call graph (``-fstack-usage -fcallgraph-info=su``: the entry, its ``_r`` twin, the CasADi function
+    and every clone it calls); the C library functions on the way (``sinf``, ``cosf``) are named in
+    ``stack_library_calls``, not counted."""
     cc = require(ARM_CC)
     size_tool = require("arm-none-eabi-size")
     nm_tool = require("arm-none-eabi-nm")
@@ -161,7 +166,7 @@ def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
         for src in (f"{prefix}.c", f"{prefix}_casadi.c"):
             obj = d / (src[:-2] + ".o")
             run([cc, *CORTEX_M4_FLAGS, "-O2", "-std=c99", "-ffunction-sections", "-fdata-sections", "-fstack-usage",
-                 "-I", str(d), "-c", str(d / src), "-o", str(obj)])
+                 "-fcallgraph-info=su", "-I", str(d), "-c", str(d / src), "-o", str(obj)])
             objs.append(obj)
         version = run([cc, "-dumpversion"]).stdout.strip()
         sizes = {}
@@ -176,19 +181,19 @@ def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
             parts = line.split()
             if len(parts) == 4 and parts[2] in "tTrRdDbB":
                 code[parts[3]] = int(parts[1], 16)
-        stack = {}
-        for su in d.glob("*.su"):
-            for line in su.read_text().splitlines():
-                m = re.match(r".*:\d+:\d+:(\S+)\s+(\d+)\s+(\S+)", line)
-                if m:
-                    stack[m.group(1)] = int(m.group(2))
+        graph = load_call_graph(sorted(d.glob("*.ci")))
     per_fn = {}
     for i, name in enumerate(manifest["functions"]):
         # API wrapper -> CasADi entry -> its algorithm (CASADI_PREFIX renames casadi_f<i>)
         chain = [f"{prefix}_{name}_r", f"{prefix}_cg_{name}", f"{prefix}_cg_f{i}"]
+        st = stack_of(graph, f"{prefix}_{name}")
+        if not st["bounded"]:
+            raise BuildError(f"{prefix}_{name}: the compiler reports a dynamic or recursive stack")
         per_fn[name] = {
             "code_bytes": sum(_sym(code, s) for s in chain) + _sym(code, f"{prefix}_{name}"),
-            "stack_bytes": sum(_sym(stack, s) for s in chain),
+            "stack_bytes": st["bytes"],
+            "stack_path": st["path"],
+            "stack_library_calls": st["library"],
         }
     return {
         "compiler": f"arm-none-eabi-gcc {version}",

@@ -20,7 +20,8 @@
  * Memory: no malloc, no stdio; the only header is <math.h>.  The plain functions use
  * one static work area sized at generation time (not re-entrant: call them from one
  * context, e.g. the control ISR).  The *_r variants take caller-owned work memory
- * and are re-entrant.  Do not compile with -ffast-math (it removes the NaN checks).
+ * and are re-entrant.  rfl_pendulum1.c refuses to compile under -ffast-math or
+ * -ffinite-math-only (#error), which would remove the NaN checks.
  */
 #ifndef RFL_PENDULUM1_H
 #define RFL_PENDULUM1_H

@@ -1,0 +1,85 @@
+"""Every combination of the generation options, cross-checked: all 32 of precision x saturate x
+runtime-params x no-cse x controller subset on the host (each compiled once, few samples), and a
+pairwise-covering subset of them on the emulated Cortex-M4F."""
+
+import itertools
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+from rfl_codegen import load_robot
+from rfl_codegen.codegen.build import CLibrary, compile_shared, load_manifest
+from rfl_codegen.codegen.crosscheck import crosscheck_library
+from rfl_codegen.codegen.emit import GenOptions, generate
+from rfl_codegen.control.design import make_design
+from rfl_codegen.control.registry import CONTROLLERS
+
+from .conftest import need_tool
+
+FACTORS = ("precision", "saturate", "runtime_params", "no_cse", "subset")
+SUBSET = ("u3", "computed_torque")
+# a strength-2 covering array of five two-level factors: every pair of levels of every two factors
+PAIRWISE = ("00000", "00001", "01110", "10110", "11011", "11101")
+
+
+def options(bits) -> GenOptions:
+    prec, sat, rt, nocse, sub = (int(b) for b in bits)
+    return GenOptions(precision=("double", "float")[prec], saturate=bool(sat), runtime_params=bool(rt),
+                      cse=not nocse, controllers=SUBSET if sub else None, plant=not sub)
+
+
+ALL = ["".join(b) for b in itertools.product("01", repeat=len(FACTORS))]
+
+
+def _check(rows, bits):
+    opts = options(bits)
+    want = set(opts.controllers or CONTROLLERS)
+    assert want <= {r.function for r in rows}, bits
+    bad = [r for r in rows if not r.ok]
+    assert not bad, (bits, bad)
+
+
+def test_pairwise_array_covers_every_pair():
+    for i, j in itertools.combinations(range(len(FACTORS)), 2):
+        assert {(r[i], r[j]) for r in PAIRWISE} == {("0", "0"), ("0", "1"), ("1", "0"), ("1", "1")}, (i, j)
+
+
+def test_every_combination_on_the_host(tmp_path):
+    """Saturating packages included: the reference clamps like the C (and enough samples saturate)."""
+    need_tool("gcc")
+    robot = load_robot("exo4")
+    design = make_design(robot)
+    pkgs = {bits: generate(design, tmp_path / bits, options(bits))[1] for bits in ALL}
+
+    def build(bits):
+        return bits, compile_shared(pkgs[bits], tmp_path / f"b{bits}")
+
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        libs = dict(pool.map(build, ALL))
+    saturated = 0
+    for bits in ALL:
+        lib = CLibrary(libs[bits], load_manifest(pkgs[bits]))
+        rows = crosscheck_library(lib, robot, samples=40, seed=7)
+        _check(rows, bits)
+        if options(bits).saturate:
+            st, (tau,) = lib.call("u3", *([robot.configuration("operating_point")] * 2),
+                                  *([robot.configuration("operating_point") + 1.0] + [[0.0] * 4] * 2),
+                                  *([lib_params(lib, "u3")] if options(bits).runtime_params else []))
+            saturated += st == 1
+    assert saturated == len(ALL) // 2
+
+
+def lib_params(lib, name):
+    from rfl_codegen.codegen.crosscheck import reference_functions
+
+    return reference_functions(load_robot("exo4"), lib.manifest)["params"][name]
+
+
+@pytest.mark.parametrize("bits", PAIRWISE)
+def test_pairwise_combinations_on_cortex_m4(tmp_path, bits):
+    need_tool("arm-none-eabi-gcc", "qemu-system-arm")
+    from rfl_codegen.codegen.firmware import crosscheck_firmware
+
+    robot = load_robot("exo4")
+    _, pkg = generate(make_design(robot), tmp_path / "gen", options(bits))
+    _check(crosscheck_firmware(pkg, robot, tmp_path / "fw", samples=16, seed=3), bits)
