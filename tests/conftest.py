@@ -25,3 +25,11 @@ def rng():
 def rel_err(a, b):
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
+
+
+def pytest_configure(config):
+    """A fresh URDF model cache per test session (rfl_codegen.model.cache), not the user's."""
+    import tempfile
+
+    if "RFL_CACHE_DIR" not in os.environ:
+        os.environ["RFL_CACHE_DIR"] = tempfile.mkdtemp(prefix="rfl-test-cache-")

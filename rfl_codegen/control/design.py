@@ -97,11 +97,14 @@ class Design:
 
 
 def default_at(robot: Robot):
-    """The spec's design point: ``[design] at``, else a configuration named ``operating_point``, else zero."""
+    """The spec's design point: ``[design] at`` (a configuration name, or values from a design file),
+    else a configuration named ``operating_point``, else zero."""
     at = robot.spec.design.at
     if at is None and "operating_point" in robot.spec.configurations:
         at = "operating_point"
-    return np.zeros(robot.n) if at is None else at
+    if at is None:
+        return np.zeros(robot.n)
+    return at if isinstance(at, str) else np.array(at, dtype=float)
 
 
 def _listed(x):

@@ -18,22 +18,39 @@ def bundled_robots() -> list[str]:
 
 
 def load_spec(name_or_path: str | Path, base: str | None = None, tip: str | None = None) -> RobotSpec:
-    """Load and validate a spec: a bundled robot name, a ``.toml`` spec or a ``.urdf`` file.
+    """Load and validate a spec: a bundled robot name, a ``.toml`` spec, a ``.urdf`` file or a design file.
 
-    ``base`` and ``tip`` select the serial chain of a URDF tree (``docs/urdf.md``).
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A bundled robot (``"exo4"``), a TOML spec (``docs/spec.md``), a URDF file
+        (``docs/urdf.md``) or a design file (a TOML naming one of those with its chain,
+        operating point and Lambdas, ``docs/urdf.md``).
+    base, tip : str, optional
+        Select the serial chain of a URDF tree (for a design file: override its ``base``, ``tip``).
+
+    Returns
+    -------
+    RobotSpec
 
     Raises
     ------
     SpecError
         If the file cannot be read, is not valid TOML (the message gives the
         line), or fails validation.
-    """
-    if str(name_or_path).lower().endswith(".urdf"):
-        from .urdf import load_urdf_spec
 
-        return load_urdf_spec(name_or_path, base=base, tip=tip)
-    if base is not None or tip is not None:
-        raise SpecError(str(name_or_path), "--base/--tip", "select a chain of a URDF file; this is a TOML spec")
+    Notes
+    -----
+    A URDF's lowered chain is cached per user (:mod:`rfl_codegen.model.cache`).
+    """
+    return _load(name_or_path, base, tip, allow_design=True)
+
+
+def _load(name_or_path, base, tip, allow_design: bool) -> RobotSpec:
+    if str(name_or_path).lower().endswith(".urdf"):
+        from .cache import load_urdf_spec_cached
+
+        return load_urdf_spec_cached(name_or_path, base=base, tip=tip)
     text, source = _read(name_or_path)
     sha = hashlib.sha256(text).hexdigest()
     try:
@@ -42,6 +59,16 @@ def load_spec(name_or_path: str | Path, base: str | None = None, tip: str | None
         raise SpecError(source, "", f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(source, "", f"malformed TOML: {exc}") from None
+    from .designfile import is_design_doc, spec_from_design_doc
+
+    if is_design_doc(doc):
+        if not allow_design:
+            raise SpecError(source, "", "is a design file; a design file names a URDF, a TOML spec or a bundled "
+                                        "robot, not another design file")
+        return spec_from_design_doc(doc, source, sha, lambda p, base=None, tip=None: _load(p, base, tip, False),
+                                    base=base, tip=tip)
+    if base is not None or tip is not None:
+        raise SpecError(source, "--base/--tip", "select a chain of a URDF file; this is a TOML spec")
     return spec_from_dict(doc, source, sha)
 
 
@@ -61,3 +88,6 @@ def _read(name_or_path: str | Path) -> tuple[bytes, str]:
         raise SpecError(s, "", "is a directory, not a spec file") from None
     except OSError as exc:
         raise SpecError(s, "", f"cannot read: {exc.strerror}") from None
+
+
+__all__ = ["bundled_robots", "load_spec"]

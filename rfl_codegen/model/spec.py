@@ -70,9 +70,10 @@ class JointSpec:
 
 @dataclass(frozen=True)
 class DesignSpec:
-    """Optional default design: operating point name and Lambda diagonals."""
+    """Optional default design: operating point (a configuration name; n values from a design file)
+    and Lambda diagonals."""
 
-    at: str | None = None
+    at: str | tuple[float, ...] | None = None
     lambda1: tuple[float, ...] | None = None
     lambda2: tuple[float, ...] | None = None
 
@@ -90,6 +91,9 @@ class RobotSpec:
     sha256: str
     description: str = ""
     origin: dict | None = None  # e.g. {"format": "urdf", "base": ..., "tip": ...}
+
+    def __repr__(self) -> str:
+        return f"RobotSpec({self.name!r}, n={self.n}, source={self.source!r}, sha256={self.sha256[:12]!r})"
 
     @property
     def n(self) -> int:
@@ -169,6 +173,7 @@ def _tname(value: Any) -> str:
 # ---------------------------------------------------------------- parsing
 
 _TOP = {"schema", "name", "description", "gravity", "joints", "configurations", "design"}
+MAX_MASS = 1e9  # kg: larger masses are typos (1e300), and their inertias overflow the dynamics
 _JOINT = {"name", "type", "dh", "mdh", "placement", "mass", "com", "inertia", "friction", "limits"}
 _DH = {"d", "a", "alpha", "theta"}
 _PLACEMENT = {"xyz", "rpy", "axis"}
@@ -242,6 +247,8 @@ def _joint(ctx: _Ctx, raw: Any, path: str, index: int) -> JointSpec:
     raw = ctx.table(raw, path)
     ctx.keys(raw, path, _JOINT, {"type", "mass", "com", "inertia"})
     name = ctx.string(raw.get("name", f"joint{index + 1}"), _join(path, "name"))
+    if not name.strip():
+        raise ctx.fail(_join(path, "name"), "must not be empty")
     jtype = ctx.string(raw["type"], _join(path, "type"))
     if jtype not in JOINT_TYPES:
         raise ctx.fail(_join(path, "type"), f"unknown joint type {jtype!r} (use one of: {', '.join(JOINT_TYPES)})")
@@ -267,6 +274,9 @@ def _joint(ctx: _Ctx, raw: Any, path: str, index: int) -> JointSpec:
         kin = Kinematics(kind="placement", xyz=xyz, rpy=rpy, axis=axis)
 
     mass = ctx.number(raw["mass"], _join(path, "mass"), positive=True)
+    if mass > MAX_MASS:
+        raise ctx.fail(_join(path, "mass"), f"{mass:g} kg is beyond any manipulator (at most {MAX_MASS:g} kg; "
+                                            "the dynamics would lose all precision)")
     com = ctx.vector(raw["com"], _join(path, "com"), 3)
     inertia = _inertia(ctx, raw["inertia"], _join(path, "inertia"))
 
@@ -339,3 +349,7 @@ def _inertia(ctx: _Ctx, raw: Any, path: str) -> tuple[tuple[float, float, float]
 
 def _fmt(v) -> str:
     return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+
+
+__all__ = ["JOINT_TYPES", "KINEMATICS", "SCHEMA_VERSION", "DesignSpec", "JointSpec", "Kinematics", "Limits", "RobotSpec",
+           "spec_from_dict"]

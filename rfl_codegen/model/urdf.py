@@ -22,7 +22,8 @@ import yourdfpy  # a runtime dependency (this module is imported only for a URDF
 
 from ..errors import SpecError
 from .chain import rpy_matrix
-from .spec import JointSpec, Kinematics, Limits, RobotSpec, spec_from_dict
+from .spec import JointSpec, Kinematics, Limits, RobotSpec
+from .urdf_lowered import spec_from_lowered
 
 MOVABLE = ("revolute", "continuous", "prismatic")
 
@@ -56,6 +57,26 @@ def _placement(T: np.ndarray, source: str, where: str) -> tuple[list[float], lis
     return xyz, [roll, pitch, yaw]
 
 
+def _check_names_and_numbers(source: str, links, joints) -> None:
+    """Refuse what yourdfpy accepts silently: empty or repeated names, non-finite origins and axes."""
+    for kind, items in (("link", links), ("joint", joints)):
+        seen = set()
+        for it in items:
+            if not (it.name or "").strip():
+                raise SpecError(source, kind, "a name is empty")
+            if it.name in seen:
+                raise SpecError(source, f"{kind} {it.name}", f"two {kind}s have this name")
+            seen.add(it.name)
+    for j in joints:
+        for what, v in (("origin", j.origin), ("axis", j.axis)):
+            if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float))):
+                raise SpecError(source, f"joint {j.name}.{what}", "must be finite numbers")
+    for lk in links:
+        ine = lk.inertial
+        if ine is not None and ine.origin is not None and not np.all(np.isfinite(np.asarray(ine.origin, dtype=float))):
+            raise SpecError(source, f"link {lk.name}.inertial.origin", "must be finite numbers")
+
+
 def _origin(o) -> np.ndarray:
     return np.eye(4) if o is None else np.asarray(o, dtype=float)
 
@@ -86,7 +107,33 @@ class _Body:
 
 
 def load_urdf_spec(path: str | Path, base: str | None = None, tip: str | None = None) -> RobotSpec:
-    """Parse a URDF file and lower the chain from ``base`` to ``tip`` to a validated RobotSpec."""
+    """Parse a URDF file and lower the chain from ``base`` to ``tip`` to a validated RobotSpec.
+
+    Parameters
+    ----------
+    path : str or Path
+    base, tip : str, optional
+        The chain's first and last link (default: the root, and the tip of the only chain).
+
+    Returns
+    -------
+    RobotSpec
+        With ``origin = {"format": "urdf", "base", "tip"}`` (the links actually used).
+
+    Raises
+    ------
+    SpecError
+        Naming the file and the URDF joint or link.
+    """
+    return spec_from_lowered(lower_urdf(path, base, tip), str(path))
+
+
+def lower_urdf(path: str | Path, base: str | None = None, tip: str | None = None) -> dict:
+    """Parse a URDF and lower its chain to a spec document (the dict a TOML spec parses to).
+
+    Returns ``{"doc", "sha256", "base", "tip", "where"}``: ``where[i]`` names joint i's URDF joint and link
+    for error messages.  The document is plain JSON data (what the model cache stores).
+    """
     source = str(path)
     p = Path(path)
     try:
@@ -119,6 +166,7 @@ def load_urdf_spec(path: str | Path, base: str | None = None, tip: str | None = 
     robot = urdf.robot
     links = {lk.name: lk for lk in robot.links}
     joints = list(robot.joints)
+    _check_names_and_numbers(source, robot.links, joints)
     parent_of: dict[str, object] = {}
     children: dict[str, list] = {name: [] for name in links}
     for j in joints:
@@ -282,20 +330,8 @@ def load_urdf_spec(path: str | Path, base: str | None = None, tip: str | None = 
             entry["limits"] = lim
         doc["joints"].append(entry)
     sha = hashlib.sha256(data + f"\nbase={base}\ntip={tip}".encode()).hexdigest()
-    try:
-        spec = spec_from_dict(doc, source, sha)
-    except SpecError as exc:
-        # name the URDF joint/link instead of the internal field path
-        idx = exc.field.split("]")[0].split("[")[-1] if exc.field.startswith("joints[") else None
-        where = f"joint {joint_specs[int(idx)]['name']} (link {specs[int(idx)]['child']})" if idx is not None else exc.field
-        raise SpecError(source, where, exc.reason) from None
-    return _with_origin(spec, base, tip)
+    where = [f"joint {js['name']} (link {sp['child']})" for js, sp in zip(joint_specs, specs)]
+    return {"doc": doc, "sha256": sha, "base": base, "tip": tip, "where": where}
 
 
-def _with_origin(spec: RobotSpec, base: str, tip: str) -> RobotSpec:
-    import dataclasses
-
-    return dataclasses.replace(spec, origin={"format": "urdf", "base": base, "tip": tip})
-
-
-__all__ = ["JointSpec", "load_urdf_spec"]
+__all__ = ["JointSpec", "load_urdf_spec", "lower_urdf", "spec_from_lowered"]
