@@ -128,14 +128,72 @@ def run_qemu(elf: str | Path, timeout: float = 300, icount: bool = False) -> str
 
 
 def crosscheck_firmware(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, samples: int = 200,
-                        seed: int = 0) -> list[CheckRow]:
-    """Run the vector set on the emulated Cortex-M4F and compare the printed outputs with the reference."""
+                        seed: int = 0, progress: bool | None = False) -> list[CheckRow]:
+    """Run the vector set on the emulated Cortex-M4F and compare the printed outputs with the reference.
+
+    Parameters
+    ----------
+    pkg_dir : str or Path
+        A generated package.
+    robot : Robot
+        The robot it was generated from (the reference).
+    build_dir : str or Path
+        Where the firmware is built.
+    samples : int
+        Seeded random states.
+    seed : int
+    progress : bool or None
+        A bar on stderr over the emulated calls (None: only on a terminal).
+
+    Returns
+    -------
+    list of CheckRow
+        One per function.
+    """
+    from .. import progress as prog
+
     pkg_dir = Path(pkg_dir)
     man = load_manifest(pkg_dir)
     X = _quantize(sample_states(robot, samples, seed), man["options"]["precision"])
-    elf = build_firmware(pkg_dir, build_dir, render_vectors_main(pkg_dir, man, X))
-    out = run_qemu(elf)
+    bar = prog.bar(samples * len(man["functions"]), f"crosscheck {man['robot']['name']} on cortex-m4", "call",
+                   progress)
+    try:
+        bar.set_description_str(f"crosscheck {man['robot']['name']} on cortex-m4 (building)")
+        elf = build_firmware(pkg_dir, build_dir, render_vectors_main(pkg_dir, man, X))
+        bar.set_description_str(f"crosscheck {man['robot']['name']} on cortex-m4")
+        out = _run_qemu_counting(elf, set(man["functions"]), bar)
+    finally:
+        bar.close()
     return _compare_all(man, robot, X, parse_output(out, man, samples))
+
+
+def _run_qemu_counting(elf, names: set[str], bar, timeout: float = 300) -> str:
+    """:func:`run_qemu`, reading the output as it comes and moving ``bar`` by one per function call printed."""
+    import subprocess
+    import threading
+
+    cmd = [require(QEMU), "-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native",
+           "-kernel", str(elf)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    timer = threading.Timer(timeout, proc.kill)
+    timer.start()
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            head = line.split(" ", 1)[0]
+            if head in names:
+                bar.update(1)
+        err = proc.stderr.read()
+        rc = proc.wait()
+    finally:
+        timer.cancel()
+    if rc != 0:
+        if rc < 0:
+            raise BuildError(f"timed out after {timeout:.0f} s: {' '.join(cmd[:3])} ...")
+        msg = (err or "".join(lines)).strip().splitlines()
+        raise BuildError(f"{Path(cmd[0]).name} failed (exit {rc}):\n" + "\n".join(msg[:20]))
+    return "".join(lines)
 
 
 # ------------------------------------------------------------------ footprint
@@ -202,3 +260,7 @@ def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
         "static_work_bytes": manifest["work"]["bytes"],
         "functions": per_fn,
     }
+
+
+__all__ = ["ARM_CC", "QEMU", "build_firmware", "crosscheck_firmware", "measure_footprint", "parse_output",
+           "render_vectors_main", "run_qemu", "run_sanitized"]

@@ -19,13 +19,13 @@ Controllers in the loop:
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
+from .. import progress
 from ..errors import DesignError
 from ..model.robot import Robot
 from ..model.spec import RobotSpec
@@ -35,6 +35,10 @@ from .sensors import SensorConfig, initial_sensor_state, sensor_function
 
 @dataclass
 class SimConfig:
+    """How to simulate: duration ``t_end``, RK4 step ``dt``, controller period ``Ts`` (a multiple of ``dt``;
+    default ``dt``), sensor chain, torque saturation, initial state (default: the reference at t = 0)
+    and the progress bar (False, True, or None = only on a terminal)."""
+
     t_end: float
     dt: float = 1e-4
     Ts: float | None = None
@@ -42,7 +46,7 @@ class SimConfig:
     saturate: bool = True
     q0: np.ndarray | None = None
     dq0: np.ndarray | None = None
-    progress: bool = False
+    progress: bool | None = False  # a bar on stderr; None = only when stderr is a terminal
 
     def steps(self) -> tuple[int, int]:
         Ts = self.Ts or self.dt
@@ -61,6 +65,9 @@ class SimConfig:
 
 @dataclass
 class SimResult:
+    """A run, sampled at the controller period: true and measured state, commanded and applied torque,
+    the reference; ``e = q_d - q``, ``de = dq_d - dq``; ``status`` the C API's codes (``sil-api``)."""
+
     t: np.ndarray  # controller sample times, (N,)
     q: np.ndarray  # true state at the sample times, (N, n)
     dq: np.ndarray
@@ -74,6 +81,12 @@ class SimResult:
     status: np.ndarray | None
     mode: str
     wall_time: float
+    plant: Robot | None = None  # the simulated robot (joint names, units and limits for plots)
+
+    def __repr__(self) -> str:
+        name = self.plant.name if self.plant is not None else "?"
+        return (f"SimResult({name!r}, mode={self.mode!r}, samples={self.t.size}, t_end={float(self.t[-1]):g}, "
+                f"max_abs_e={float(np.max(np.abs(self.e))):.3g})")
 
     @property
     def e(self) -> np.ndarray:
@@ -193,13 +206,15 @@ def simulate(plant: Robot, law, ref: Reference, cfg: SimConfig, mode: str = "pyt
     R = _reference_on_grid(ref, cfg, N)
     q0, dq0 = _initial(ref, cfg)
     s0 = initial_sensor_state(cfg.sensors, q0, dq0)
+    # inside an ambient bar (reproduce) report there; else a bar of its own when asked (None: on a terminal)
+    own = cfg.progress is True or (cfg.progress is None and not progress.has_ambient())
+    bar = progress.bar(N, f"simulate {plant.name} ({mode})", "period", cfg.progress if own else False)
     t0 = time.perf_counter()
     if mode in ("python", "sil"):
         F, ns = _fused_step(plant, law, cfg, expand=(mode == "python"))
         # building a mapaccum costs time linear in its length: evaluate in chunks of 1000 periods
         chunk = min(N, 1000)
         Fc = F.mapaccum(chunk)
-        report_every = max(1, N // 20)
         xs = np.concatenate([q0, dq0, s0])
         outs = []
         done = 0
@@ -211,8 +226,8 @@ def simulate(plant: Robot, law, ref: Reference, cfg: SimConfig, mode: str = "pyt
             outs.append(O)
             xs = X[:, -1]
             done += L
-            if cfg.progress and (done % report_every < L or done == N):
-                _progress(done, N, time.perf_counter() - t0)
+            bar.update(L)
+            progress.advance(L / N)
         O = np.hstack(outs)
         status = None
     elif mode == "sil-api":
@@ -223,6 +238,7 @@ def simulate(plant: Robot, law, ref: Reference, cfg: SimConfig, mode: str = "pyt
         s = np.array(s0)
         O = np.empty((6 * n, N))
         status = np.empty(N, dtype=int)
+        report_every = max(1, N // 200)
         for k in range(N):
             qm, dqm, s_next = (np.array(v).reshape(-1) for v in sense(x[:n], x[n:], s))
             st, (tau_cmd,) = clib.call(c_name, qm, dqm, R[:n, k], R[n : 2 * n, k], R[2 * n :, k])
@@ -232,26 +248,20 @@ def simulate(plant: Robot, law, ref: Reference, cfg: SimConfig, mode: str = "pyt
             status[k] = st
             x = np.array(advance(x, tau)).reshape(-1)
             s = s_next
-            if cfg.progress and (k + 1) % max(1, N // 20) == 0:
-                _progress(k + 1, N, time.perf_counter() - t0)
+            if (k + 1) % report_every == 0 or k + 1 == N:
+                step = (k + 1) - int(bar.n)
+                bar.update(step)
+                progress.advance(step / N)
     else:
         raise DesignError(f"simulation: unknown mode {mode!r} (python, sil, sil-api)")
     wall = time.perf_counter() - t0
-    if cfg.progress:
-        print(file=sys.stderr)
+    bar.close()
     O = O.T
     return SimResult(
         t=ref.t, q=O[:, :n], dq=O[:, n : 2 * n], q_meas=O[:, 2 * n : 3 * n], dq_meas=O[:, 3 * n : 4 * n],
         tau_cmd=O[:, 4 * n : 5 * n], tau=O[:, 5 * n : 6 * n], q_d=ref.q_d, dq_d=ref.dq_d, ddq_d=ref.ddq_d,
-        status=status, mode=mode, wall_time=wall,
+        status=status, mode=mode, wall_time=wall, plant=plant,
     )
-
-
-def _progress(done: int, total: int, elapsed: float) -> None:
-    frac = done / total
-    bar = "#" * int(30 * frac)
-    eta = elapsed / frac - elapsed if frac > 0 else 0.0
-    print(f"\r[{bar:<30s}] {100 * frac:5.1f}%  {elapsed:5.1f} s elapsed, ~{eta:4.1f} s left", end="", file=sys.stderr)
 
 
 def external_law(pkg_dir, build_dir, name: str) -> ca.Function:
@@ -263,3 +273,6 @@ def external_law(pkg_dir, build_dir, name: str) -> ca.Function:
         raise DesignError("sil mode loads the package with casadi.external, which is double only: use sil-api for float")
     so = compile_casadi_external(pkg_dir, build_dir)
     return ca.external(f"{man['robot']['prefix']}_cg_{name}", str(so))
+
+
+__all__ = ["SimConfig", "SimResult", "closed_loop_parts", "external_law", "reference_grid", "scaled_robot", "simulate"]
