@@ -199,9 +199,13 @@ def test_simulate_cli_json_and_errors(tmp_path):
 
 
 def test_reproduce_report(tmp_path):
+    from rfl_codegen import progress
+    from rfl_codegen.cli.sim import REPRODUCE_RUNS
     from rfl_codegen.report.reproduce import reproduce
 
-    path = reproduce(tmp_path, t_pend=3.0, t_set=3.0, t_exo=13.0)
+    with progress.ambient(REPRODUCE_RUNS, "reproduce", flag=False) as bar:
+        path = reproduce(tmp_path, t_pend=3.0, t_set=3.0, t_exo=13.0)
+    assert bar.n == pytest.approx(REPRODUCE_RUNS)  # the progress bar's length is the number of simulations
     text = path.read_text()
     for needle in ("Table 1", "Table 2", "Table 3", "Table 6", "Table 7", "Fig. 2(a)", "Fig. 4", "Fig. 5",
                    "set-point", "certificate", "18.52"):

@@ -16,7 +16,7 @@ import sys
 from .._version import __version__
 from ..errors import RflError
 from . import analyze, codegen, model, sim
-from .common import Parser
+from .common import Parser, emit_error
 
 EXAMPLES = {
     "info": "rfl-codegen info exo4 --at operating_point",
@@ -56,7 +56,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit status."""
+    """Run the command line; return the exit status.
+
+    Under ``--json`` an error is one JSON object on stdout (``{"schema", "error": {"message", "type"}}``),
+    still with exit status 2.
+    """
+    argv = sys.argv[1:] if argv is None else list(argv)
+    Parser.json_errors = "--json" in argv
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -70,7 +76,10 @@ def main(argv: list[str] | None = None) -> int:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             rc = args.func(args)
     except RflError as exc:
-        print(f"rfl-codegen: error: {exc}", file=sys.stderr)
+        if getattr(args, "json", False):
+            emit_error(str(exc), type(exc).__name__)
+        else:
+            print(f"rfl-codegen: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("rfl-codegen: interrupted", file=sys.stderr)

@@ -8,13 +8,24 @@ from pathlib import Path
 from ..codegen.options import PRECISIONS, GenOptions
 from ..control.registry import CONTROLLERS
 from ..errors import RflError
-from .common import add_design_opts, design_from_args, emit, json_opt, load_robot_arg, robot_arg
+from .common import (
+    add_design_opts,
+    design_from_args,
+    emit,
+    json_opt,
+    load_robot_arg,
+    progress_opt,
+    robot_arg,
+    show_progress,
+)
 
 
 def _gen_options(args) -> GenOptions:
     ctrls = None
     if args.controllers:
         ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+        if not ctrls:
+            raise RflError(f"--controllers: no controller named in {args.controllers!r} (use: {', '.join(CONTROLLERS)})")
     return GenOptions(precision=args.precision, controllers=ctrls, plant=not args.no_plant,
                       runtime_params=args.runtime_params, saturate=args.saturate, cse=not args.no_cse,
                       footprint=args.footprint)
@@ -25,11 +36,16 @@ def cmd_generate(args):
 
     robot = load_robot_arg(args)
     pkg, path = generate(design_from_args(args, robot), args.out, _gen_options(args))
-    print(f"wrote {path}/ ({', '.join(sorted(pkg.files))})")
+    lines = [f"wrote {path}/ ({', '.join(sorted(pkg.files))})"]
     for f in pkg.manifest["functions"].values():
         ops = f["ops"]
-        print(f"  {f['c_name']:32s} {ops['flops']:6d} flops ({ops['mul']} mul, {ops['add']} add, {ops['div']} div, "
-              f"{ops['trig']} trig)")
+        lines.append(f"  {f['c_name']:32s} {ops['flops']:6d} flops ({ops['mul']} mul, {ops['add']} add, "
+                     f"{ops['div']} div, {ops['trig']} trig)")
+    payload = {"robot": robot.name, "path": str(path), "manifest": str(Path(path) / "manifest.json"),
+               "files": sorted(pkg.files),
+               "functions": [{"function": name, "c_name": f["c_name"], **f["ops"]}
+                             for name, f in pkg.manifest["functions"].items()]}
+    emit(args, payload, "\n".join(lines))
     return 0
 
 
@@ -43,18 +59,21 @@ def cmd_check(args):
     from ..codegen.check import check_package
 
     stale_any = False
+    lines, packages = [], []
     for pkg_dir in find_packages(Path(args.dir)):
         problems, notes = check_package(pkg_dir, spec_path=args.spec)
+        packages.append({"path": str(pkg_dir), "stale": bool(problems), "problems": problems, "notes": notes})
         for n in notes:
-            print(f"{pkg_dir}: note: {n}")
+            lines.append(f"{pkg_dir}: note: {n}")
         if problems:
             stale_any = True
             for p in problems:
-                print(f"{pkg_dir}: STALE: {p}")
+                lines.append(f"{pkg_dir}: STALE: {p}")
         else:
-            print(f"{pkg_dir}: up to date")
+            lines.append(f"{pkg_dir}: up to date")
     if stale_any:
-        print("regenerate with: make generate (or rfl-codegen generate ...)")
+        lines.append("regenerate with: make generate (or rfl-codegen generate ...)")
+    emit(args, {"stale": stale_any, "packages": packages}, "\n".join(lines))
     return 1 if stale_any else 0
 
 
@@ -69,7 +88,7 @@ def cmd_crosscheck(args):
     if args.seed < 0:
         raise RflError(f"--seed: must be 0 or more, got {args.seed}")
     failed = False
-    rows_out = []
+    rows_out, results = [], []
     for pkg_dir in find_packages(Path(args.dir)):
         man = load_manifest(pkg_dir)
         robot = robot_for_manifest(man, args.spec, pkg_dir, strict=True)
@@ -80,14 +99,20 @@ def cmd_crosscheck(args):
             else:
                 from ..codegen.firmware import crosscheck_firmware
 
-                rows = crosscheck_firmware(pkg_dir, robot, tmp, samples=args.samples, seed=args.seed)
+                rows = crosscheck_firmware(pkg_dir, robot, tmp, samples=args.samples, seed=args.seed,
+                                           progress=show_progress(args))
         for r in rows:
             failed |= not r.ok
             rows_out.append([man["robot"]["name"], r.function, r.precision, args.target, r.samples,
                              f"{r.max_abs:.3e}", f"{r.max_rel:.3e}", f"{r.tol:.0e}", r.bad_status,
                              "ok" if r.ok else "FAIL"])
-    print(table(["robot", "function", "precision", "target", "samples", "max abs err", "max rel err", "tol",
-                 "bad status", "result"], rows_out, "lllllrrrrl"))
+            results.append({"robot": man["robot"]["name"], "path": str(pkg_dir), "function": r.function,
+                            "precision": r.precision, "target": args.target, "samples": r.samples,
+                            "max_abs": r.max_abs, "max_rel": r.max_rel, "tol": r.tol, "bad_status": r.bad_status,
+                            "ok": bool(r.ok)})
+    text = table(["robot", "function", "precision", "target", "samples", "max abs err", "max rel err", "tol",
+                  "bad status", "result"], rows_out, "lllllrrrrl")
+    emit(args, {"ok": not failed, "target": args.target, "seed": args.seed, "results": results}, text)
     return 1 if failed else 0
 
 
@@ -117,10 +142,12 @@ def register(add) -> None:
     p.add_argument("--no-cse", action="store_true", help="do not apply CasADi's common-subexpression elimination")
     p.add_argument("--footprint", action="store_true",
                    help="measure Cortex-M4F flash/RAM/stack with arm-none-eabi-gcc into the manifest")
+    json_opt(p)
 
     p = add("check", cmd_check, "Exit 1, naming the files, if generated output is stale against spec and generator.")
     p.add_argument("dir", metavar="DIR", help="a package folder or a folder of packages (e.g. generated/)")
     p.add_argument("--spec", help="spec file (default: the bundled robot or the source the manifest names)")
+    json_opt(p)
 
     p = add("crosscheck", cmd_crosscheck, "Compile generated C and compare it with the Python reference.")
     p.add_argument("dir", metavar="DIR", help="a package folder or a folder of packages")
@@ -128,9 +155,13 @@ def register(add) -> None:
     p.add_argument("--samples", type=int, default=1000, help="seeded random states (default 1000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--spec", help="spec file (default: the bundled robot or the source the manifest names)")
+    progress_opt(p)
+    json_opt(p)
 
     p = add("opcount", cmd_opcount, "Operation counts of every controller and plant function, by kind.")
     robot_arg(p)
     add_design_opts(p, model=False)
     json_opt(p)
 
+
+__all__ = ["cmd_check", "cmd_crosscheck", "cmd_generate", "cmd_opcount", "find_packages", "register"]

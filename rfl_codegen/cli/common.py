@@ -17,9 +17,14 @@ from ..errors import RflError
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with the project's error format: one line, status 2."""
+    """argparse with the project's error format: one line, status 2 (one JSON object under ``--json``)."""
+
+    json_errors = False  # set by cli.main when the command line has --json
 
     def error(self, message):
+        if Parser.json_errors:
+            emit_error(message, "UsageError")
+            self.exit(2)
         self.exit(2, f"rfl-codegen: error: {message}\n")
 
 
@@ -146,12 +151,42 @@ def gains_from_args(args, robot):
         return design_gains(lin, l1, l2, omega=om)
 
 
+JSON_SCHEMA = 1
+"""Version of the ``--json`` output, the top-level ``"schema"`` of every JSON object the CLI prints.
+
+Keys are only added within a version; a rename or removal bumps it (CHANGELOG.md records both)."""
+
+
+def with_schema(payload: dict) -> dict:
+    """``payload`` with the top-level ``"schema"`` key every JSON output carries (docs/cli.md)."""
+    return {"schema": JSON_SCHEMA, **payload}
+
+
 def emit(args, payload: dict, text: str) -> None:
-    """Print ``payload`` as JSON under ``--json``, else ``text``."""
+    """Print ``payload`` as JSON (with ``"schema"``) under ``--json``, else ``text``."""
     from ..report.format import dumps
 
-    print(dumps(payload) if getattr(args, "json", False) else text)
+    print(dumps(with_schema(payload)) if getattr(args, "json", False) else text)
 
 
-__all__ = ["Parser", "add_design_opts", "design_from_args", "emit", "floats", "gains_from_args", "json_opt",
-           "lambda_options", "load_robot_arg", "parse_at", "robot_arg"]
+def emit_error(message: str, kind: str) -> None:
+    """An error under ``--json``: one JSON object on stdout, ``{"schema", "error": {"message", "type"}}``."""
+    from ..report.format import dumps
+
+    print(dumps(with_schema({"error": {"message": message, "type": kind}})))
+
+
+def progress_opt(p: argparse.ArgumentParser) -> None:
+    """``--progress`` / ``--no-progress``: a progress bar on stderr (default: only when stderr is a terminal)."""
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: shown when stderr is a terminal)")
+
+
+def show_progress(args) -> bool | None:
+    """``--progress`` as given (True/False), or None (decide by whether stderr is a terminal)."""
+    return getattr(args, "progress", None)
+
+
+__all__ = ["JSON_SCHEMA", "Parser", "add_design_opts", "design_from_args", "emit", "emit_error", "floats",
+           "gains_from_args", "json_opt", "lambda_options", "load_robot_arg", "parse_at", "progress_opt", "robot_arg",
+           "show_progress", "with_schema"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 import tempfile
 
 import numpy as np
@@ -10,7 +9,48 @@ import numpy as np
 from ..codegen.options import PRECISIONS
 from ..control.registry import CONTROLLERS
 from ..errors import RflError
-from .common import add_design_opts, design_from_args, emit, floats, json_opt, load_robot_arg, robot_arg
+from .common import (
+    add_design_opts,
+    design_from_args,
+    emit,
+    floats,
+    json_opt,
+    load_robot_arg,
+    progress_opt,
+    robot_arg,
+    show_progress,
+)
+
+REPRODUCE_RUNS = 16  # simulations reproduce() runs: its progress bar's length (tests/test_sim.py keeps it true)
+
+
+PLOT_FORMATS = ("png", "pdf", "svg", "eps", "ps")
+
+
+def _positive(x, what, allow_none=False):
+    if x is None and allow_none:
+        return
+    if x is None or not (np.isfinite(x) and x > 0):
+        raise RflError(f"{what}: must be a finite number > 0, got {x}")
+
+
+def check_sim_args(args) -> None:
+    """The simulate options a user can get wrong, refused before any work (one line each)."""
+    from ..fsatomic import writable_file
+
+    for what, x, opt in (("--t-end", args.t_end, False), ("--dt", args.dt, False), ("--ts", args.ts, True),
+                         ("--mismatch", args.mismatch, False), ("--k", args.k, False),
+                         ("--window", args.window, True)):
+        _positive(x, what, opt)
+    if args.q0 and not all(np.isfinite(floats(args.q0, "--q0"))):
+        raise RflError(f"--q0: values must be finite, got {args.q0!r}")
+    kind, _, rest = args.reference.partition(":")
+    if kind != "csv" and rest and not all(np.isfinite(floats(rest, "--reference"))):
+        raise RflError(f"--reference: values must be finite, got {args.reference!r}")
+    if args.plot:
+        writable_file(args.plot, "--plot", PLOT_FORMATS)
+    if getattr(args, "csv", None):
+        writable_file(args.csv, "--csv")
 
 
 def cmd_simulate(args):
@@ -20,6 +60,7 @@ def cmd_simulate(args):
     from ..sim.sensors import preset
     from ..sim.simulate import SimConfig, external_law, reference_grid, scaled_robot, simulate
 
+    check_sim_args(args)
     robot = load_robot_arg(args)
     if args.controller not in CONTROLLERS:
         raise RflError(f"--controller: unknown {args.controller!r} (use: {', '.join(CONTROLLERS)})")
@@ -30,9 +71,11 @@ def cmd_simulate(args):
         raise RflError(f"--q0: {robot.name} has {robot.n} joints, got {len(q0)} values")
     cfg = SimConfig(t_end=args.t_end, dt=args.dt, Ts=args.ts, sensors=preset(args.sensors),
                     saturate=not args.no_saturate, q0=q0, dq0=[0.0] * robot.n if q0 is not None else None)
-    _, N = cfg.steps()
-    cfg.progress = args.progress or (sys.stderr.isatty() and N >= 50_000 and not args.json)
-    ref = make_reference(args.reference, reference_grid(cfg), robot.n, robot.name)
+    if not args.series_dt >= 0:
+        raise RflError("--series-dt: must be >= 0")
+    cfg.steps()  # the configuration's errors before any work
+    cfg.progress = show_progress(args)
+    ref = make_reference(args.reference, reference_grid(cfg), robot.n, robot.name, q_l=design.q_l)
     mode = "python"
     with tempfile.TemporaryDirectory(prefix="rfl-sim-") as tmp:
         if args.sil or args.sil_api:
@@ -63,6 +106,9 @@ def cmd_simulate(args):
     }
     if res.status is not None:
         payload["bad_status_count"] = int(np.sum(res.status < 0))
+    payload["joints"] = robot.joint_names
+    if args.json:
+        payload["series_dt"], payload["series"] = _series(res, args.series_dt)
     win = f"last {args.window:g} s" if args.window else "whole run"
     text = "\n".join([
         f"{robot.name}: {args.controller} tracking {ref.name} for {args.t_end:g} s ({mode}, dt {args.dt:g} s, "
@@ -73,18 +119,57 @@ def cmd_simulate(args):
         f"saturated {100 * payload['saturated_fraction']:.1f}% of periods; wall time {res.wall_time:.2f} s",
     ])
     if args.plot:
-        from ..report.reproduce import Run, _plot
+        from ..report.plots import plot_runs
+        from ..report.reproduce import Run
 
-        _plot(args.plot, [Run(args.controller, res)], f"{robot.name}: {args.controller} tracking {ref.name}")
+        plot_runs(args.plot, [Run(args.controller, res)], f"{robot.name}: {args.controller} tracking {ref.name} "
+                  f"({mode}, sensors {args.sensors}, plant mass x{args.mismatch:g})", robot=plant)
         text += f"\nplot: {args.plot}"
+    if args.csv:
+        _write_csv(args.csv, res, robot.joint_names)
+        text += f"\ncsv: {args.csv}"
     emit(args, payload, text)
     return 0
 
 
+SERIES = ("q_d", "q", "e", "tau_cmd", "tau")
+
+
+def _series(res, every: float):
+    """The run's time series for ``--json``, every ``every`` seconds (0: every controller period)."""
+    Ts = float(res.t[1] - res.t[0]) if res.t.size > 1 else 1.0
+    stride = max(1, int(round(every / Ts))) if every > 0 else 1
+    idx = np.arange(0, res.t.size, stride)
+    out = {"t": res.t[idx]}
+    for k in SERIES:
+        out[k] = getattr(res, k)[idx]
+    return stride * Ts, out
+
+
+def _write_csv(path, res, names) -> None:
+    """Every controller period: t, then q_d, q, e, tau_cmd, tau per joint (columns ``<quantity>_<joint>``)."""
+    import csv
+
+    cols = [getattr(res, k) for k in SERIES]
+    try:
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["t"] + [f"{k}_{nm}" for k in SERIES for nm in names])
+            for i, t in enumerate(res.t):
+                w.writerow([repr(float(t))] + [repr(float(c[i, j])) for c in cols for j in range(len(names))])
+    except OSError as exc:
+        raise RflError(f"--csv: {path}: {exc.strerror}") from None
+
+
 def cmd_reproduce(args):
+    from ..fsatomic import writable_folder
+
+    writable_folder(args.out, "--out")
+    from .. import progress
     from ..report.reproduce import reproduce
 
-    path = reproduce(args.out)
+    with progress.ambient(REPRODUCE_RUNS, "reproduce", "run", show_progress(args)):
+        path = reproduce(args.out)
     print(f"wrote {path} and its figures")
     return 0
 
@@ -94,7 +179,9 @@ def register(add) -> None:
     p = add("simulate", cmd_simulate, "Closed-loop simulation of the nonlinear robot (RK4, sensors, ZOH, saturation).")
     robot_arg(p)
     p.add_argument("--controller", default="taylor_pd", help=f"one of {', '.join(CONTROLLERS)} (default taylor_pd)")
-    p.add_argument("--reference", default="setpoint", help="duffing | setpoint[:v1,...] | exo4 | csv:PATH")
+    p.add_argument("--reference", default="setpoint",
+                   help="setpoint[:v1,...] | sine[:AMP[,PERIOD]] (any n: q_l + AMP sin(2 pi t/PERIOD), default "
+                        "0.1 rad, 4 s) | duffing (n = 1) | exo4 (n = 4) | csv:PATH")
     p.add_argument("--t-end", type=float, default=10.0, help="seconds (default 10)")
     p.add_argument("--dt", type=float, default=1e-4, help="RK4 step, seconds (default 1e-4, the paper's)")
     p.add_argument("--ts", type=float, default=None, help="controller period, a multiple of --dt (default --dt)")
@@ -109,9 +196,16 @@ def register(add) -> None:
     p.add_argument("--precision", default="double", choices=PRECISIONS, help="for --sil-api")
     p.add_argument("--k", type=float, default=100.0, help="MSE scaling factor (the paper's k = 100)")
     p.add_argument("--window", type=float, default=None, help="metrics over the last WINDOW seconds")
-    p.add_argument("--plot", help="write a PNG of the tracking")
-    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.add_argument("--plot", help="write a PNG: position, error and torque per joint, with the limits")
+    p.add_argument("--csv", help="write the time series (every controller period) to this CSV file")
+    p.add_argument("--series-dt", type=float, default=0.01,
+                   help="--json: time series every SERIES_DT seconds (default 0.01; 0 = every controller period)")
+    progress_opt(p)
     json_opt(p)
 
     p = add("reproduce", cmd_reproduce, "Reproduce the paper's experiments in simulation: report.md plus figures.")
     p.add_argument("--out", default="build/reproduce", help="output folder (default build/reproduce)")
+    progress_opt(p)
+
+
+__all__ = ["REPRODUCE_RUNS", "SERIES", "cmd_reproduce", "cmd_simulate", "register"]
