@@ -56,50 +56,17 @@ def _run(robot, plant, ctrl, ref_name, t_end, sensors, design, q0=None, dq0=None
 
 
 def _plot(path, runs, title, joints=None, what="q"):
-    import matplotlib
+    """The runs' position, error and torque per joint, named and with limits (:func:`..report.plots.plot_runs`)."""
+    from .plots import plot_runs
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    r0 = runs[0].result
-    n = r0.q.shape[1]
-    joints = joints or list(range(n))
-    fig, axes = plt.subplots(len(joints), 1, figsize=(7.5, 2.2 * len(joints) + 0.6), sharex=True, squeeze=False)
-    for ax, j in zip(axes[:, 0], joints):
-        ax.plot(r0.t, r0.q_d[:, j], "k-", lw=1.6, label="reference q_d")
-        for run in runs:
-            ax.plot(run.result.t, run.result.q[:, j], lw=0.9, label=run.label)
-        ax.set_ylabel(f"q{j + 1} [rad]")
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7, loc="upper right")
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plot_runs(path, runs, title, joints=joints)
 
 
-def _bars(path, labels, values, title):
-    import matplotlib
+def _bars(path, labels, values, title, joint_names=None):
+    """Mean |tau| per joint, one bar per controller (:func:`..report.plots.plot_bars`)."""
+    from .plots import plot_bars
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    values = np.asarray(values)
-    n = values.shape[1]
-    x = np.arange(n)
-    w = 0.8 / len(labels)
-    fig, ax = plt.subplots(figsize=(7, 3.4))
-    for i, lab in enumerate(labels):
-        ax.bar(x + i * w, values[i], w, label=lab)
-    ax.set_xticks(x + 0.4 - w / 2, [f"tau{j + 1}" for j in range(n)])
-    ax.set_ylabel("mean |tau| [N m]")
-    ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=7)
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plot_bars(path, labels, values, title, joint_names=joint_names)
 
 
 def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo: float = 16.0) -> Path:
@@ -270,7 +237,9 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
            "bound; the closed-form bound is valid but loose by orders of magnitude (its decay rate comes from "
            "the Lyapunov P, not from the eigenvalues).", ""]
     path = out / "report.md"
-    path.write_text("\n".join(md) + "\n")
+    from ..fsatomic import write_bytes  # atomic: a temporary file renamed over the report
+
+    write_bytes(path, ("\n".join(md) + "\n").encode("utf-8"), "--out")
     return path
 
 

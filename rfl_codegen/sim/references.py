@@ -14,11 +14,16 @@ from ..errors import DesignError
 
 @dataclass
 class Reference:
+    """A reference sampled at times ``t``: ``q_d``, ``dq_d``, ``ddq_d`` of shape (N, n)."""
+
     name: str
     t: np.ndarray
     q_d: np.ndarray  # (N, n)
     dq_d: np.ndarray
     ddq_d: np.ndarray
+
+    def __repr__(self) -> str:
+        return f"Reference({self.name!r}, n={self.q_d.shape[1]}, samples={self.t.size})"
 
 
 def duffing(t: np.ndarray, omega: float = 2.0, gain: float = 7.0) -> Reference:
@@ -62,6 +67,60 @@ def exo4_trajectory(t: np.ndarray) -> Reference:
     return Reference("exo4", t, q, dq, ddq)
 
 
+SINE_AMPLITUDE = 0.1  # rad (m for a prismatic joint)
+SINE_PERIOD = 4.0  # s
+
+
+def parse_sine(spec: str) -> tuple[float, float]:
+    """(amplitude, period) of ``sine[:AMP[,PERIOD]]``; defaults :data:`SINE_AMPLITUDE`, :data:`SINE_PERIOD`."""
+    args = spec.split(":", 1)[1] if ":" in spec else ""
+    try:
+        vals = [float(x) for x in args.split(",")] if args.strip() else []
+    except ValueError:
+        raise DesignError(f"--reference: bad numbers in {spec!r} (use sine[:AMP[,PERIOD]])") from None
+    if len(vals) > 2:
+        raise DesignError(f"--reference: {spec!r} has {len(vals)} values (use sine[:AMP[,PERIOD]])")
+    amp = vals[0] if vals else SINE_AMPLITUDE
+    period = vals[1] if len(vals) > 1 else SINE_PERIOD
+    if not (np.isfinite(amp) and amp >= 0):
+        raise DesignError(f"--reference: sine amplitude must be finite and >= 0, got {amp:g}")
+    if not (np.isfinite(period) and period > 0):
+        raise DesignError(f"--reference: sine period must be > 0, got {period:g}")
+    return amp, period
+
+
+def _sine_terms(t, q_l, amp: float, period: float, sin, cos):
+    """q_d = q_l + amp sin(w t) on every joint, w = 2 pi / period, with exact derivatives."""
+    w = 2.0 * np.pi / period
+    s, c = sin(w * t), cos(w * t)
+    return [q + amp * s for q in q_l], [amp * w * c for _ in q_l], [-amp * w * w * s for _ in q_l]
+
+
+def sine(t: np.ndarray, q_l, amp: float = SINE_AMPLITUDE, period: float = SINE_PERIOD) -> Reference:
+    """A sinusoid around the operating point on every joint: ``q_d(t) = q_l + amp sin(2 pi t / period)``.
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times, seconds.
+    q_l : array_like
+        Operating-point position (n values): the centre of the motion.
+    amp : float
+        Amplitude, rad (m for a prismatic joint).
+    period : float
+        Period, seconds.
+
+    Returns
+    -------
+    Reference
+        Starting at ``q_l`` with velocity ``amp * 2 pi / period`` on every joint.
+    """
+    q_l = [float(x) for x in np.asarray(q_l, dtype=float).reshape(-1)]
+    t = np.asarray(t, dtype=float)
+    q, dq, ddq = (np.stack(x, axis=1) for x in _sine_terms(t, q_l, amp, period, np.sin, np.cos))
+    return Reference(f"sine:{amp:g},{period:g}", t, q, dq, ddq)
+
+
 @dataclass(frozen=True)
 class SymbolicReference:
     """A reference known in closed form: ``f(t) -> (q_d, dq_d, ddq_d)`` as a CasADi SX Function.
@@ -75,15 +134,23 @@ class SymbolicReference:
     period: float | None
 
 
-def symbolic_reference(spec: str, n: int, robot_name: str = "") -> SymbolicReference | None:
-    """The closed form of ``setpoint[...]`` and ``exo4``; None for references known only on samples.
+def symbolic_reference(spec: str, n: int, robot_name: str = "", q_l=None) -> SymbolicReference | None:
+    """The closed form of ``setpoint[...]``, ``exo4`` and ``sine[...]``; None for references known only on samples.
 
     The certificate encloses a closed-form reference rigorously over a whole
     period; ``duffing`` (an ODE solution) and ``csv:`` files are samples.
+    ``sine`` needs ``q_l``, the operating point it moves around.
     """
     import casadi as ca
 
     t = ca.SX.sym("t")
+    if spec == "sine" or spec.startswith("sine:"):
+        ref = make_reference(spec, np.zeros(1), n, robot_name, q_l=q_l)  # the same checks
+        amp, period = parse_sine(spec)
+        q_list = [float(x) for x in np.asarray(q_l, dtype=float).reshape(-1)]
+        q, dq, ddq = (ca.vertcat(*x) for x in _sine_terms(t, q_list, amp, period, ca.sin, ca.cos))
+        return SymbolicReference(ref.name, ca.Function("ref", [t], [q, dq, ddq], ["t"], ["q_d", "dq_d", "ddq_d"]),
+                                 period if amp > 0 else None)
     if spec.startswith("setpoint"):
         ref = make_reference(spec, np.zeros(1), n, robot_name)
         z = ca.DM.zeros(n)
@@ -145,8 +212,35 @@ def from_csv(path: str | Path, t: np.ndarray, n: int) -> Reference:
     return Reference(f"csv:{p.name}", t, q, dq, ddq)
 
 
-def make_reference(spec: str, t: np.ndarray, n: int, robot_name: str = "") -> Reference:
-    """``duffing``, ``setpoint[:v1,v2,...]`` (default pi/4), ``exo4`` or ``csv:PATH``."""
+def make_reference(spec: str, t: np.ndarray, n: int, robot_name: str = "", q_l=None) -> Reference:
+    """The reference ``spec`` sampled at the times ``t``.
+
+    Parameters
+    ----------
+    spec : str
+        ``duffing`` (1 joint, eq. 34), ``setpoint[:v1,v2,...]`` (default pi/4),
+        ``exo4`` (4 joints, eq. 36), ``sine[:AMP[,PERIOD]]`` (any n: ``q_l + AMP
+        sin(2 pi t / PERIOD)`` on every joint, default 0.1 rad and 4 s) or ``csv:PATH``.
+    t : ndarray
+        Sample times, seconds.
+    n : int
+        Number of joints.
+    robot_name : str
+        For error messages.
+    q_l : array_like, optional
+        The operating point; needed by ``sine``.
+
+    Returns
+    -------
+    Reference
+    """
+    if spec == "sine" or spec.startswith("sine:"):
+        if q_l is None:
+            raise DesignError("--reference sine moves around the operating point: give q_l")
+        q_l = np.asarray(q_l, dtype=float).reshape(-1)
+        if q_l.size != n or not np.all(np.isfinite(q_l)):
+            raise DesignError(f"--reference sine: q_l needs {n} finite values, got {q_l.size}")
+        return sine(t, q_l, *parse_sine(spec))
     if spec == "duffing":
         if n != 1:
             raise DesignError(f"--reference duffing is the 1-DOF reference (34); {robot_name} has {n} joints")
@@ -166,4 +260,9 @@ def make_reference(spec: str, t: np.ndarray, n: int, robot_name: str = "") -> Re
         return exo4_trajectory(t)
     if spec.startswith("csv:"):
         return from_csv(spec[4:], t, n)
-    raise DesignError(f"--reference: unknown {spec!r} (use duffing, setpoint[:v,...], exo4 or csv:PATH)")
+    raise DesignError(f"--reference: unknown {spec!r} (use duffing, setpoint[:v,...], exo4, sine[:AMP[,PERIOD]] "
+                      "or csv:PATH)")
+
+
+__all__ = ["SINE_AMPLITUDE", "SINE_PERIOD", "Reference", "SymbolicReference", "duffing", "exo4_trajectory", "from_csv",
+           "make_reference", "parse_sine", "setpoint", "sine", "symbolic_reference"]
