@@ -1,3 +1,6 @@
 """The package version, in one place (pyproject.toml reads it from here)."""
 
 __version__ = "0.1.0"
+
+
+__all__ = ["__version__"]

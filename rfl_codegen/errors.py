@@ -42,3 +42,6 @@ class GenerationError(RflError):
 
 class BuildError(RflError):
     """A compiler, linker or emulator step failed."""
+
+
+__all__ = ["BuildError", "DesignError", "GenerationError", "LinearizationError", "RflError", "SpecError"]

@@ -29,3 +29,6 @@ def regenerate(out: str = "generated") -> list:
 
 if __name__ == "__main__":
     regenerate(sys.argv[1] if len(sys.argv) > 1 else "generated")
+
+
+__all__ = ["BUNDLED", "regenerate"]

@@ -162,3 +162,6 @@ def trivial_ops(function: ca.Function) -> list[str]:
             for o in outs:
                 const.pop(o, None)
     return bad
+
+
+__all__ = ["KINDS", "casadi_bodies", "count_c_ops", "count_ops", "trivial_ops"]

@@ -42,3 +42,6 @@ def _computed_torque_rows(design: Design) -> list[dict]:
     rows.append({"function": "computed_torque (explicit M, C dq, G, no cse)",
                  **count_ops(computed_torque_explicit(design, cse=False))})
     return rows
+
+
+__all__ = ["computed_torque_explicit", "opcount_table"]

@@ -35,3 +35,6 @@ def template_env() -> jinja2.Environment:
         keep_trailing_newline=True,
         autoescape=False,
     )
+
+
+__all__ = ["template_env", "templates_dir"]

@@ -35,11 +35,20 @@ class Gains:
     method: str
     warnings: list[str] = field(default_factory=list)
 
+    def __repr__(self) -> str:
+        L = self.lin
+        diag = (np.diag(self.lambda1) if self.lambda1 is not None else None)
+        lam = "" if diag is None else ", lambda1=[" + ", ".join(f"{x:.4g}" for x in diag) + "]"
+        return (f"Gains({L.robot.name!r}, model={L.model!r}, method={self.method!r}{lam}, "
+                f"Kp_diag=[{', '.join(f'{x:.4g}' for x in np.diag(self.Kp))}]"
+                + (f", warnings={len(self.warnings)}" if self.warnings else "") + ")")
+
     @property
     def n(self) -> int:
         return self.lin.n
 
     def as_dict(self) -> dict:
+        """The ``gains --json`` payload (docs/cli.md)."""
         return {
             "robot": self.lin.robot.name,
             "model": self.lin.model,
@@ -53,7 +62,18 @@ class Gains:
 
 
 def lambdas_from_omega(omega) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's perfect-square choice: Lambda1 = 2 w, Lambda2 = w^2 (per joint)."""
+    """The paper's perfect-square choice: Lambda1 = 2 w, Lambda2 = w^2 (per joint).
+
+    Parameters
+    ----------
+    omega : float or array_like
+        Natural frequency per joint, rad/s.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        Lambda1 and Lambda2 as diagonal matrices.
+    """
     w = np.atleast_1d(np.asarray(omega, dtype=float))
     return np.diag(2.0 * w), np.diag(w * w)
 
@@ -120,6 +140,18 @@ def design_gains(lin: Linearization, lambda1=None, lambda2=None, *, omega=None) 
     omega : float or array_like, optional
         Per-joint natural frequency instead: Lambda1 = 2 w, Lambda2 = w^2.
 
+    Returns
+    -------
+    Gains
+        ``method`` is ``"ackermann"`` for n = 1 (on (A2, B2) of (12)), else ``"closed-form"``.
+
+    Raises
+    ------
+    DesignError
+        Lambdas that are not positive definite or of the wrong size, or both omega and Lambdas.
+    LinearizationError
+        A singular or badly conditioned A.
+
     Warns
     -----
     GainWarning
@@ -159,3 +191,6 @@ def design_gains(lin: Linearization, lambda1=None, lambda2=None, *, omega=None) 
             notes.append(msg)
             warnings.warn(msg, GainWarning, stacklevel=2)
     return Gains(lin, L1, L2, Kp, Kd, method, notes)
+
+
+__all__ = ["MAX_CONDITION_A", "GainWarning", "Gains", "ackermann", "check_A", "design_gains", "lambdas_from_omega"]

@@ -138,3 +138,6 @@ def plant_functions(robot: Robot, prefix: str = "", cse: bool = True) -> dict[st
         "coriolis_torque": fn("coriolis_torque", [q, dq], d.Cdq, ["q", "dq"], "Cdq"),
         "gravity_torque": fn("gravity_torque", [q], d.G, ["q"], "G"),
     }
+
+
+__all__ = ["INPUTS", "MATRIX_PARAMS", "ParamLayout", "controller_function", "plant_functions"]

@@ -50,6 +50,14 @@ class OperatingPoint:
     ddq_l: np.ndarray
     name: str | None = None
 
+    def __repr__(self) -> str:
+        moving = "" if not (np.any(self.dq_l) or np.any(self.ddq_l)) else ", moving"
+        return f"OperatingPoint({_at_text(self)}{moving})"
+
+
+def _at_text(p: OperatingPoint) -> str:
+    return repr(p.name) if p.name else "[" + ", ".join(f"{x:.4g}" for x in p.q_l) + "]"
+
 
 @dataclass
 class Linearization:
@@ -68,6 +76,10 @@ class Linearization:
     D: np.ndarray
     B0: np.ndarray
     u_l: np.ndarray
+
+    def __repr__(self) -> str:
+        return (f"Linearization({self.robot.name!r}, model={self.model!r}, at={_at_text(self.point)}, "
+                f"cond_A={float(np.linalg.cond(self.A)):.3g})")
 
     @property
     def n(self) -> int:
@@ -95,6 +107,7 @@ class Linearization:
         ) + self.B0
 
     def as_dict(self) -> dict:
+        """The ``linearize --json`` payload (docs/cli.md)."""
         return {
             "robot": self.robot.name,
             "model": self.model,
@@ -115,7 +128,25 @@ class Linearization:
 
 
 def operating_point(robot: Robot, q_l, dq_l=None, ddq_l=None) -> OperatingPoint:
-    """Build and check an operating point (name of a configuration or values)."""
+    """Build and check an operating point.
+
+    Parameters
+    ----------
+    robot : Robot
+    q_l : str or array_like
+        A configuration name of the spec or n joint positions.
+    dq_l, ddq_l : array_like, optional
+        Velocity and acceleration (default zero).
+
+    Returns
+    -------
+    OperatingPoint
+
+    Raises
+    ------
+    DesignError
+        Wrong sizes, non-finite values or an unknown configuration name.
+    """
     name = q_l if isinstance(q_l, str) else None
     try:
         q = robot.configuration(q_l)
@@ -186,3 +217,7 @@ def chop(x: np.ndarray, rtol: float = CHOP_RTOL) -> np.ndarray:
     scale = float(np.max(np.abs(x))) if x.size else 0.0
     x[np.abs(x) <= rtol * scale] = 0.0
     return x
+
+
+__all__ = ["CHOP_RTOL", "MODELS", "MODEL_EQUATION", "Linearization", "OperatingPoint", "chop", "linearize",
+           "operating_point"]

@@ -118,3 +118,6 @@ def build_chain(spec: RobotSpec) -> Chain:
             )
         )
     return Chain(spec.name, np.asarray(spec.gravity, dtype=float), tuple(joints))
+
+
+__all__ = ["Chain", "ChainJoint", "build_chain", "exact_cos_sin", "rot_x", "rot_y", "rot_z", "rpy_matrix", "transform"]

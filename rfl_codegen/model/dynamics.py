@@ -389,3 +389,6 @@ class Dynamics:
             self.tau,
         ]
         return ca.Function("linearization", [q, dq, self.ddq], outs)
+
+
+__all__ = ["Dynamics", "axis_rotation", "cholesky_solve", "christoffel_coriolis", "joint_frames", "rnea"]

@@ -97,3 +97,6 @@ class LagrangeModel:
     def f_G(self) -> ca.Function:
         _, P = self.energies
         return ca.Function("G_el", [self.q], [ca.gradient(P, self.q)])
+
+
+__all__ = ["LagrangeModel", "forward_kinematics"]

@@ -52,3 +52,6 @@ def random_spec(n: int, seed: int = 0, kinds=("dh", "mdh", "placement"), prismat
     doc = {"schema": 1, "name": name or f"random{n}_s{seed}", "gravity": (9.81 * g / np.linalg.norm(g)).tolist(),
            "joints": joints, "configurations": {"zero": [0.0] * n}}
     return spec_from_dict(doc, f"<random n={n} seed={seed}>", f"random-{n}-{seed}")
+
+
+__all__ = ["random_inertia", "random_spec"]

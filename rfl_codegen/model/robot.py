@@ -33,14 +33,17 @@ class Robot:
 
     @property
     def name(self) -> str:
+        """The spec's name (sanitised into the C prefix ``rfl_<name>``)."""
         return self.spec.name
 
     @property
     def n(self) -> int:
+        """Number of joints."""
         return self.spec.n
 
     @property
     def joint_names(self) -> list[str]:
+        """Joint names, base to tip."""
         return [j.name for j in self.spec.joints]
 
     @cached_property
@@ -65,32 +68,59 @@ class Robot:
         return self._vec(name_or_values, "configuration")
 
     def mass_matrix(self, q) -> np.ndarray:
+        """M(q), n x n."""
         return np.array(self.dynamics.f_M(self._vec(q, "q")))
 
     def coriolis_matrix(self, q, dq) -> np.ndarray:
+        """C(q, dq), n x n (Christoffel symbols: M' - 2C is skew)."""
         return np.array(self.dynamics.f_C(self._vec(q, "q"), self._vec(dq, "dq")))
 
     def coriolis_torque(self, q, dq) -> np.ndarray:
+        """C(q, dq) dq, n."""
         return np.array(self.dynamics.f_Cdq(self._vec(q, "q"), self._vec(dq, "dq"))).reshape(-1)
 
     def gravity_torque(self, q) -> np.ndarray:
+        """G(q), n."""
         return np.array(self.dynamics.f_G(self._vec(q, "q"))).reshape(-1)
 
     def friction_torque(self, dq) -> np.ndarray:
+        """Viscous plus Coulomb friction F dq + Fc sign(dq), n."""
         return np.array(self.dynamics.f_friction(self._vec(dq, "dq"))).reshape(-1)
 
     def inverse_dynamics(self, q, dq, ddq) -> np.ndarray:
+        """tau = M ddq + C dq + F dq + G (eq. 2), n."""
         f = self.dynamics.f_tau
         return np.array(f(self._vec(q, "q"), self._vec(dq, "dq"), self._vec(ddq, "ddq"))).reshape(-1)
 
     def forward_dynamics(self, q, dq, tau) -> np.ndarray:
+        """ddq = M^-1 (tau - C dq - F dq - G), n."""
         f = self.dynamics.f_fd
         return np.array(f(self._vec(q, "q"), self._vec(dq, "dq"), self._vec(tau, "tau"))).reshape(-1)
 
 
 def load_robot(name_or_path: str | Path, base: str | None = None, tip: str | None = None) -> Robot:
-    """Load a bundled robot by name (``"pendulum1"``, ``"exo4"``, ``"puma560"``), a TOML spec or a
-    URDF file by path (``base``/``tip`` select the chain of a URDF tree)."""
+    """Load a robot.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A bundled robot (``"pendulum1"``, ``"exo4"``, ``"puma560"``), a TOML spec
+        (docs/spec.md), a URDF file or a design file (docs/urdf.md).
+    base, tip : str, optional
+        The chain of a URDF tree (default: the root link; the tip of the only chain).
+
+    Returns
+    -------
+    Robot
+
+    Raises
+    ------
+    SpecError
+        Naming the file, the field and the reason.
+    """
     return Robot(load_spec(name_or_path, base=base, tip=tip))
+
+
+__all__ = ["Robot", "load_robot"]
 
 

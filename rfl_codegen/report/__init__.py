@@ -1,0 +1,3 @@
+"""Text, tables, figures and the paper reproduction report."""
+
+__all__: list[str] = []  # import the submodules

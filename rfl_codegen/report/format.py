@@ -71,3 +71,6 @@ def to_jsonable(obj):
 
 def dumps(obj) -> str:
     return json.dumps(to_jsonable(obj), indent=2, sort_keys=True)
+
+
+__all__ = ["dumps", "fmt_num", "matrix", "table", "to_jsonable", "vector"]

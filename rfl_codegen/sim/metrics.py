@@ -22,3 +22,6 @@ def mean_abs(u: np.ndarray, t: np.ndarray, last: float | None = None) -> np.ndar
     """Per joint: (1/N) sum |u(i)| over the window (Tables 3 and 7)."""
     m = window_mask(t, last)
     return np.mean(np.abs(np.asarray(u)[m]), axis=0)
+
+
+__all__ = ["mean_abs", "mse", "window_mask"]

@@ -116,3 +116,6 @@ def initial_sensor_state(cfg: SensorConfig, q0, dq0) -> list[float]:
     if cfg.velocity_lowpass:
         out += [dq0, dq0]
     return np.concatenate(out).tolist() if out else []
+
+
+__all__ = ["PRESETS", "SensorConfig", "initial_sensor_state", "preset", "sensor_function"]
