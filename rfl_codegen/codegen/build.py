@@ -37,9 +37,10 @@ def run(cmd: list[str], cwd: str | Path | None = None, timeout: float = 300) -> 
     except subprocess.TimeoutExpired:
         raise BuildError(f"timed out after {timeout:.0f} s: {' '.join(cmd[:3])} ...") from None
     if r.returncode != 0:
-        msg = (r.stderr or r.stdout).strip().splitlines()
-        head = "\n".join(msg[:20])
-        raise BuildError(f"{Path(cmd[0]).name} failed (exit {r.returncode}):\n{head}")
+        msg = [ln.strip() for ln in (r.stderr or r.stdout).strip().splitlines() if ln.strip()]
+        first = next((ln for ln in msg if "error" in ln.lower()), msg[0] if msg else "no output")
+        more = f" (and {len(msg) - 1} more lines)" if len(msg) > 1 else ""
+        raise BuildError(f"{Path(cmd[0]).name} failed (exit {r.returncode}): {first}{more}")
     return r
 
 
