@@ -180,7 +180,8 @@ def main() -> int:
     pub = paper_data()["exo4"]
     print(f"{n} readings of Tables 4-5 (physical ones), scored against the published A, B, B0 "
           f"(B, B0 within one unit of the last printed digit: 16 + 4 entries; A within 2%: 16 entries)\n")
-    print("| convention | gravity | centres of mass | inertia | B (16) | B0 (4) | A (16) | A entries (upper triangle, non-zero) |")
+    print("| convention | gravity | centres of mass | inertia | B (16) | B0 (4) | A (16) "
+          "| A entries (upper triangle, non-zero) |")
     print("|---|---|---|---|--:|--:|--:|---|")
     for r in rows[:12]:
         print(f"| {r['convention']} | {r['gravity']} | {r['com']} | {r['inertia']} | {r['B']} | {r['B0']} | {r['A']} "

@@ -395,8 +395,9 @@ def _eta_bound(loop: ClosedLoop, ref: _Reference, T: np.ndarray, alpha: float, b
     """Upper bounds on |eta_k| (and |u_k|) over the reference (all t) plus the tube T, and lower bounds.
 
     A periodic reference is cut into time slabs; the slabs whose bound exceeds (1 + rtol) times the
-    largest sampled value are bisected, worst first, until none does or the budget ends (the bound
-    is valid at every stage: the maximum over a cover of the period).
+    largest sampled value are bisected, worst first, until none does, a round improves the largest
+    bound by less than 1%, or ``max_slabs`` is reached (the bound is valid at every stage: the
+    maximum over a cover of the period).
     """
     t0 = time.perf_counter()
     if ref.period:
@@ -422,6 +423,7 @@ def _eta_bound(loop: ClosedLoop, ref: _Reference, T: np.ndarray, alpha: float, b
 
     lo, hi, m, mu = enclose(tl, th)
     lower = loop.sample_eta(lo, hi, T, per_box=2)
+    best = m.max(axis=1)
     while tl is not None and time.perf_counter() - t0 < budget and tl.size < max_slabs:
         need = np.any(m > (1.0 + rtol) * lower[:, None], axis=0)
         if not np.any(need):
@@ -439,13 +441,17 @@ def _eta_bound(loop: ClosedLoop, ref: _Reference, T: np.ndarray, alpha: float, b
         tl, th = np.concatenate([tl[keep], ntl]), np.concatenate([th[keep], nth])
         lo, hi = np.hstack([lo[:, keep], nlo]), np.hstack([hi[:, keep], nhi])
         m, mu = np.hstack([m[:, keep], nm]), np.hstack([mu[:, keep], nmu])
+        now = m.max(axis=1)
+        if np.all(np.isfinite(now)) and np.all(now >= 0.99 * best):
+            break  # splitting time no longer helps: what is left is the width of the error tube
+        best = np.minimum(best, now)
     up = m.max(axis=1)
     return _Bound(up, np.minimum(lower, up), mu.max(axis=1), int(m.shape[1]), time.perf_counter() - t0,
                   bool(np.all(np.isfinite(up)) and np.all(np.isfinite(mu))))
 
 
 def _fixed_point(loop: ClosedLoop, ref: _Reference, H: np.ndarray, alpha: float, budget: float,
-                 max_iter: int = 12, inflate: float = 0.15):
+                 max_iter: int = 30, inflate: float = 0.15):
     """Iterate box -> eta bound -> tube until the tube is strictly inside the box.
 
     Returns (ok, tube, bound, iterations, reason).
@@ -456,10 +462,22 @@ def _fixed_point(loop: ClosedLoop, ref: _Reference, H: np.ndarray, alpha: float,
     t0 = time.perf_counter()
     b = None
     for k in range(max_iter):
-        left = budget - (time.perf_counter() - t0)
-        if left <= 0:
+        if time.perf_counter() - t0 > budget:  # a safety cap: the iteration normally ends on its own criteria
             return False, None, b, its, f"time budget ({budget:g} s) spent after {k} iterations"
-        b = _eta_bound(loop, ref, T, alpha, budget=left / 2)
+        if k > 0:  # cheap first: while sampled values already violate the tube, no enclosure can close it
+            lo, hi = ref.slabs(np.linspace(0.0, ref.period, 257) if ref.period else None, alpha)
+            guess = H @ loop.sample_eta(lo, hi, T, per_box=2)
+            if np.any(guess >= T):
+                its.append({"assumed": [float(x) for x in T], "sampled_bound": [float(x) for x in guess]})
+                if np.any(guess > 10.0) or len(its) >= max_iter:
+                    g = float(np.max(guess / np.maximum(T, 1e-300)))
+                    return False, None, b, its, (
+                        "no self-consistent region: values of eta sampled inside the assumed tube give a bound "
+                        f"{g:.3g}x the tube, growing without bound (the loop gain of the argument is not below 1, "
+                        "however tight the enclosure)")
+                T = np.maximum(T, guess) * (1.0 + inflate) + 1e-12
+                continue
+        b = _eta_bound(loop, ref, T, alpha, budget=budget)
         if not b.finite:
             if k > 0 and np.any(H @ b.eta_lower >= T):
                 g = float(np.max((H @ b.eta_lower) / np.maximum(T, 1e-300)))
@@ -555,9 +573,9 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         lo_a, hi_a = 0.0, 1.0
         t_amp = time.perf_counter()
         steps = 0
-        while steps < 8 and time.perf_counter() - t_amp < budget:
+        while steps < 7 and time.perf_counter() - t_amp < 3 * budget:  # the time is a safety cap only
             mid = 0.5 * (lo_a + hi_a)
-            ok_m, _, _, _, _, _, lim_m = attempt(mid, budget / 4)
+            ok_m, _, _, _, _, _, lim_m = attempt(mid, budget)
             lo_a, hi_a = (mid, hi_a) if ok_m and not lim_m else (lo_a, mid)
             steps += 1
         amplitude = lo_a

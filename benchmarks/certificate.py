@@ -1,0 +1,106 @@
+"""The tracking certificate against simulation: bound / simulated worst |e_j| per joint, and its cost.
+
+Each case is certified by `certify_tracking` (what `rfl-codegen analyze` runs) and then simulated
+(nonlinear plant, RK4 at 0.1 ms, exact state feedback, start on the reference, no saturation): the
+simulated worst error must lie inside the bound, and the ratio says how tight the bound is.
+Run: ``python benchmarks/certificate.py`` (about 2 minutes).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from rfl_codegen import load_robot
+from rfl_codegen.control import certificate as cm
+from rfl_codegen.control.design import make_design
+from rfl_codegen.control.laws import controller_function
+from rfl_codegen.model.uncertain import Uncertainty, parse_uncertainty, payload_robot
+from rfl_codegen.sim.references import Reference, exo4_trajectory, make_reference
+from rfl_codegen.sim.sensors import preset
+from rfl_codegen.sim.simulate import SimConfig, reference_grid, simulate
+
+#: The certificate is for the continuous loop; the simulation holds the torque for each 0.1 ms period, which
+#: moves the error by O(Ts) (about 1e-6 rad on exo4 under computed torque, whose continuous-time error is 0).
+ZOH = 1e-5
+
+
+def sim_worst(plant, design, ctrl, ref_fn, t_end):
+    cfg = SimConfig(t_end=t_end, sensors=preset("ideal"), saturate=False)
+    ref = ref_fn(reference_grid(cfg))
+    cfg.q0, cfg.dq0 = ref.q_d[0].copy(), ref.dq_d[0].copy()
+    r = simulate(plant, controller_function(design, ctrl), ref, cfg)
+    return np.max(np.abs(r.e), axis=0)
+
+
+def row(label, tc, worst, seconds):
+    if not tc.certified:
+        print(f"| {label} | not certified | | | {seconds:.1f} |")
+        return
+    ratio = tc.tracking_bound / np.maximum(worst, 1e-300)
+    print(f"| {label} | {', '.join(f'{x:.3g}' for x in tc.tracking_bound)} | {', '.join(f'{x:.3g}' for x in worst)} "
+          f"| {', '.join(f'{x:.2f}' for x in ratio)} | {seconds:.1f} |")
+    assert np.all(worst <= tc.tracking_bound + ZOH), "UNSOUND: the simulation left the certified bound"
+
+
+def main() -> int:
+    print("| case | certified |e_j| bound [rad] | simulated worst |e_j| | bound / worst | seconds |")
+    print("|---|---|---|---|--:|")
+    pend = load_robot("pendulum1")
+    dp = make_design(pend, "operating_point", [20.0], [100.0])
+    for spec in ("setpoint", "setpoint:1.2"):
+        t0 = time.perf_counter()
+        tc = cm.certify_tracking(dp, "taylor_pd", spec, budget=20)
+        sec = time.perf_counter() - t0
+        row(f"pendulum1 Taylor-PD, {spec}", tc, sim_worst(pend, dp, "taylor_pd",
+                                                         lambda t, s=spec: make_reference(s, t, 1), 5.0), sec)
+    unc = parse_uncertainty("mass=0.2,payload=0.05")
+    t0 = time.perf_counter()
+    tc = cm.certify_tracking(dp, "taylor_pd", "setpoint:0.5", uncertainty=unc, budget=20)
+    sec = time.perf_counter() - t0
+    worst = np.max([sim_worst(payload_robot(pend, [s], mp), dp, "taylor_pd",
+                              lambda t: make_reference("setpoint:0.5", t, 1), 3.0)
+                    for s in (0.8, 1.2) for mp in (0.0, 0.05)], axis=0)
+    row("pendulum1 Taylor-PD, setpoint:0.5, mass=0.2, payload=0.05 (worst of 4 vertex plants)", tc, worst, sec)
+
+    exo = load_robot("exo4")
+    de = make_design(exo)
+    t0 = time.perf_counter()
+    tc = cm.certify_tracking(de, "taylor_pd", "exo4", budget=30)
+    sec = time.perf_counter() - t0
+    print(f"| exo4 Taylor-PD, reference (36) | {tc.verdict}: {tc.reasons[0][:90]}... | | | {sec:.1f} |")
+    a = tc.amplitude or 0.0
+    if a > 0:
+        q_l = de.lin.point.q_l
+        ref = cm._Reference("exo4", de, 10.0)
+        loop = cm.ClosedLoop(de, "taylor_pd", Uncertainty())
+        E = np.vstack([np.zeros((4, 4)), np.eye(4)])
+        H, _ = cm.l1_gain_matrix(cm._intended_AK(de, "taylor_pd"), E)
+        t0 = time.perf_counter()
+        ok, tube, _, _, _ = cm._fixed_point(loop, ref, H, a, budget=30)
+        sec = time.perf_counter() - t0
+
+        def scaled(t):
+            r = exo4_trajectory(t)
+            return Reference("exo4*a", t, q_l + a * (r.q_d - q_l), a * r.dq_d, a * r.ddq_d)
+
+        worst = sim_worst(exo, de, "taylor_pd", scaled, 12.0)
+        ratio = tube[:4] / worst
+        print(f"| exo4 Taylor-PD, (36) scaled by {a:.3g} about O (the largest certified) | "
+              f"{', '.join(f'{x:.3g}' for x in tube[:4])} | {', '.join(f'{x:.3g}' for x in worst)} | "
+              f"{', '.join(f'{x:.2f}' for x in ratio)} | {sec:.1f} |")
+        assert ok and np.all(worst <= tube[:4] + ZOH), "UNSOUND"
+    t0 = time.perf_counter()
+    tc = cm.certify_tracking(de, "computed_torque", "exo4", budget=30, find_amplitude=False)
+    sec = time.perf_counter() - t0
+    row("exo4 computed torque, reference (36), exact model", tc,
+        sim_worst(exo, de, "computed_torque", exo4_trajectory, 12.0), sec)
+    print(f"\n(simulated: RK4 and a zero-order-hold controller at 0.1 ms, which the continuous-time certificate "
+          f"does not model; soundness is asserted with an allowance of {ZOH:g} rad for it)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
