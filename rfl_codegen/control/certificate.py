@@ -273,7 +273,7 @@ class _Reference:
         robot = design.robot
         self.n = robot.n
         self.point = design.lin.point
-        self.sym = symbolic_reference(spec, robot.n, robot.name)
+        self.sym = symbolic_reference(spec, robot.n, robot.name, q_l=self.point.q_l)
         if self.sym is not None:
             self.name = self.sym.name
             self.period = self.sym.period
@@ -287,7 +287,7 @@ class _Reference:
             self.kind = "sampled: hull of 0.1 ms samples widened by one step's change (an estimate)"
             dt = 1e-4
             t = np.arange(0.0, t_end + dt / 2, dt)
-            ref = make_reference(spec, t, robot.n, robot.name)
+            ref = make_reference(spec, t, robot.n, robot.name, q_l=self.point.q_l)
             lo, hi = [], []
             for x in (ref.q_d, ref.dq_d, ref.ddq_d):
                 step = np.max(np.abs(np.diff(x, axis=0)), axis=0) if x.shape[0] > 1 else np.zeros(x.shape[1])
