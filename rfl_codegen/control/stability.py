@@ -18,7 +18,8 @@ derivations; in short:
   (it does for every A_K of the form (11) with x(t0) = [e, 0]).  Valid:
   ||x(t)|| <= kappa2 exp(-gamma2 (t - t0)) ||x(t0)||.
 * (32): the derivation bounds x by y = x (circular) and replaces y(w) under
-  the integral by y(t); the printed radius is not a bound.  Valid ultimate
+  the integral by y(t); the printed radius is not shown to be a bound (no
+  counterexample is known either: docs/stability.md).  Valid ultimate
   bounds: xi_bar * integral_0^inf ||e^{A_K s} E|| ds (E = [0; I], computed by
   quadrature) and the closed form kappa2 xi_bar / gamma2.
 """

@@ -130,7 +130,7 @@ def analysis_text(g, rb, c) -> str:
     lines.append(f"  beta1 = {f(c.beta1)}, beta2 = {f(c.beta2)}")
     lines.append(f"  paper (29)/(30): alpha = {f(c.alpha_paper)}, gamma2 = {f(c.gamma2_paper)}  (uses beta2: not valid)")
     lines.append(f"  valid: rho = {f(c.rho)}, gamma2 = {f(c.gamma2)} 1/s, overshoot kappa2 = {f(c.kappa2)}")
-    lines.append(f"  paper mu2 (32) = {f(c.mu2_paper)} (not a bound);  valid mu2 = kappa2 xi_bar/gamma2 = {f(c.mu2)};"
+    lines.append(f"  paper mu2 (32) = {f(c.mu2_paper)} (not validly derived);  valid mu2 = kappa2 xi_bar/gamma2 = {f(c.mu2)};"
                  f"  L1 bound = {f(c.mu2_l1)}")
     for note in c.notes:
         lines.append(f"note: {note}")
