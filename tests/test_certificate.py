@@ -158,6 +158,22 @@ def test_soundness_on_random_robots_gains_and_setpoints(seed):
     assert np.all(de_max <= tc.velocity_bound)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 4])  # certified with non-zero bounds (seeds 2 and 3 have eta = 0)
+def test_soundness_on_random_robots_tracking_a_sine(seed):
+    """A moving reference (sine around O) on random 2-link chains: certified means the simulation stays inside."""
+    rng = np.random.default_rng(200 + seed)
+    robot = Robot(random_spec(2, seed=seed))
+    d = make_design(robot, np.zeros(2), omega=rng.uniform(10.0, 20.0, 2))
+    ref = f"sine:{rng.uniform(0.02, 0.08):.4f},{rng.uniform(1.0, 3.0):.3f}"
+    tc = certify_tracking(d, "taylor_pd", ref, budget=10, find_amplitude=False)
+    assert tc.certified, tc.reasons
+    assert np.all(tc.tracking_bound > 0)
+    q_l = d.lin.point.q_l
+    e_max, de_max = _sim_max_error(robot, d, "taylor_pd", None, 4.0,
+                                   ref_obj=lambda t: make_reference(ref, t, 2, robot.name, q_l=q_l))
+    assert np.all(e_max <= tc.tracking_bound + 1e-5), (e_max, tc.tracking_bound)  # 1e-5: the 0.1 ms hold
+
+
 def test_exo4_reference_36_not_certified_with_reason_and_amplitude_that_holds():
     robot = load_robot("exo4")
     d = make_design(robot)
