@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/model_build.py
 	$(PY) benchmarks/opcount_scaling.py
 	$(PY) benchmarks/sim_speed.py
+	$(PY) benchmarks/sweep_speed.py
 	$(PY) benchmarks/certificate.py
 	$(PY) benchmarks/exo4_readings.py
 	$(PY) benchmarks/speed.py
