@@ -65,7 +65,7 @@ def register(add) -> None:
             "uncertainty (rigorous interval bound of the remainder along the closed loop), then the section-4 "
             "analysis (ranks, Gramians, Lyapunov and Riccati) with its bounds computed from that bound.")
     robot_arg(p)
-    add_design_opts(p)
+    add_design_opts(p, model=False)  # each controller is certified on its own linear model: --controller
     p.add_argument("--controller", default="taylor_pd",
                    help="taylor_pd (eq. 8; default), u1, u2, u3 or computed_torque (eq. 35)")
     p.add_argument("--reference", help="exo4 (36), setpoint[:v,...], duffing (34), csv:FILE "
