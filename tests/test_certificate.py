@@ -129,6 +129,25 @@ def test_pendulum_setpoint_certified_tight_and_sound():
     assert np.all(tc.eta_lower <= tc.eta_upper)
 
 
+def test_start_off_the_reference_adds_a_transient_that_holds():
+    """--e0: the bound covers the free response from |e(0)| <= e0 and still holds in simulation."""
+    from rfl_codegen.control.certificate import sup_transition
+
+    p = load_robot("pendulum1")
+    d = make_design(p, "operating_point", [20.0], [100.0])
+    tc0 = certify_tracking(d, "taylor_pd", "setpoint:0.5", budget=5)
+    tc = certify_tracking(d, "taylor_pd", "setpoint:0.5", budget=5, e0=0.1, de0=0.5)
+    assert tc.certified and np.all(tc.tracking_bound >= 0.1) and np.all(tc.tracking_bound > tc0.tracking_bound)
+    U = sup_transition(_AK([20.0], [100.0]))
+    assert U[0, 0] >= 1.0 and np.all(U >= 0)
+    for e0, de0 in ((0.1, 0.5), (-0.1, -0.5), (0.1, -0.5), (-0.1, 0.5)):
+        cfg = SimConfig(t_end=2.0, sensors=preset("ideal"), saturate=False, q0=np.array([0.5 - e0]),
+                        dq0=np.array([-de0]))
+        ref = make_reference("setpoint:0.5", reference_grid(cfg), 1)
+        r = simulate(p, controller_function(d, "taylor_pd"), ref, cfg)
+        assert np.max(np.abs(r.e)) <= tc.tracking_bound[0] and np.max(np.abs(r.de)) <= tc.velocity_bound[0]
+
+
 def test_uncertain_plants_stay_inside_the_bound():
     """mass=0.2, payload=0.05 on the pendulum: vertices of the parameter box never leave the certified bound."""
     p = load_robot("pendulum1")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import RflError
-from .common import add_design_opts, design_from_args, emit, json_opt, load_robot_arg, robot_arg
+from .common import add_design_opts, design_from_args, emit, floats, json_opt, load_robot_arg, robot_arg
 
 
 def _default_reference(design) -> str:
@@ -35,7 +35,10 @@ def cmd_analyze(args):
         raise RflError("--T: the Gramian window must be a finite number of seconds > 0")
     user_region = parse_region(args.region, robot.n) if args.region else None
     reference = args.reference or _default_reference(design)
-    tc = certify_tracking(design, ctrl, reference, uncertainty=unc, region=user_region, budget=args.budget)
+    e0 = floats(args.e0, "--e0") if args.e0 else None
+    de0 = floats(args.de0, "--de0") if args.de0 else None
+    tc = certify_tracking(design, ctrl, reference, uncertainty=unc, region=user_region, budget=args.budget,
+                          e0=e0, de0=de0)
     # the sampled search of the remainder eps_f over the box the certificate covers (or the user's box)
     p = design.lin.point
     if tc.region is not None:
@@ -75,6 +78,8 @@ def register(add) -> None:
                                          "(a point mass up to KG at the tip)")
     p.add_argument("--region", help="a box around O to check the certified region against: q=..,dq=..,ddq=.. "
                                     "(a:b:c per joint); checked, not trusted")
+    p.add_argument("--e0", help="a start off the reference: |e(0)| per joint, rad (one value or n; default 0)")
+    p.add_argument("--de0", help="a start off the reference: |de(0)| per joint, rad/s (one value or n; default 0)")
     p.add_argument("--budget", type=float, default=30.0, help="seconds for the bound's iteration (default 30; the "
                                                               "amplitude search on failure takes as much again)")
     p.add_argument("--samples", type=int, default=4096, help="Sobol samples of the sampled remainder search")

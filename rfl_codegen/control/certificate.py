@@ -56,7 +56,7 @@ from .laws import controller_function
 from .registry import controller as controller_spec
 from .stability import closed_loop_matrix, is_hurwitz
 
-__all__ = ["ClosedLoop", "TrackingCertificate", "certify_tracking", "decay_rate", "l1_gain_matrix"]
+__all__ = ["ClosedLoop", "TrackingCertificate", "certify_tracking", "decay_rate", "l1_gain_matrix", "sup_transition"]
 
 
 # ------------------------------------------------------------------ linear part
@@ -116,6 +116,45 @@ def l1_gain_matrix(AK: np.ndarray, E: np.ndarray, rel: float = 0.01, tail_rel: f
         if np.all(tail <= tail_rel * np.maximum(upper.max(axis=0), 1e-300)) or s > horizon:
             break
     return upper + tail[None, :], est
+
+
+def sup_transition(AK: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-9) -> np.ndarray:
+    """Rigorous entrywise upper bound on sup_{t >= 0} |e^{A_K t}| (for the transient of a start off the reference).
+
+    The same step margins as :func:`l1_gain_matrix`: on each step of length d, |e^{A t}| <=
+    |e^{A t_j}| + (e^{|A| d} - I) |e^{A t_j}|; past the horizon every entry is below
+    ||e^{A t}||_2 <= kappa ||e^{A t_h}||_2.
+    """
+    AK = np.asarray(AK, dtype=float)
+    nx = AK.shape[0]
+    slow = -float(np.max(np.linalg.eigvals(AK).real))
+    if not slow > 0:
+        raise DesignError("A_K is not Hurwitz: its transient is unbounded")
+    a = 0.5 * slow
+    P = sla.solve_continuous_lyapunov((AK + a * np.eye(nx)).T, -np.eye(nx))
+    lp = np.linalg.eigvalsh(0.5 * (P + P.T))
+    kappa = math.sqrt(lp[-1] / lp[0])
+    d = math.log1p(rel) / max(float(np.linalg.norm(AK, 2)), 1e-300)
+    m = 512
+    Phi = sla.expm(AK * d)
+    powers = np.empty((m, nx, nx))
+    powers[0] = np.eye(nx)
+    for j in range(1, m):
+        powers[j] = Phi @ powers[j - 1]
+    Phim = Phi @ powers[-1]
+    W = np.maximum(sla.expm(np.abs(AK) * d) - np.eye(nx), 0.0) * (1.0 + 1e-12)
+    G = np.eye(nx)
+    U = np.zeros((nx, nx))
+    s, horizon = 0.0, 200.0 / slow
+    while True:
+        A_ = np.abs(np.einsum("jab,bc->jac", powers, G)).max(axis=0)
+        U = np.maximum(U, A_ + W @ A_)
+        G = Phim @ G
+        s += m * d
+        tail = kappa * float(np.linalg.norm(G, 2))
+        if tail <= tail_rel * float(U.max()) or s > horizon:
+            break
+    return np.maximum(U, tail)
 
 
 def decay_rate(AK: np.ndarray, frac: float = 0.9) -> dict:
@@ -275,7 +314,7 @@ class _Reference:
         self.point = design.lin.point
         self.sym = symbolic_reference(spec, robot.n, robot.name, q_l=self.point.q_l)
         if self.sym is not None:
-            self.name = self.sym.name
+            self.name = spec
             self.period = self.sym.period
             self.rigorous = True
             self.kind = "closed form over one period" if self.period else "constant (closed form)"
@@ -451,13 +490,15 @@ def _eta_bound(loop: ClosedLoop, ref: _Reference, T: np.ndarray, alpha: float, b
 
 
 def _fixed_point(loop: ClosedLoop, ref: _Reference, H: np.ndarray, alpha: float, budget: float,
-                 max_iter: int = 30, inflate: float = 0.15):
+                 max_iter: int = 30, inflate: float = 0.15, transient=None):
     """Iterate box -> eta bound -> tube until the tube is strictly inside the box.
 
+    ``transient`` (2n,) is sup_t |e^{A_K t}| |x(0)| for a start off the reference, added to every tube.
     Returns (ok, tube, bound, iterations, reason).
     """
     n = loop.n
-    T = np.zeros(2 * n)
+    x0 = np.zeros(2 * n) if transient is None else np.asarray(transient, dtype=float)
+    T = x0 * (1.0 + inflate) + (1e-12 if transient is not None else 0.0)
     its: list[dict] = []
     t0 = time.perf_counter()
     b = None
@@ -466,7 +507,7 @@ def _fixed_point(loop: ClosedLoop, ref: _Reference, H: np.ndarray, alpha: float,
             return False, None, b, its, f"time budget ({budget:g} s) spent after {k} iterations"
         if k > 0:  # cheap first: while sampled values already violate the tube, no enclosure can close it
             lo, hi = ref.slabs(np.linspace(0.0, ref.period, 257) if ref.period else None, alpha)
-            guess = H @ loop.sample_eta(lo, hi, T, per_box=2)
+            guess = H @ loop.sample_eta(lo, hi, T, per_box=2) + x0
             if np.any(guess >= T):
                 its.append({"assumed": [float(x) for x in T], "sampled_bound": [float(x) for x in guess]})
                 if np.any(guess > 10.0) or len(its) >= max_iter:
@@ -479,18 +520,18 @@ def _fixed_point(loop: ClosedLoop, ref: _Reference, H: np.ndarray, alpha: float,
                 continue
         b = _eta_bound(loop, ref, T, alpha, budget=budget)
         if not b.finite:
-            if k > 0 and np.any(H @ b.eta_lower >= T):
-                g = float(np.max((H @ b.eta_lower) / np.maximum(T, 1e-300)))
+            if k > 0 and np.any(H @ b.eta_lower + x0 >= T):
+                g = float(np.max((H @ b.eta_lower + x0) / np.maximum(T, 1e-300)))
                 return False, None, b, its, (
                     "no self-consistent region: values of eta sampled inside the assumed tube already give a bound "
                     f"{g:.3g}x the tube (the loop gain of the argument is not below 1, however tight the enclosure)")
             return False, None, b, its, ("the closed loop could not be enclosed over the region (M(q) not shown "
                                          "regular by the interval solve)")
-        tube = H @ b.eta_upper
+        tube = iv.up(H @ b.eta_upper + x0)
         its.append({"assumed": [float(x) for x in T], "bound": [float(x) for x in tube],
                     "eta_upper": [float(x) for x in b.eta_upper], "eta_lower": [float(x) for x in b.eta_lower],
                     "slabs": b.slabs, "seconds": b.seconds})
-        if k > 0 and np.all(tube < T):
+        if (k > 0 or transient is not None) and np.all(tube < T):
             return True, tube, b, its, ""
         if np.any(tube > 1e3):
             break
@@ -505,7 +546,7 @@ def _fixed_point(loop: ClosedLoop, ref: _Reference, H: np.ndarray, alpha: float,
 
 def certify_tracking(design: Design, controller: str = "taylor_pd", reference: str | None = None,
                      uncertainty: Uncertainty | None = None, region=None, budget: float = 30.0,
-                     find_amplitude: bool = True, t_end: float = 20.0) -> TrackingCertificate:
+                     find_amplitude: bool = True, t_end: float = 20.0, e0=None, de0=None) -> TrackingCertificate:
     """Certify that the robot under ``controller`` tracks ``reference`` within a guaranteed bound.
 
     Parameters
@@ -528,6 +569,9 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         On failure, bisect for the largest certifiable reference amplitude.
     t_end : float
         Horizon of a sampled reference.
+    e0, de0 : array_like, optional
+        A start off the reference: |e(0)| <= e0, |de(0)| <= de0 per joint (rad, rad/s).  The bound then
+        adds the transient sup_t |e^{A_K t}| [e0; de0] (:func:`sup_transition`).
 
     Returns
     -------
@@ -548,14 +592,21 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     ref = _Reference(reference, design, t_end)
     loop = ClosedLoop(design, controller, unc)
     reasons: list[str] = []
-    notes = ["continuous-time loop with exact state feedback (no sensor filters, delay or quantisation)",
-             "start on the reference: e(0) = de(0) = 0"]
+    transient = None
+    if e0 is None and de0 is None:
+        start = "start on the reference: e(0) = de(0) = 0"
+    else:
+        x0 = np.concatenate([_start(e0, n, "e0"), _start(de0, n, "de0")])
+        transient = iv.up(sup_transition(AK) @ x0)
+        start = (f"start off the reference: |e(0)| <= {x0[:n].tolist()} rad, |de(0)| <= {x0[n:].tolist()} rad/s "
+                 "(transient sup_t |e^(A_K t)| |x(0)| added)")
+    notes = ["continuous-time loop with exact state feedback (no sensor filters, delay or quantisation)", start]
     if not ref.rigorous:
         reasons.append(f"the reference {reference!r} is known only on samples: its range is estimated, so "
                        "any bound here is conditional on that estimate")
 
     def attempt(alpha, budget_s):
-        ok, tube, b, its, why = _fixed_point(loop, ref, H, alpha, budget_s)
+        ok, tube, b, its, why = _fixed_point(loop, ref, H, alpha, budget_s, transient=transient)
         lim = []
         reg = None
         if ok:
@@ -597,6 +648,16 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         seconds=time.perf_counter() - t_start, remainder_method=method, notes=notes,
         joint_names=list(robot.joint_names),
     )
+
+
+def _start(v, n: int, what: str) -> np.ndarray:
+    if v is None:
+        return np.zeros(n)
+    a = np.abs(np.broadcast_to(np.asarray(v, dtype=float).reshape(-1), (n,)) if np.size(v) in (1, n) else
+               np.asarray(v, dtype=float))
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise DesignError(f"--{what}: needs 1 or {n} finite values")
+    return a
 
 
 def _region_and_limits(design, ref: _Reference, tube, b: _Bound, loop: ClosedLoop, user_region, alpha: float = 1.0):
