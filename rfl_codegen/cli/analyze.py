@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..control.registry import described
 from ..errors import RflError
 from .common import add_design_opts, design_from_args, emit, floats, json_opt, load_robot_arg, robot_arg
 
@@ -70,7 +71,7 @@ def register(add) -> None:
     robot_arg(p)
     add_design_opts(p, model=False)  # each controller is certified on its own linear model: --controller
     p.add_argument("--controller", default="taylor_pd",
-                   help="taylor_pd (eq. 8; default), u1, u2, u3 or computed_torque (eq. 35)")
+                   help=f"one of {described()} (default taylor_pd, eq. 8)")
     p.add_argument("--reference", help="exo4 (36), setpoint[:v,...], duffing (34), csv:FILE "
                                        "(default: a set-point at the operating point)")
     p.add_argument("--uncertainty", help="plant parameter box: mass=REL (each link's mass, first and second "

@@ -6,7 +6,7 @@ import tempfile
 from pathlib import Path
 
 from ..codegen.options import PRECISIONS, GenOptions
-from ..control.registry import CONTROLLERS
+from ..control.registry import CONTROLLERS, described
 from ..errors import RflError
 from .common import (
     add_design_opts,
@@ -134,7 +134,7 @@ def register(add) -> None:
     robot_arg(p)
     p.add_argument("--out", required=True, help="output folder; files go to OUT/<robot>/ and nowhere else")
     p.add_argument("--precision", default="double", choices=PRECISIONS, help="C real type (default double)")
-    p.add_argument("--controllers", help=f"comma-separated subset of: {', '.join(CONTROLLERS)} (default all)")
+    p.add_argument("--controllers", help=f"comma-separated subset of: {described()} (default all)")
     add_design_opts(p, model=False)
     p.add_argument("--runtime-params", action="store_true", help="pass gains and operating point at run time")
     p.add_argument("--saturate", action="store_true", help="clamp tau to the spec's torque limits")

@@ -7,7 +7,7 @@ import tempfile
 import numpy as np
 
 from ..codegen.options import PRECISIONS
-from ..control.registry import CONTROLLERS
+from ..control.registry import CONTROLLERS, described
 from ..errors import RflError
 from .common import (
     add_design_opts,
@@ -178,7 +178,7 @@ def register(add) -> None:
     """Add simulate and reproduce with ``add(name, func, help) -> parser``."""
     p = add("simulate", cmd_simulate, "Closed-loop simulation of the nonlinear robot (RK4, sensors, ZOH, saturation).")
     robot_arg(p)
-    p.add_argument("--controller", default="taylor_pd", help=f"one of {', '.join(CONTROLLERS)} (default taylor_pd)")
+    p.add_argument("--controller", default="taylor_pd", help=f"one of {described()} (default taylor_pd)")
     p.add_argument("--reference", default="setpoint",
                    help="setpoint[:v1,...] | sine[:AMP[,PERIOD]] (any n: q_l + AMP sin(2 pi t/PERIOD), default "
                         "0.1 rad, 4 s) | duffing (n = 1) | exo4 (n = 4) | csv:PATH")

@@ -98,4 +98,18 @@ def labelled(table: str) -> dict[str, str]:
     return {c.name: c.labels[table] for c in REGISTRY.values() if table in c.labels}
 
 
-__all__ = ["CONTROLLERS", "REGISTRY", "TAYLOR_CONTROLLERS", "TERMS", "Controller", "controller", "labelled"]
+_TABLE_NAMES = {"table1": "Table 1", "table6": "Table 6"}
+
+
+def described(names=None) -> str:
+    """The code names with the paper's label per table, for help texts: ``u1 (Table 1: (3); Table 6: u1), ...``."""
+    out = []
+    for name in names or CONTROLLERS:
+        c = controller(name)
+        labs = "; ".join(f"{_TABLE_NAMES[t]}: {lab}" for t, lab in c.labels.items())
+        out.append(f"{name} ({labs})" if labs else name)
+    return ", ".join(out)
+
+
+__all__ = ["CONTROLLERS", "REGISTRY", "TAYLOR_CONTROLLERS", "TERMS", "Controller", "controller", "described",
+           "labelled"]
