@@ -291,33 +291,17 @@ def test_analyze_long_gramian_window_is_not_overflowed(capsys):
         assert np.linalg.eigvalsh(c.P_obs)[-1] - c.beta2 >= -1e-9 * c.beta2
 
 
-def test_riccati_reordering_failure_is_a_reported_fact():
+def test_riccati_reordering_failure_is_a_reported_fact(tmp_path):
     """docs/spec.md's planar2 example with --omega 10 crashed in LAPACK's Schur reordering."""
+    import re
+    from pathlib import Path
+
     from rfl_codegen.control.stability import certify
 
-    doc = """schema = 1
-name = "planar2"
-gravity = [0.0, -9.81, 0.0]
-[[joints]]
-name = "shoulder"
-type = "revolute"
-dh = { a = 0.7, alpha = 0.0, d = 0.0, theta = 0.0 }
-mass = 2.0
-com = [-0.4, 0.0, 0.0]
-inertia = { ixx = 1e-4, iyy = 0.05, izz = 0.05 }
-[[joints]]
-name = "elbow"
-type = "revolute"
-dh = { a = 0.6, alpha = 0.0, d = 0.0, theta = 0.0 }
-mass = 1.0
-com = [-0.3, 0.0, 0.0]
-inertia = { ixx = 1e-4, iyy = 0.02, izz = 0.02 }
-"""
-    import tomllib
-
-    from rfl_codegen.model.spec import spec_from_dict
-
-    robot = Robot(spec_from_dict(tomllib.loads(doc), "planar2.toml", "0"))
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "spec.md").read_text()
+    p = tmp_path / "planar2.toml"
+    p.write_text(re.search(r"```toml\n(.*?)```", doc, re.S).group(1))
+    robot = load_robot(str(p))
     for om in (10.0, 20.0):
         d = make_design(robot, np.zeros(2), omega=[om, om])
         c = certify(d.gains["taylor_pd"], xi_bar=1.0)
