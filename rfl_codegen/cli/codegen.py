@@ -27,7 +27,8 @@ def _gen_options(args) -> GenOptions:
         if not ctrls:
             raise RflError(f"--controllers: no controller named in {args.controllers!r} (use: {', '.join(CONTROLLERS)})")
     return GenOptions(precision=args.precision, controllers=ctrls, plant=not args.no_plant,
-                      runtime_params=args.runtime_params, saturate=args.saturate, cse=not args.no_cse,
+                      runtime_params=args.runtime_params, param_form=args.param_form, saturate=args.saturate,
+                      cse=not args.no_cse,
                       footprint=args.footprint)
 
 
@@ -137,6 +138,9 @@ def register(add) -> None:
     p.add_argument("--controllers", help=f"comma-separated subset of: {described()} (default all)")
     add_design_opts(p, model=False)
     p.add_argument("--runtime-params", action="store_true", help="pass gains and operating point at run time")
+    p.add_argument("--param-form", default="direct", choices=("direct", "factored"),
+                   help="with --runtime-params, the Taylor-PD parameters: direct (Kp, Kd, A, B, D, B0, ...) or "
+                        "factored (A, B, D, B0, Lambda1, Lambda2, ...; gains from Lambdas); default direct")
     p.add_argument("--saturate", action="store_true", help="clamp tau to the spec's torque limits")
     p.add_argument("--no-plant", action="store_true", help="omit the plant functions (inverse/forward dynamics, M, C dq, G)")
     p.add_argument("--no-cse", action="store_true", help="do not apply CasADi's common-subexpression elimination")

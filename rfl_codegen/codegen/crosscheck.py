@@ -1,7 +1,9 @@
 """Compiled C against the Python reference, on seeded states within the spec's limits.
 
 The reference is the CasADi Function of the same controller or plant
-function, evaluated numerically in Python (never the generated code), its torques
+function, evaluated numerically in Python (never the generated code); for the
+Taylor-PD laws it is eq. (8) as written (direct), also when the package emits
+the factored form, so the check covers the factoring.  Its torques
 clamped to the spec's limits when the package saturates, as the C does;
 ``tests/test_crosscheck.py`` checks that reference against independent
 formulas (numpy Taylor-PD, Euler-Lagrange computed torque).
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..control.laws import ParamLayout, controller_function, plant_functions
+from ..control.laws import ParamLayout, controller_function, law_form, plant_functions
 from ..control.registry import REGISTRY
 from ..model.robot import Robot
 from .build import CLibrary
@@ -67,10 +69,13 @@ def reference_functions(robot: Robot, manifest: dict) -> dict:
         opts.controllers = design.controllers
     refs = {}
     for name in opts.controllers:
-        refs[name] = controller_function(design, name, runtime_params=opts.runtime_params)
+        # eq. (8) as written, whichever form the package emits: the check covers the factoring
+        refs[name] = controller_function(design, name, runtime_params=opts.runtime_params,
+                                         param_form=opts.param_form, law="direct")
     if opts.plant:
         refs.update(plant_functions(robot))
-    params = {c: ParamLayout.for_controller(c, robot.n).pack(design.values(c)) for c in opts.controllers}
+    params = {c: ParamLayout.for_controller(c, robot.n, law_form(design, c, opts.runtime_params, opts.param_form))
+              .pack(design.values(c)) for c in opts.controllers}
     return {"functions": refs, "params": params, "runtime": opts.runtime_params}
 
 

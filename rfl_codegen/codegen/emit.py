@@ -21,7 +21,7 @@ import numpy as np
 from .. import fsatomic
 from .._version import __version__
 from ..control.design import Design
-from ..control.laws import ParamLayout, controller_function, plant_functions
+from ..control.laws import ParamLayout, controller_function, law_form, plant_functions
 from ..control.registry import REGISTRY
 from ..errors import GenerationError
 from .cformat import c_comment, c_identifier, c_literal, float_c, require_finite_code
@@ -95,23 +95,26 @@ def _check_lines(expr: str, size: int, prefix: str) -> list[str]:
     return [f"chk += {prefix}_chk({expr}, {size});"]
 
 
-def affine_propagates(design, name: str) -> bool:
-    """True if every input element of the affine Taylor-PD law ``name`` has a non-zero coefficient.
+def affine_propagates(design, name: str, f: ca.Function | None = None) -> bool:
+    """True if every input element of the affine Taylor-PD law ``name`` reaches the output.
 
-    Then a NaN or +-inf input always gives a non-finite output (non-finite values stay
-    non-finite under subtraction, sums and products with non-zero finite constants), and
-    the C can check the cheap output first and the inputs only to classify a failure.
+    Read from the structure of its algorithm ``f`` (default: the law as
+    :func:`~rfl_codegen.control.laws.controller_function` emits it, direct or factored):
+    every input element has a structurally non-zero derivative on some output.  Exact zeros
+    are folded away, so every remaining product is by a non-zero finite constant; a NaN or
+    +-inf input then always gives a non-finite output (non-finite values stay non-finite
+    under subtraction, sums and such products), and the C can check the cheap output first
+    and the inputs only to classify a failure.
     """
-    spec = REGISTRY[name]
-    if not spec.taylor:
+    if not REGISTRY[name].taylor:
         return False
-    g = design.gains[name]
-    L = g.lin
-    nz = lambda M: np.any(M != 0, axis=0)  # noqa: E731  (columns with a non-zero)
-    B = L.B if spec.uses("B") else np.zeros_like(L.B)
-    D = L.D if spec.uses("D") else np.zeros_like(L.D)
-    cols = [nz(g.Kp), nz(g.Kd), nz(g.Kp) | nz(B), nz(g.Kd) | nz(D), nz(L.A)]  # q, dq, q_d, dq_d, ddq_d
-    return bool(all(np.all(c) for c in cols))
+    f = f if f is not None else controller_function(design, name)
+    ins = f.sx_in()
+    out = f.call(ins)[0]
+    for x in ins[:5]:  # q, dq, q_d, dq_d, ddq_d
+        if len(set(ca.jacobian(out, x).sparsity().get_col())) != x.numel():
+            return False
+    return True
 
 
 def render_package(design: Design, opts: GenOptions | None = None, source: str | None = None) -> Package:
@@ -143,16 +146,24 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     n = robot.n
 
     funcs: dict[str, ca.Function] = {}
+    forms: dict[str, str] = {}
     entries = []
     for name in opts.controllers:
         f = controller_function(design, name, runtime_params=opts.runtime_params, fname=f"{cg_prefix}_{name}",
-                                cse=opts.cse)
+                                cse=opts.cse, param_form=opts.param_form)
+        form = law_form(design, name, opts.runtime_params, opts.param_form)
+        forms[name] = form
         funcs[name] = f
         params = None
         details = ["Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.",
                    "Output: tau, the joint torques (forces for prismatic joints)."]
+        if REGISTRY[name].taylor and form == "factored":
+            terms = {"B": " + B (q - q_l)", "D": " + D (dq - dq_l)", "B0": " + B0"}
+            details.append("Emitted factored, equal to the law above with Kp = A Lambda2 - B, Kd = A Lambda1 - D: "
+                           "tau = A (ddq_dr + Lambda1 de + Lambda2 e)"
+                           + "".join(t for k, t in terms.items() if REGISTRY[name].uses(k)) + ".")
         if opts.runtime_params:
-            lay = ParamLayout.for_controller(name, n)
+            lay = ParamLayout.for_controller(name, n, form)
             params = [{"name": nm, "offset": off, "size": sz} for nm, off, sz in lay.fields]
             details.append(f"p: run-time parameters, see {macro}_{name.upper()}_P_*; start from "
                            f"{prefix}_{name}_default_params.")
@@ -169,7 +180,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
             details.append("tau is clamped to the spec's torque limits (status SATURATED when it was).")
         entry = _fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {REGISTRY[name].doc}",
                           details, params, opts.saturate)
-        entry["inputs_first"] = opts.runtime_params or not affine_propagates(design, name)
+        entry["inputs_first"] = opts.runtime_params or not affine_propagates(design, name, f)
         entries.append(entry)
     if opts.plant:
         pf = plant_functions(robot, prefix=f"{cg_prefix}_", cse=opts.cse)
@@ -230,7 +241,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     if opts.runtime_params:
         for e in entries:
             if e["params"]:
-                lay = ParamLayout.for_controller(e["name"], n)
+                lay = ParamLayout.for_controller(e["name"], n, forms[e["name"]])
                 vals = lay.pack(design.values(e["name"]))
                 e["default_text"] = ", ".join(c_literal(v, real) for v in vals)
 
@@ -263,6 +274,8 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
                   if c in opts.controllers},
         "functions": {e["name"]: {"c_name": f"{prefix}_{e['name']}", "inputs": e["signature"]["inputs"],
                                   "outputs": e["signature"]["outputs"], "n_params": e["np"],
+                                  **({"form": forms[e["name"]]} if e["name"] in forms and
+                                     REGISTRY[e["name"]].taylor else {}),
                                   "ops": count_ops(funcs[e["name"]])} for e in entries},
         "work": {"sz_w": sz_w, "sz_iw": sz_iw, "bytes": sz_w * (8 if real == "double" else 4) + sz_iw * 4},
         "files": {k: hashlib.sha256(v).hexdigest() for k, v in sorted(files.items())},

@@ -8,6 +8,7 @@ from ..errors import GenerationError
 from ..model.robot import Robot
 
 PRECISIONS = ("double", "float")
+PARAM_FORMS = ("direct", "factored")  # = control.laws.FORMS; options imports nothing of control
 
 
 @dataclass
@@ -24,6 +25,11 @@ class GenOptions:
         Also emit inverse/forward dynamics, M, C dq, G.
     runtime_params : bool
         Gains, linear model and operating point as a run-time parameter struct.
+    param_form : str
+        With ``runtime_params``, the Taylor-PD parameter set: ``"direct"`` (Kp, Kd, A, B, D,
+        B0, q_l, dq_l, ddq_l; eq. (8) as written) or ``"factored"`` (A, B, D, B0, Lambda1,
+        Lambda2, q_l, dq_l, ddq_l; needs gains from Lambdas).  Constants are always emitted
+        in the cheapest exact form (``control.laws.law_form``).
     saturate : bool
         Clamp tau to the spec's torque limits.
     cse : bool
@@ -36,6 +42,7 @@ class GenOptions:
     controllers: tuple[str, ...] | None = None
     plant: bool = True
     runtime_params: bool = False
+    param_form: str = "direct"
     saturate: bool = False
     cse: bool = True
     footprint: bool = False
@@ -61,6 +68,11 @@ class GenOptions:
         if missing:
             raise GenerationError(f"--controllers: the design has nothing for {', '.join(missing)} "
                                   f"(it drives: {', '.join(available) or 'none'})")
+        if self.param_form not in PARAM_FORMS:
+            raise GenerationError(f"--param-form: must be one of {', '.join(PARAM_FORMS)}, got {self.param_form!r}")
+        if self.param_form != "direct" and not self.runtime_params:
+            raise GenerationError("--param-form: only with --runtime-params (constants are always emitted "
+                                  "in the cheapest exact form)")
         if not ctrls and not self.plant:
             raise GenerationError("nothing to generate: no controllers and --no-plant")
         if len(set(ctrls)) != len(ctrls):
@@ -77,6 +89,7 @@ class GenOptions:
             "controllers": None if self.controllers is None else list(self.controllers),
             "plant": self.plant,
             "runtime_params": self.runtime_params,
+            **({"param_form": self.param_form} if self.param_form != "direct" else {}),
             "saturate": self.saturate,
             "cse": self.cse,
             "footprint": self.footprint,
@@ -85,10 +98,11 @@ class GenOptions:
     @classmethod
     def from_dict(cls, d: dict) -> GenOptions:
         """The inverse of :meth:`as_dict`; unknown keys (a manifest's design request) are ignored."""
-        kw = {k: d[k] for k in ("precision", "plant", "runtime_params", "saturate", "cse", "footprint") if k in d}
+        kw = {k: d[k] for k in ("precision", "plant", "runtime_params", "param_form", "saturate", "cse",
+                                         "footprint") if k in d}
         if d.get("controllers") is not None:
             kw["controllers"] = tuple(d["controllers"])
         return cls(**kw)
 
 
-__all__ = ["PRECISIONS", "GenOptions"]
+__all__ = ["PARAM_FORMS", "PRECISIONS", "GenOptions"]

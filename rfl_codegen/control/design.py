@@ -84,7 +84,8 @@ class Design:
                               f"(it has: {', '.join(self.controllers) or 'none'})")
 
     def values(self, name: str) -> dict:
-        """The parameter values of one controller (for the run-time layout)."""
+        """The parameter values of one controller (for the run-time layouts, direct and factored;
+        ``lambda1``, ``lambda2`` are None in a given design without them)."""
         self.require(name)
         if not REGISTRY[name].taylor:
             p = self.lin.point
@@ -93,7 +94,7 @@ class Design:
         L = g.lin
         p = L.point
         return {"Kp": g.Kp, "Kd": g.Kd, "A": L.A, "B": L.B, "D": L.D, "B0": L.B0, "q_l": p.q_l, "dq_l": p.dq_l,
-                "ddq_l": p.ddq_l}
+                "ddq_l": p.ddq_l, "lambda1": self.lambda1, "lambda2": self.lambda2}
 
 
 def default_at(robot: Robot):

@@ -49,6 +49,7 @@ typedef struct {
 /* u1: Kp e + Kd de + A ddq_dr (double-integrator model (3))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
+ * Emitted factored, equal to the law above with Kp = A Lambda2 - B, Kd = A Lambda1 - D: tau = A (ddq_dr + Lambda1 de + Lambda2 e).
  * Gains designed on model double-integrator, constants (also in manifest.json), row-major:
  * Kp = { { 18.52 } }
  * Kd = { { 3.704 } }
@@ -59,6 +60,7 @@ int rfl_pendulum1_u1_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
 /* u2: u1 + B q_dr (gravity model (4))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
+ * Emitted factored, equal to the law above with Kp = A Lambda2 - B, Kd = A Lambda1 - D: tau = A (ddq_dr + Lambda1 de + Lambda2 e) + B (q - q_l).
  * Gains designed on model gravity, constants (also in manifest.json), row-major:
  * Kp = { { 15.92 } }
  * Kd = { { 3.704 } }
@@ -69,6 +71,7 @@ int rfl_pendulum1_u2_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
 /* u3: u2 + D dq_dr (model (5))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
+ * Emitted factored, equal to the law above with Kp = A Lambda2 - B, Kd = A Lambda1 - D: tau = A (ddq_dr + Lambda1 de + Lambda2 e) + B (q - q_l) + D (dq - dq_l).
  * Gains designed on model full-derivative, constants (also in manifest.json), row-major:
  * Kp = { { 15.92 } }
  * Kd = { { 3.685 } }
@@ -79,6 +82,7 @@ int rfl_pendulum1_u3_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
 /* taylor_pd: Kp e + Kd de + B0 + B q_dr + D dq_dr + A ddq_dr, eq. (8) (model (6))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
+ * Emitted factored, equal to the law above with Kp = A Lambda2 - B, Kd = A Lambda1 - D: tau = A (ddq_dr + Lambda1 de + Lambda2 e) + B (q - q_l) + D (dq - dq_l) + B0.
  * Gains designed on model taylor, constants (also in manifest.json), row-major:
  * Kp = { { 15.92 } }
  * Kd = { { 3.685 } }

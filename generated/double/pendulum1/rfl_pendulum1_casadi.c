@@ -63,22 +63,22 @@ static const casadi_int casadi_s0[3] = {1, 1, 1};
 
 /* rfl_pendulum1_cg_u1:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a0, a1, a2, a3;
-  a0=1.8520000000000000e+01;
-  a1=arg[2][0];
-  a2=arg[0][0];
-  a1=(a1-a2);
+  casadi_real a0, a1, a2, a3, a4;
+  a0=1.8520000000000000e-01;
+  a1=arg[4][0];
+  a2=20.;
+  a3=arg[3][0];
+  a4=arg[1][0];
+  a3=(a3-a4);
+  a2=(a2*a3);
+  a1=(a1+a2);
+  a2=100.;
+  a3=arg[2][0];
+  a4=arg[0][0];
+  a3=(a3-a4);
+  a2=(a2*a3);
+  a1=(a1+a2);
   a0=(a0*a1);
-  a1=3.7040000000000002e+00;
-  a2=arg[3][0];
-  a3=arg[1][0];
-  a2=(a2-a3);
-  a1=(a1*a2);
-  a0=(a0+a1);
-  a1=1.8520000000000000e-01;
-  a2=arg[4][0];
-  a1=(a1*a2);
-  a0=(a0+a1);
   res[0][0]=a0;
   return 0;
 }
@@ -165,24 +165,24 @@ int rfl_pendulum1_cg_u1_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 /* rfl_pendulum1_cg_u2:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4;
-  a0=1.5920000000000002e+01;
-  a1=arg[2][0];
-  a2=arg[0][0];
-  a2=(a1-a2);
-  a0=(a0*a2);
-  a2=3.7040000000000002e+00;
+  a0=1.8520000000000000e-01;
+  a1=arg[4][0];
+  a2=20.;
   a3=arg[3][0];
   a4=arg[1][0];
   a3=(a3-a4);
   a2=(a2*a3);
-  a0=(a0+a2);
-  a2=1.8520000000000000e-01;
-  a3=arg[4][0];
+  a1=(a1+a2);
+  a2=100.;
+  a3=arg[2][0];
+  a4=arg[0][0];
+  a3=(a3-a4);
   a2=(a2*a3);
-  a0=(a0+a2);
-  a2=2.5999999999999996e+00;
-  a2=(a2*a1);
-  a0=(a0+a2);
+  a1=(a1+a2);
+  a0=(a0*a1);
+  a1=2.5999999999999996e+00;
+  a1=(a1*a4);
+  a0=(a0+a1);
   res[0][0]=a0;
   return 0;
 }
@@ -268,28 +268,28 @@ int rfl_pendulum1_cg_u2_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 
 /* rfl_pendulum1_cg_u3:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a0, a1, a2, a3, a4;
-  a0=1.5920000000000002e+01;
-  a1=arg[2][0];
-  a2=arg[0][0];
-  a2=(a1-a2);
-  a0=(a0*a2);
-  a2=3.6850000000000005e+00;
+  casadi_real a0, a1, a2, a3, a4, a5;
+  a0=1.8520000000000000e-01;
+  a1=arg[4][0];
+  a2=20.;
   a3=arg[3][0];
   a4=arg[1][0];
-  a4=(a3-a4);
-  a2=(a2*a4);
-  a0=(a0+a2);
-  a2=1.8520000000000000e-01;
-  a4=arg[4][0];
-  a2=(a2*a4);
-  a0=(a0+a2);
-  a2=2.5999999999999996e+00;
-  a2=(a2*a1);
-  a0=(a0+a2);
-  a2=1.9000000000000000e-02;
+  a3=(a3-a4);
   a2=(a2*a3);
-  a0=(a0+a2);
+  a1=(a1+a2);
+  a2=100.;
+  a3=arg[2][0];
+  a5=arg[0][0];
+  a3=(a3-a5);
+  a2=(a2*a3);
+  a1=(a1+a2);
+  a0=(a0*a1);
+  a1=2.5999999999999996e+00;
+  a1=(a1*a5);
+  a0=(a0+a1);
+  a1=1.9000000000000000e-02;
+  a1=(a1*a4);
+  a0=(a0+a1);
   res[0][0]=a0;
   return 0;
 }
@@ -375,28 +375,28 @@ int rfl_pendulum1_cg_u3_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casad
 
 /* rfl_pendulum1_cg_taylor_pd:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-  casadi_real a0, a1, a2, a3, a4;
-  a0=1.5920000000000002e+01;
-  a1=arg[2][0];
-  a2=arg[0][0];
-  a2=(a1-a2);
-  a0=(a0*a2);
-  a2=3.6850000000000005e+00;
+  casadi_real a0, a1, a2, a3, a4, a5;
+  a0=1.8520000000000000e-01;
+  a1=arg[4][0];
+  a2=20.;
   a3=arg[3][0];
   a4=arg[1][0];
-  a4=(a3-a4);
-  a2=(a2*a4);
-  a0=(a0+a2);
-  a2=1.8520000000000000e-01;
-  a4=arg[4][0];
-  a2=(a2*a4);
-  a0=(a0+a2);
-  a2=2.5999999999999996e+00;
-  a2=(a2*a1);
-  a0=(a0+a2);
-  a2=1.9000000000000000e-02;
+  a3=(a3-a4);
   a2=(a2*a3);
-  a0=(a0+a2);
+  a1=(a1+a2);
+  a2=100.;
+  a3=arg[2][0];
+  a5=arg[0][0];
+  a3=(a3-a5);
+  a2=(a2*a3);
+  a1=(a1+a2);
+  a0=(a0*a1);
+  a1=2.5999999999999996e+00;
+  a1=(a1*a5);
+  a0=(a0+a1);
+  a1=1.9000000000000000e-02;
+  a1=(a1*a4);
+  a0=(a0+a1);
   res[0][0]=a0;
   return 0;
 }

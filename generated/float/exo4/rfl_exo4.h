@@ -49,6 +49,7 @@ typedef struct {
 /* u1: Kp e + Kd de + A ddq_dr (double-integrator model (3))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
+ * Emitted factored, equal to the law above with Kp = A Lambda2 - B, Kd = A Lambda1 - D: tau = A (ddq_dr + Lambda1 de + Lambda2 e).
  * Gains designed on model double-integrator, constants (also in manifest.json), row-major:
  * Kp = { { 229.354, 0, -39.9725, 0 },
  *        { 0, 556.555, 0, 173.734 },
@@ -65,6 +66,7 @@ int rfl_exo4_u1_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
 /* u2: u1 + B q_dr (gravity model (4))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
+ * Emitted factored, equal to the law above with Kp = A Lambda2 - B, Kd = A Lambda1 - D: tau = A (ddq_dr + Lambda1 de + Lambda2 e) + B (q - q_l).
  * Gains designed on model gravity, constants (also in manifest.json), row-major:
  * Kp = { { 229.354, 11.5525, -39.9725, 2.85549 },
  *        { 11.5525, 556.555, 0, 173.734 },
@@ -81,6 +83,7 @@ int rfl_exo4_u2_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
 /* u3: u2 + D dq_dr (model (5))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
+ * Emitted factored, equal to the law above with Kp = A Lambda2 - B, Kd = A Lambda1 - D: tau = A (ddq_dr + Lambda1 de + Lambda2 e) + B (q - q_l) + D (dq - dq_l).
  * Gains designed on model full-derivative, constants (also in manifest.json), row-major:
  * Kp = { { 229.354, 11.5525, -39.9725, 2.85549 },
  *        { 11.5525, 556.555, 0, 173.734 },
@@ -97,6 +100,7 @@ int rfl_exo4_u3_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
 /* taylor_pd: Kp e + Kd de + B0 + B q_dr + D dq_dr + A ddq_dr, eq. (8) (model (6))
  * Inputs: q, dq (measured), q_d, dq_d, ddq_d (reference), absolute joint values.
  * Output: tau, the joint torques (forces for prismatic joints).
+ * Emitted factored, equal to the law above with Kp = A Lambda2 - B, Kd = A Lambda1 - D: tau = A (ddq_dr + Lambda1 de + Lambda2 e) + B (q - q_l) + D (dq - dq_l) + B0.
  * Gains designed on model taylor, constants (also in manifest.json), row-major:
  * Kp = { { 229.354, 11.5525, -39.9725, 2.85549 },
  *        { 11.5525, 556.555, 0, 173.734 },
