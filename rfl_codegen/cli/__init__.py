@@ -15,7 +15,7 @@ import sys
 
 from .._version import __version__
 from ..errors import RflError
-from . import analyze, codegen, model, sim
+from . import analyze, codegen, model, sim, sweep
 from .common import Parser, emit_error
 
 EXAMPLES = {
@@ -29,6 +29,8 @@ EXAMPLES = {
     "opcount": "rfl-codegen opcount exo4 --json",
     "simulate": "rfl-codegen simulate exo4 --controller taylor_pd --reference exo4 --sensors exo4 --window 4",
     "reproduce": "rfl-codegen reproduce --out build/reproduce",
+    "sweep": ("rfl-codegen sweep exo4 --controllers taylor_pd,computed_torque --uncertainty mass=0.2,payload=0.5,"
+              "viscous=0.05 --sensors exo4 --reference exo4 --samples 500 --seed 1 --out build/sweep"),
 }
 
 
@@ -52,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.register(add)
     codegen.register(add)
     sim.register(add)
+    sweep.register(add)
     return parser
 
 

@@ -20,6 +20,7 @@ import ctypes
 import dataclasses
 import hashlib
 import os
+import platform
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +37,9 @@ from .sensors import sensor_function
 from .simulate import SimConfig, _limits
 
 CL_NAME = "rfl_cl"
-CFLAGS = ["-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off"]
+# -march=native: each machine (a cluster's worker too) compiles its own copy; no -ffast-math and no
+# contraction, so the arithmetic is IEEE double as written, the same on every machine
+CFLAGS = ["-std=c99", "-O3", "-march=native", "-fPIC", "-shared", "-ffp-contract=off"]
 
 
 def nominal_params(n: int) -> np.ndarray:
@@ -115,7 +118,7 @@ class LoopSource:
 
     @property
     def digest(self) -> str:
-        return hashlib.sha256(self.code.encode()).hexdigest()[:16]
+        return hashlib.sha256((self.code + " ".join(CFLAGS) + platform.node()).encode()).hexdigest()[:16]
 
 
 def loop_source(robot: Robot, law: ca.Function, cfg: SimConfig) -> LoopSource:

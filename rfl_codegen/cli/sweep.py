@@ -1,0 +1,127 @@
+"""Command ``sweep``: a robustness campaign of compiled closed-loop runs over sampled parameter errors."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+from ..control.registry import CONTROLLERS
+from ..errors import RflError
+from .common import add_design_opts, design_from_args, emit, json_opt, load_robot_arg, progress_opt, robot_arg, show_progress
+
+
+def _check_out(path: str) -> Path:
+    """``--out`` can be a folder we write into, checked without creating anything."""
+    p = Path(path)
+    if p.exists():
+        if not p.is_dir():
+            raise RflError(f"--out: {p} exists and is not a folder")
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise RflError(f"--out: folder {p} is not writable")
+        return p
+    parent = p.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise RflError(f"--out: cannot create {p} ({parent} is not a writable folder)")
+    return p
+
+
+def _finite_positive(x, what, allow_none=False):
+    if x is None and allow_none:
+        return
+    if x is None or not (math.isfinite(x) and x > 0):
+        raise RflError(f"{what}: must be a finite number > 0, got {x}")
+
+
+def cmd_sweep(args):
+    from ..sim import sweep as sw
+
+    # every user error before any work and before anything is written
+    unc = sw.parse_sweep_uncertainty(args.uncertainty)
+    ctrls = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not ctrls:
+        raise RflError("--controllers: give at least one (e.g. taylor_pd,computed_torque)")
+    for c in ctrls:
+        if c not in CONTROLLERS:
+            raise RflError(f"--controllers: unknown {c!r} (use: {', '.join(CONTROLLERS)})")
+    if len(set(ctrls)) != len(ctrls):
+        raise RflError(f"--controllers: a controller named twice in {args.controllers!r}")
+    if args.samples < 1:
+        raise RflError(f"--samples: at least 1, got {args.samples}")
+    if args.seed < 0:
+        raise RflError(f"--seed: must be >= 0, got {args.seed}")
+    if args.workers is not None and args.workers < 1:
+        raise RflError(f"--workers: at least 1, got {args.workers}")
+    for what, x, opt in (("--t-end", args.t_end, False), ("--dt", args.dt, False), ("--ts", args.ts, True),
+                         ("--window", args.window, True), ("--cert-budget", args.cert_budget, False)):
+        _finite_positive(x, what, opt)
+    out = _check_out(args.out)
+    robot = load_robot_arg(args)
+    design = design_from_args(args, robot)
+    client = sw.connect(args.scheduler) if args.scheduler else None
+    try:
+        spec, P, ctx = sw.prepare(design, ctrls, unc, args.samples, args.seed, reference=args.reference,
+                                  sensors=args.sensors, t_end=args.t_end, dt=args.dt, Ts=args.ts, window=args.window,
+                                  saturate=not args.no_saturate, method=args.sampling)
+        res = sw.run_sweep(spec, P, ctx, out, workers=args.workers, client=client, progress_bar=show_progress(args))
+    finally:
+        if client is not None:
+            client.close()
+    certs = None if args.no_certificate else sw.certificate_bounds(design, spec, budget=args.cert_budget)
+    summ = sw.summary(res, certs)
+    from ..report.format import dumps
+
+    (out / "summary.json").write_text(dumps({"schema": sw.SCHEMA, "sweep": spec.as_dict(), "summary": summ}) + "\n")
+    fig = sw.plot(res, summ, out / "errors.png")
+    text = sw.summary_text(res, summ) + f"\nresults: {out / 'runs.csv'}; figure: {fig}"
+    payload = {"robot": spec.robot, "joints": spec.joints, "sweep": spec.as_dict(), "summary": summ,
+               "runs_csv": str(out / "runs.csv"), "figure": str(fig), "runs": len(res.rows), "ran": res.ran,
+               "wall_time_s": res.wall_time, "cpu_time_s": res.cpu_time, "where": res.where}
+    emit(args, payload, text)
+    return 0
+
+
+def register(add) -> None:
+    """Add ``sweep`` with ``add(name, func, help) -> parser``."""
+    p = add("sweep", cmd_sweep,
+            "A robustness campaign: the compiled closed loop run over Sobol (or Latin-hypercube) samples of the "
+            "plant's parameter errors, per controller; per-run max |e_j|, MSE, peak torque and time saturated to "
+            "DIR/runs.csv (a restart resumes), a summary table, DIR/errors.png and the certificate's bound beside "
+            "the worst case.")
+    robot_arg(p)
+    p.add_argument("--controllers", default="taylor_pd,computed_torque",
+                   help="comma-separated (default taylor_pd,computed_torque); every sample runs under each")
+    p.add_argument("--uncertainty", default="mass=0.2",
+                   help="the sampled box: mass=REL (each link's mass, first and second moments scaled by its own "
+                        "factor in [1-REL, 1+REL], as analyze --uncertainty), payload=KG (a point mass in [0, KG] at "
+                        "the tip), viscous=F (an extra viscous friction in [0, F] N m s/rad on each joint); "
+                        "default mass=0.2")
+    p.add_argument("--samples", type=int, default=64, help="parameter samples (default 64); runs = samples x controllers")
+    p.add_argument("--sampling", default="sobol", choices=("sobol", "lhs"),
+                   help="scrambled Sobol (default) or Latin hypercube")
+    p.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0): same seed, same results")
+    p.add_argument("--reference", default="setpoint",
+                   help="as for simulate: setpoint[:v1,...] | sine[:AMP[,PERIOD]] | duffing | exo4 | csv:PATH")
+    p.add_argument("--sensors", default="ideal", help="ideal | pendulum | exo4 (as for simulate)")
+    p.add_argument("--t-end", type=float, default=10.0, help="seconds per run (default 10)")
+    p.add_argument("--dt", type=float, default=1e-4, help="RK4 step, seconds (default 1e-4)")
+    p.add_argument("--ts", type=float, default=None, help="controller period, a multiple of --dt (default --dt)")
+    p.add_argument("--window", type=float, default=None, help="MSE over the last WINDOW seconds (default: whole run)")
+    p.add_argument("--no-saturate", action="store_true", help="ignore the spec's torque limits")
+    add_design_opts(p, model=False)
+    p.add_argument("--out", required=True, help="folder of runs.csv, sweep.json, summary.json, errors.png")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, help="local processes (default: one per core)")
+    g.add_argument("--scheduler", help="tcp://HOST:PORT of a Dask distributed scheduler (pip install "
+                                       "'rfl_codegen[cluster]')")
+    p.add_argument("--no-certificate", action="store_true",
+                   help="skip the tracking certificate for the mass and payload box (certify_tracking)")
+    p.add_argument("--cert-budget", type=float, default=10.0, help="seconds per controller for the certificate "
+                                                                    "(default 10)")
+    progress_opt(p)
+    json_opt(p)
+
+
+__all__ = ["cmd_sweep", "register"]
