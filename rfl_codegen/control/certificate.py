@@ -51,7 +51,7 @@ from ..sim.references import make_reference, symbolic_reference
 from . import interval_ops as iv
 from .design import Design
 from .interval import CentredForm, IntervalFunction
-from .interval_linalg import imatmul, isolve
+from .interval_linalg import imatmul, isolve, isolve_param
 from .laws import controller_function
 from .registry import controller as controller_spec
 from .stability import closed_loop_matrix, is_hurwitz
@@ -208,6 +208,7 @@ class ClosedLoop:
         self.n = n
         design.require(name)
         dyn = robot.dynamics
+        self.f_parts = None
         AK = _intended_AK(design, name)
         self.K = AK[n:, :]
         q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
@@ -222,6 +223,8 @@ class ClosedLoop:
             Mt = ud.M(q)
             h = ud.h(q, dq)
             self.par_box = ud.box(unc)
+            # the inertia is linear in the parameters: solve with its parts (interval_linalg.isolve_param)
+            self.f_parts = CentredForm(ca.Function("M_parts", [q], [ca.vertcat(*[ca.vec(Mj) for Mj in ud.M_parts(q)])]))
         spec = controller_spec(name)
         if spec.taylor:
             L = design.gains[name].lin
@@ -273,11 +276,18 @@ class ClosedLoop:
         def mat(x):
             return x.T.reshape(K, n, n).transpose(0, 2, 1)  # column-major vec -> (K, n, n)
 
-        Ml, Mh = (mat(x) for x in self.f_M.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
         Dl, Dh = (mat(x) for x in self.f_D.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
         rl, rh = self.f_r.enclose(np.vstack([ql, dql, plo]), np.vstack([qh, dqh, phi]))[:2]
-        xl, xh, _ = isolve(Ml, Mh, np.concatenate([Dl, rl.T[:, :, None]], axis=2),
-                           np.concatenate([Dh, rh.T[:, :, None]], axis=2))
+        rhs = (np.concatenate([Dl, rl.T[:, :, None]], axis=2), np.concatenate([Dh, rh.T[:, :, None]], axis=2))
+        if self.f_parts is None:
+            Ml, Mh = (mat(x) for x in self.f_M.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
+            xl, xh, _ = isolve(Ml, Mh, *rhs)
+        else:
+            Pl, Ph = self.f_parts.enclose(ql, qh)[:2]
+            P = self.par_box[0].size
+            Pc = np.array(self.f_parts.numeric.map(K)(0.5 * (ql + qh)))
+            Pl, Ph, Pc = (x.T.reshape(K, P, n, n).transpose(0, 1, 3, 2) for x in (Pl, Ph, Pc))
+            xl, xh, _ = isolve_param(Pl, Ph, Pc, self.par_box[0], self.par_box[1], n, *rhs)
         # v = ddq_d - K1 e - K2 de over the box
         vr = iv.up(np.abs(self.K[:, :n]) @ T[:n] + np.abs(self.K[:, n:]) @ T[n:])[:, None]
         vl, vh = iv.down(ddl - vr), iv.up(ddh + vr)

@@ -134,6 +134,11 @@ class UncertainDynamics:
             out = out + self.s[i] * rnea(ch, q, dq, ddq, gravity=gravity)
         return out
 
+    def M_parts(self, q) -> list:
+        """[M_1(q), ..., M_n(q), M_p(q)]: M(q; s, m_p) = sum_i s_i M_i + m_p M_p (each part PSD)."""
+        ddq = ca.SX.sym("ddq_aux", self.robot.n)
+        return [ca.jacobian(rnea(ch, q, None, ddq, gravity=False), ddq) for ch in (*self._chains, self._tip)]
+
     def M(self, q) -> ca.SX:
         ddq = ca.SX.sym("ddq_aux", self.robot.n)
         return ca.jacobian(self.tau_rb(q, None, ddq, gravity=False), ddq)
