@@ -87,10 +87,9 @@ def test_isolve_encloses_every_solution_and_refuses_singular_sets():
 
 def test_isolve_param_uses_the_psd_structure():
     """M = sum_j theta_j M_j with PSD parts: 20% per-part spread on an ill-conditioned M stays regular."""
-    from rfl_codegen.control.interval_linalg import isolve_param
-
     import casadi as ca
 
+    from rfl_codegen.control.interval_linalg import isolve_param
     from rfl_codegen.model.uncertain import UncertainDynamics
 
     rng = np.random.default_rng(11)
