@@ -15,7 +15,7 @@ from .codegen.crosscheck import crosscheck_library
 from .codegen.emit import GenOptions, generate
 from .codegen.opcount_report import opcount_table
 from .control.design import make_design
-from .control.registry import CONTROLLERS
+from .control.registry import CONTROLLERS, controller
 from .model.robot import load_robot
 from .report.format import table
 
@@ -63,9 +63,12 @@ def main(argv=None) -> int:
         tp = counts["taylor_pd"]
         for c in CONTROLLERS:
             r = counts[c]
-            op_rows.append([name, robot.n, c, r["add"], r["mul"], r["div"], r["trig"], r["flops"],
-                            f"{r['flops'] / tp['flops']:.2f}"])
-    print(table(["robot", "n", "controller", "add", "mul", "div", "sin/cos", "flops", "flops / taylor_pd"], op_rows))
+            table_key = "table1" if robot.n == 1 else "table6"  # the paper's table for this robot
+            paper = controller(c).labels.get(table_key, "")
+            op_rows.append([name, robot.n, c, f"{'Table 1' if robot.n == 1 else 'Table 6'}: {paper}" if paper else "",
+                            r["add"], r["mul"], r["div"], r["trig"], r["flops"], f"{r['flops'] / tp['flops']:.2f}"])
+    print(table(["robot", "n", "controller", "paper's label", "add", "mul", "div", "sin/cos", "flops",
+                 "flops / taylor_pd"], op_rows))
     print(f"\ndone in {time.perf_counter() - t0:.1f} s: {'FAILED' if failed else 'all cross-checks passed'}")
     return 1 if failed else 0
 
