@@ -6,7 +6,17 @@ import numpy as np
 
 from ..control.registry import described
 from ..errors import RflError
-from .common import add_design_opts, design_from_args, emit, floats, json_opt, load_robot_arg, robot_arg
+from .common import (
+    add_design_opts,
+    design_from_args,
+    emit,
+    floats,
+    json_opt,
+    load_robot_arg,
+    progress_opt,
+    robot_arg,
+    show_progress,
+)
 
 
 def _default_reference(design) -> str:
@@ -38,8 +48,12 @@ def cmd_analyze(args):
     reference = args.reference or _default_reference(design)
     e0 = floats(args.e0, "--e0") if args.e0 else None
     de0 = floats(args.de0, "--de0") if args.de0 else None
-    tc = certify_tracking(design, ctrl, reference, uncertainty=unc, region=user_region, budget=args.budget,
-                          e0=e0, de0=de0)
+    from .. import progress
+
+    # one step for the certificate; the amplitude search, when it fails, adds up to 7 more
+    with progress.ambient(1, "analyze", "step", show_progress(args)):
+        tc = certify_tracking(design, ctrl, reference, uncertainty=unc, region=user_region, budget=args.budget,
+                              e0=e0, de0=de0)
     # the sampled search of the remainder eps_f over the box the certificate covers (or the user's box)
     p = design.lin.point
     if tc.region is not None:
@@ -85,6 +99,7 @@ def register(add) -> None:
                                                               "amplitude search on failure takes as much again)")
     p.add_argument("--samples", type=int, default=4096, help="Sobol samples of the sampled remainder search")
     p.add_argument("--T", type=float, default=None, help="Gramian window of (28), seconds")
+    progress_opt(p)
     json_opt(p)
 
 

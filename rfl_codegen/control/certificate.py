@@ -45,6 +45,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg as sla
 
+from .. import progress
 from ..errors import DesignError
 from ..model.uncertain import UncertainDynamics, Uncertainty
 from ..sim.references import make_reference, symbolic_reference
@@ -624,6 +625,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         return ok, tube, b, its, why, reg, lim
 
     ok, tube, b, its, why, region_out, lim = attempt(1.0, budget)
+    progress.advance(1)
     if ok:
         reasons += lim
     else:
@@ -639,6 +641,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
             ok_m, _, _, _, _, _, lim_m = attempt(mid, budget)
             lo_a, hi_a = (mid, hi_a) if ok_m and not lim_m else (lo_a, mid)
             steps += 1
+            progress.advance(1)
         amplitude = lo_a
         reasons.append(f"largest certified amplitude of the reference's deviation from O: {amplitude:.3g} "
                        f"(bisection, {steps} steps; the reference scaled about O by this factor is certified)"
