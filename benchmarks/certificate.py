@@ -74,10 +74,10 @@ def main() -> int:
     a = tc.amplitude or 0.0
     if a > 0:
         q_l = de.lin.point.q_l
-        ref = cm._Reference("exo4", de, 10.0)
+        ref = cm.ReferenceEnclosure("exo4", de, 10.0)
         loop = cm.ClosedLoop(de, "taylor_pd", Uncertainty())
         E = np.vstack([np.zeros((4, 4)), np.eye(4)])
-        H, _ = cm.l1_gain_matrix(cm._intended_AK(de, "taylor_pd"), E)
+        H, _ = cm.l1_gain_matrix(cm.intended_AK(de, "taylor_pd"), E)
         t0 = time.perf_counter()
         ok, tube, _, _, _ = cm._fixed_point(loop, ref, H, a, budget=30)
         sec = time.perf_counter() - t0

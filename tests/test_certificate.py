@@ -234,10 +234,10 @@ def test_exo4_reference_36_not_certified_with_reason_and_amplitude_that_holds():
     assert not tca.certified
     from rfl_codegen.control import certificate as cm
 
-    ref = cm._Reference("exo4", d, 10.0)
+    ref = cm.ReferenceEnclosure("exo4", d, 10.0)
     loop = cm.ClosedLoop(d, "taylor_pd", Uncertainty())
     E = np.vstack([np.zeros((4, 4)), np.eye(4)])
-    H, _ = l1_gain_matrix(cm._intended_AK(d, "taylor_pd"), E)
+    H, _ = l1_gain_matrix(cm.intended_AK(d, "taylor_pd"), E)
     ok, tube, b, its, why = cm._fixed_point(loop, ref, H, a, budget=8)
     assert ok, why
     q_l = d.lin.point.q_l

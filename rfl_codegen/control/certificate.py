@@ -37,326 +37,23 @@ by bisection.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
-import scipy.linalg as sla
 
 from .. import progress
 from ..errors import DesignError
-from ..model.uncertain import UncertainDynamics, Uncertainty
-from ..sim.references import make_reference, symbolic_reference
+from ..model.uncertain import Uncertainty
 from . import interval_ops as iv
+from .closed_loop import ClosedLoop, ReferenceEnclosure, intended_AK
 from .design import Design
-from .interval import CentredForm, IntervalFunction
-from .interval_linalg import imatmul, isolve, isolve_param
-from .laws import controller_function
-from .registry import controller as controller_spec
-from .stability import closed_loop_matrix, is_hurwitz
+from .linear_bounds import decay_rate, l1_gain_matrix, sup_transition
+from .stability import is_hurwitz
 
-__all__ = ["ClosedLoop", "TrackingCertificate", "certify_tracking", "decay_rate", "l1_gain_matrix", "sup_transition"]
-
-
-# ------------------------------------------------------------------ linear part
-
-
-def l1_gain_matrix(AK: np.ndarray, E: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-7):
-    """Rigorous upper bound on H_ik = int_0^inf |(e^{A_K s} E)_ik| ds, and a quadrature estimate.
-
-    On [s_j, s_j + d], h(s) = e^{A_K (s - s_j)} h(s_j), so entrywise |h(s) - h(s_j)|
-    <= (e^{|A_K| d} - I) |h(s_j)| (the series of e^{A tau} - I bounded term by term
-    with |A_K|): each step's integral is at most d (|h(s_j)| + W |h(s_j)|) with
-    W = e^{|A_K| d} - I, d = ln(1 + rel) / ||A_K||.  Past the horizon S,
-    ||e^{A_K s}|| <= kappa e^{-a s} (a Lyapunov function of A_K + a I, a half the
-    spectral abscissa) bounds the tail by kappa ||h_:k(S)|| / a.  Floating-point
-    rounding in the matrix powers (relative 1e-16 per step) is far below the
-    margins.
-
-    Returns
-    -------
-    upper : ndarray (2n, n)
-    estimate : ndarray (2n, n)
-        Trapezoid-free Riemann sum of |h| on the same grid (no margins).
-    """
-    AK = np.asarray(AK, dtype=float)
-    E = np.asarray(E, dtype=float)
-    slow = -float(np.max(np.linalg.eigvals(AK).real))
-    if not slow > 0:
-        raise DesignError("A_K is not Hurwitz: the closed loop has no L1 gain")
-    a = 0.5 * slow
-    P = sla.solve_continuous_lyapunov((AK + a * np.eye(AK.shape[0])).T, -np.eye(AK.shape[0]))
-    lp = np.linalg.eigvalsh(0.5 * (P + P.T))
-    kappa = math.sqrt(lp[-1] / lp[0])
-    nrm = float(np.linalg.norm(AK, 2))
-    d = math.log1p(rel) / max(nrm, 1e-300)
-    m = 512
-    Phi = sla.expm(AK * d)
-    powers = np.empty((m, AK.shape[0], AK.shape[0]))
-    powers[0] = np.eye(AK.shape[0])
-    for j in range(1, m):
-        powers[j] = Phi @ powers[j - 1]
-    Phim = Phi @ powers[-1]
-    W = sla.expm(np.abs(AK) * d) - np.eye(AK.shape[0])
-    W = np.maximum(W, 0.0) * (1.0 + 1e-12)
-    h0 = E.copy()
-    upper = np.zeros(E.shape)
-    est = np.zeros(E.shape)
-    horizon = 200.0 / slow
-    s = 0.0
-    while True:
-        H = np.einsum("jab,bk->jak", powers, h0)  # (m, 2n, n)
-        S = np.abs(H).sum(axis=0)
-        upper += d * (S + W @ S)
-        est += d * S
-        h0 = Phim @ h0
-        s += m * d
-        tail = kappa * np.linalg.norm(h0, axis=0) / a  # per column
-        if np.all(tail <= tail_rel * np.maximum(upper.max(axis=0), 1e-300)) or s > horizon:
-            break
-    return upper + tail[None, :], est
-
-
-def sup_transition(AK: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-9) -> np.ndarray:
-    """Rigorous entrywise upper bound on sup_{t >= 0} |e^{A_K t}| (for the transient of a start off the reference).
-
-    The same step margins as :func:`l1_gain_matrix`: on each step of length d, |e^{A t}| <=
-    |e^{A t_j}| + (e^{|A| d} - I) |e^{A t_j}|; past the horizon every entry is below
-    ||e^{A t}||_2 <= kappa ||e^{A t_h}||_2.
-    """
-    AK = np.asarray(AK, dtype=float)
-    nx = AK.shape[0]
-    slow = -float(np.max(np.linalg.eigvals(AK).real))
-    if not slow > 0:
-        raise DesignError("A_K is not Hurwitz: its transient is unbounded")
-    a = 0.5 * slow
-    P = sla.solve_continuous_lyapunov((AK + a * np.eye(nx)).T, -np.eye(nx))
-    lp = np.linalg.eigvalsh(0.5 * (P + P.T))
-    kappa = math.sqrt(lp[-1] / lp[0])
-    d = math.log1p(rel) / max(float(np.linalg.norm(AK, 2)), 1e-300)
-    m = 512
-    Phi = sla.expm(AK * d)
-    powers = np.empty((m, nx, nx))
-    powers[0] = np.eye(nx)
-    for j in range(1, m):
-        powers[j] = Phi @ powers[j - 1]
-    Phim = Phi @ powers[-1]
-    W = np.maximum(sla.expm(np.abs(AK) * d) - np.eye(nx), 0.0) * (1.0 + 1e-12)
-    G = np.eye(nx)
-    U = np.zeros((nx, nx))
-    s, horizon = 0.0, 200.0 / slow
-    while True:
-        A_ = np.abs(np.einsum("jab,bc->jac", powers, G)).max(axis=0)
-        U = np.maximum(U, A_ + W @ A_)
-        G = Phim @ G
-        s += m * d
-        tail = kappa * float(np.linalg.norm(G, 2))
-        if tail <= tail_rel * float(U.max()) or s > horizon:
-            break
-    return np.maximum(U, tail)
-
-
-def decay_rate(AK: np.ndarray, frac: float = 0.9) -> dict:
-    """A Lyapunov decay rate close to the slowest pole, with its overshoot constant.
-
-    For any a below the spectral abscissa s of A_K, P solving (A_K + a I)' P +
-    P (A_K + a I) = -I gives V = x'Px with V' <= -2 a V, so ||x(t)|| <=
-    sqrt(cond P) e^{-a t} ||x(0)||.  This is what an LMI maximising the decay
-    rate would return (its supremum is s), without an SDP solver.
-    """
-    slow = -float(np.max(np.linalg.eigvals(AK).real))
-    a = frac * slow
-    nx = AK.shape[0]
-    P = sla.solve_continuous_lyapunov((AK + a * np.eye(nx)).T, -np.eye(nx))
-    lp = np.linalg.eigvalsh(0.5 * (P + P.T))
-    return {"slowest_pole": -slow, "rate": a, "overshoot": math.sqrt(lp[-1] / lp[0]), "fraction_of_slowest": frac}
-
-
-# ------------------------------------------------------------------ the nonlinear part
-
-
-def _intended_AK(design: Design, name: str) -> np.ndarray:
-    """A_K of the loop the controller is designed for (eq. 11; computed torque: [[0, I], [-L2, -L1]])."""
-    n = design.robot.n
-    if controller_spec(name).taylor:
-        g = design.gains[name]
-        return closed_loop_matrix(g.lin.A, g.lin.B, g.lin.D, g.Kp, g.Kd)
-    L1, L2 = np.asarray(design.lambda1), np.asarray(design.lambda2)
-    return np.block([[np.zeros((n, n)), np.eye(n)], [-L2, -L1]])
-
-
-class ClosedLoop:
-    """Rigorous enclosures of eta (and of the torque) over boxes of reference, error and parameters.
-
-    Every controller of the registry is u = A_hat(q) v + rho(q, dq) with v = ddq_d - K1 e - K2 de
-    ([K1, K2] the lower block row of A_K; A_hat = A for the Taylor-PD variants, whose rho =
-    B q_r + D dq_r + B0 - A ddq_l with the terms the variant uses; A_hat = M_model(q) and rho = h_model
-    for computed torque).  With the plant M ddq + h = u and N = M^-1 A_hat,
-
-        eta = K1 e + K2 de - ddq_d + ddq = (N - I) v + M^-1 (rho - h),
-
-    so the exact elimination of ddq keeps the cancellation of the PD action (the gains enter only
-    through (N - I) v).  M and A_hat - M are enclosed by the centred form (their entries are
-    trigonometric polynomials), and M^-1 [A_hat - M, rho - h] by the interval solve of
-    :func:`~.interval_linalg.isolve`.
-    """
-
-    def __init__(self, design: Design, name: str, unc: Uncertainty):
-        robot = design.robot
-        n = robot.n
-        self.n = n
-        design.require(name)
-        dyn = robot.dynamics
-        self.f_parts = None
-        AK = _intended_AK(design, name)
-        self.K = AK[n:, :]
-        q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
-        if unc.none:
-            par = ca.SX.sym("par", 0)
-            Mt = dyn.f_M(q)
-            h = dyn.f_Cdq(q, dq) + dyn.f_G(q) + dyn.friction_of(dq)
-            self.par_box = (np.zeros(0), np.zeros(0))
-        else:
-            ud = UncertainDynamics(robot)
-            par = ud.params
-            Mt = ud.M(q)
-            h = ud.h(q, dq)
-            self.par_box = ud.box(unc)
-            # the inertia is linear in the parameters: solve with its parts (interval_linalg.isolve_param)
-            self.f_parts = CentredForm(ca.Function("M_parts", [q], [ca.vertcat(*[ca.vec(Mj) for Mj in ud.M_parts(q)])]))
-        spec = controller_spec(name)
-        if spec.taylor:
-            L = design.gains[name].lin
-            pt = L.point
-            Ahat = ca.DM(L.A)
-            rho = -ca.mtimes(Ahat, ca.DM(pt.ddq_l))
-            if spec.uses("B"):
-                rho = rho + ca.mtimes(ca.DM(L.B), q - pt.q_l)
-            if spec.uses("D"):
-                rho = rho + ca.mtimes(ca.DM(L.D), dq - pt.dq_l)
-            if spec.uses("B0"):
-                rho = rho + ca.DM(L.B0)
-        else:
-            Ahat = dyn.f_M(q)
-            rho = dyn.f_Cdq(q, dq) + dyn.f_G(q) + dyn.friction_of(dq)
-        self.f_M = CentredForm(ca.Function("M_plant", [q, par], [ca.vec(Mt)]))
-        self.f_D = CentredForm(ca.Function("Ahat_minus_M", [q, par], [ca.vec(Ahat - Mt)]))
-        self.f_r = CentredForm(ca.Function("rho_minus_h", [q, dq, par], [rho - h]))
-        # the torque, over (q_d, dq_d, ddq_d, e, de): u depends on q = q_d - e and on the reference
-        law = controller_function(design, name, cse=False)
-        qd, dqd, ddqd, e, de = (ca.SX.sym(k, n) for k in ("q_d", "dq_d", "ddq_d", "e", "de"))
-        self.f_u = CentredForm(ca.Function("u", [qd, dqd, ddqd, e, de], [law(qd - e, dqd - de, qd, dqd, ddqd)]))
-        # eta itself, numerically (for the lower bounds): the plant's forward dynamics under the law
-        uu = law(qd - e, dqd - de, qd, dqd, ddqd)
-        if unc.none:
-            ddq = dyn.f_fd(qd - e, dqd - de, uu)
-        else:
-            ddq = ud.forward(qd - e, dqd - de, uu)
-        eta = ca.mtimes(ca.DM(self.K[:, :n]), e) + ca.mtimes(ca.DM(self.K[:, n:]), de) - ddqd + ddq
-        self.f_eta = ca.Function("eta", [qd, dqd, ddqd, e, de, par], [eta])
-
-    def enclose(self, ref_lo, ref_hi, T):
-        """[eta] and [u] per box.
-
-        ref_lo, ref_hi : (3n, K) boxes of (q_d, dq_d, ddq_d); T : (2n,) the error tube.
-        Returns eta_lo, eta_hi, u_lo, u_hi, each (n, K).
-        """
-        n = self.n
-        K = ref_lo.shape[1]
-        Te, Tde = T[:n, None], T[n:, None]
-        qdl, qdh = ref_lo[:n], ref_hi[:n]
-        dqdl, dqdh = ref_lo[n:2 * n], ref_hi[n:2 * n]
-        ddl, ddh = ref_lo[2 * n:], ref_hi[2 * n:]
-        ql, qh = iv.down(qdl - Te), iv.up(qdh + Te)
-        dql, dqh = iv.down(dqdl - Tde), iv.up(dqdh + Tde)
-        plo = np.repeat(self.par_box[0][:, None], K, axis=1)
-        phi = np.repeat(self.par_box[1][:, None], K, axis=1)
-
-        def mat(x):
-            return x.T.reshape(K, n, n).transpose(0, 2, 1)  # column-major vec -> (K, n, n)
-
-        Dl, Dh = (mat(x) for x in self.f_D.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
-        rl, rh = self.f_r.enclose(np.vstack([ql, dql, plo]), np.vstack([qh, dqh, phi]))[:2]
-        rhs = (np.concatenate([Dl, rl.T[:, :, None]], axis=2), np.concatenate([Dh, rh.T[:, :, None]], axis=2))
-        if self.f_parts is None:
-            Ml, Mh = (mat(x) for x in self.f_M.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
-            xl, xh, _ = isolve(Ml, Mh, *rhs)
-        else:
-            Pl, Ph = self.f_parts.enclose(ql, qh)[:2]
-            P = self.par_box[0].size
-            Pc = np.array(self.f_parts.numeric.map(K)(0.5 * (ql + qh)))
-            Pl, Ph, Pc = (x.T.reshape(K, P, n, n).transpose(0, 1, 3, 2) for x in (Pl, Ph, Pc))
-            xl, xh, _ = isolve_param(Pl, Ph, Pc, self.par_box[0], self.par_box[1], n, *rhs)
-        # v = ddq_d - K1 e - K2 de over the box
-        vr = iv.up(np.abs(self.K[:, :n]) @ T[:n] + np.abs(self.K[:, n:]) @ T[n:])[:, None]
-        vl, vh = iv.down(ddl - vr), iv.up(ddh + vr)
-        tl, th = imatmul(xl[:, :, :n], xh[:, :, :n], vl.T[:, :, None], vh.T[:, :, None])
-        el, eh = iv.add(tl[:, :, 0], th[:, :, 0], xl[:, :, n], xh[:, :, n])
-        zl = np.vstack([qdl, dqdl, ddl, np.repeat(-Te, K, axis=1), np.repeat(-Tde, K, axis=1)])
-        zh = np.vstack([qdh, dqdh, ddh, np.repeat(Te, K, axis=1), np.repeat(Tde, K, axis=1)])
-        ul, uh = self.f_u.enclose(zl, zh)[:2]
-        return el.T, eh.T, ul, uh
-
-    def sample_eta(self, ref_lo, ref_hi, T, per_box: int = 4, seed: int = 0):
-        """max |eta_k| at random points of the boxes: a lower bound on the maximum over them."""
-        n = self.n
-        rng = np.random.default_rng(seed)
-        K = ref_lo.shape[1]
-        lo = np.vstack([ref_lo, np.repeat(-T[:, None], K, axis=1), np.repeat(self.par_box[0][:, None], K, axis=1)])
-        hi = np.vstack([ref_hi, np.repeat(T[:, None], K, axis=1), np.repeat(self.par_box[1][:, None], K, axis=1)])
-        pts = [0.5 * (lo + hi)] + [lo + rng.random(lo.shape) * (hi - lo) for _ in range(per_box - 1)]
-        Z = np.hstack(pts)
-        nz = Z.shape[1]
-        sizes = [n, n, n, n, n, int(self.par_box[0].size)]
-        offs = np.cumsum([0] + sizes)
-        args = [Z[offs[i]:offs[i + 1]] for i in range(len(sizes))]
-        val = np.array(self.f_eta.map(nz)(*args))
-        return np.max(np.abs(val), axis=1)
-
-
-class _Reference:
-    """The reference enclosed on slabs of time (rigorous for a closed form; a hull of samples otherwise)."""
-
-    def __init__(self, spec: str, design: Design, t_end: float):
-        robot = design.robot
-        self.n = robot.n
-        self.point = design.lin.point
-        self.sym = symbolic_reference(spec, robot.n, robot.name, q_l=self.point.q_l)
-        if self.sym is not None:
-            self.name = spec
-            self.period = self.sym.period
-            self.rigorous = True
-            self.kind = "closed form over one period" if self.period else "constant (closed form)"
-            self._iv = IntervalFunction(self.sym.f)
-        else:
-            self.name = spec
-            self.period = None
-            self.rigorous = False
-            self.kind = "sampled: hull of 0.1 ms samples widened by one step's change (an estimate)"
-            dt = 1e-4
-            t = np.arange(0.0, t_end + dt / 2, dt)
-            ref = make_reference(spec, t, robot.n, robot.name, q_l=self.point.q_l)
-            lo, hi = [], []
-            for x in (ref.q_d, ref.dq_d, ref.ddq_d):
-                step = np.max(np.abs(np.diff(x, axis=0)), axis=0) if x.shape[0] > 1 else np.zeros(x.shape[1])
-                lo.append(x.min(axis=0) - step)
-                hi.append(x.max(axis=0) + step)
-            self._box = (np.concatenate(lo)[:, None], np.concatenate(hi)[:, None])
-
-    def slabs(self, edges: np.ndarray | None, alpha: float = 1.0):
-        """(lo, hi) of shape (3n, S) for the slabs between ``edges`` (or the one box), scaled by alpha."""
-        if self.sym is None:
-            lo, hi = self._box
-        elif self.period is None:
-            lo, hi = self._iv.eval(np.zeros((1, 1)), np.zeros((1, 1)))
-        else:
-            lo, hi = self._iv.eval(edges[None, :-1], edges[None, 1:])
-        if alpha != 1.0:
-            c = np.concatenate([self.point.q_l, self.point.dq_l, self.point.ddq_l])[:, None]
-            lo, hi = iv.down(c + alpha * (lo - c)), iv.up(c + alpha * (hi - c))
-        return lo, hi
+# ClosedLoop, ReferenceEnclosure, intended_AK and the linear bounds are re-exported for convenience
+__all__ = ["ClosedLoop", "ReferenceEnclosure", "TrackingCertificate", "certify_tracking", "decay_rate", "intended_AK",
+           "l1_gain_matrix", "sup_transition"]
 
 
 # ------------------------------------------------------------------ the certificate
@@ -440,7 +137,7 @@ class _Bound:
     finite: bool
 
 
-def _eta_bound(loop: ClosedLoop, ref: _Reference, T: np.ndarray, alpha: float, budget: float,
+def _eta_bound(loop: ClosedLoop, ref: ReferenceEnclosure, T: np.ndarray, alpha: float, budget: float,
                slabs0: int = 64, rtol: float = 0.1, max_slabs: int = 8192) -> _Bound:
     """Upper bounds on |eta_k| (and |u_k|) over the reference (all t) plus the tube T, and lower bounds.
 
@@ -500,7 +197,7 @@ def _eta_bound(loop: ClosedLoop, ref: _Reference, T: np.ndarray, alpha: float, b
                   bool(np.all(np.isfinite(up)) and np.all(np.isfinite(mu))))
 
 
-def _fixed_point(loop: ClosedLoop, ref: _Reference, H: np.ndarray, alpha: float, budget: float,
+def _fixed_point(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha: float, budget: float,
                  max_iter: int = 30, inflate: float = 0.15, transient=None):
     """Iterate box -> eta bound -> tube until the tube is strictly inside the box.
 
@@ -595,12 +292,12 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     if reference is None:
         raise DesignError("certify_tracking: give a reference (e.g. exo4, setpoint:0.5, duffing, csv:FILE)")
     design.require(controller)
-    AK = _intended_AK(design, controller)
+    AK = intended_AK(design, controller)
     if not is_hurwitz(AK):
         raise DesignError(f"the closed loop A_K of {controller} is not Hurwitz: no certificate")
     E = np.vstack([np.zeros((n, n)), np.eye(n)])
     H, H_est = l1_gain_matrix(AK, E)
-    ref = _Reference(reference, design, t_end)
+    ref = ReferenceEnclosure(reference, design, t_end)
     loop = ClosedLoop(design, controller, unc)
     reasons: list[str] = []
     transient = None
@@ -673,7 +370,7 @@ def _start(v, n: int, what: str) -> np.ndarray:
     return a
 
 
-def _region_and_limits(design, ref: _Reference, tube, b: _Bound, loop: ClosedLoop, user_region, alpha: float = 1.0):
+def _region_and_limits(design, ref: ReferenceEnclosure, tube, b: _Bound, loop: ClosedLoop, user_region, alpha: float = 1.0):
     """The certified region (reference range plus tube) and the limit checks; (region dict, reasons)."""
     robot = design.robot
     n = robot.n
