@@ -27,6 +27,12 @@ class Parser(argparse.ArgumentParser):
             self.exit(2)
         self.exit(2, f"rfl-codegen: error: {message}\n")
 
+    def _get_values(self, action, arg_strings):
+        # argparse (Python < 3.12) strips a value "--" (``--ts=--``) and hands the option an empty list
+        if action.nargs is None and action.option_strings and arg_strings == ["--"]:
+            self.error(f"argument {'/'.join(action.option_strings)}: expected one value, got '--'")
+        return super()._get_values(action, arg_strings)
+
 
 def floats(text: str, what: str) -> list[float]:
     """Comma- (or semicolon-) separated numbers from option ``what``."""

@@ -129,7 +129,10 @@ class _Ctx:
     def number(self, value: Any, path: str, *, positive=False, nonneg=False) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(path, f"must be a number, got {_tname(value)}")
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:  # a TOML integer beyond any float (10**400)
+            raise self.fail(path, f"must be finite, got an integer of {len(str(abs(value)))} digits") from None
         if not math.isfinite(x):
             raise self.fail(path, f"must be finite, got {x}")
         if positive and not x > 0:

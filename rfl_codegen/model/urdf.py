@@ -77,6 +77,40 @@ def _check_names_and_numbers(source: str, links, joints) -> None:
             raise SpecError(source, f"link {lk.name}.inertial.origin", "must be finite numbers")
 
 
+# the numeric attributes yourdfpy reads, by element: how many numbers each holds
+_NUMERIC = {
+    "origin": {"xyz": 3, "rpy": 3},
+    "axis": {"xyz": 3},
+    "mass": {"value": 1},
+    "inertia": {k: 1 for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")},
+    "limit": {"lower": 1, "upper": 1, "effort": 1, "velocity": 1},
+    "dynamics": {"damping": 1, "friction": 1},
+}
+
+
+def _check_numeric_attributes(source: str, root) -> None:
+    """Refuse a numeric attribute that is not the right count of numbers (``xyz="1 2"``, ``value="abc"``)
+    by its joint or link, before yourdfpy fails on it with a numpy message."""
+    def walk(el, owner):
+        for child in el:
+            spec = _NUMERIC.get(child.tag, {}) if owner else {}
+            for attr, count in spec.items():
+                text = child.get(attr)
+                if text is None:
+                    continue
+                try:
+                    ok = len([float(x) for x in text.split()]) == count
+                except ValueError:
+                    ok = False
+                if not ok:
+                    what = "a number" if count == 1 else f"{count} numbers"
+                    raise SpecError(source, f"{owner} <{child.tag} {attr}>", f"expected {what}, got {text!r}")
+            named = child.tag in ("link", "joint") and el is root
+            walk(child, f"{child.tag} {child.get('name')}" if named else owner)
+
+    walk(root, None)
+
+
 def _origin(o) -> np.ndarray:
     return np.eye(4) if o is None else np.asarray(o, dtype=float)
 
@@ -147,9 +181,10 @@ def lower_urdf(path: str | Path, base: str | None = None, tip: str | None = None
     import xml.etree.ElementTree as ET
 
     try:
-        ET.fromstring(data)
+        root = ET.fromstring(data)
     except ET.ParseError as exc:
         raise SpecError(source, "", f"malformed URDF: {exc}") from None
+    _check_numeric_attributes(source, root)
     import logging
 
     log = logging.getLogger("yourdfpy")

@@ -34,6 +34,9 @@ def spec_from_lowered(lowered: dict, source: str) -> RobotSpec:
         # name the URDF joint/link instead of the internal field path
         idx = exc.field.split("]")[0].split("[")[-1] if exc.field.startswith("joints[") else None
         where = where_of[int(idx)] if idx is not None else exc.field
+        rest = exc.field.split("]", 1)[1].lstrip(".") if idx is not None else ""
+        if rest:  # which quantity of the lowered link: com[1], mass, inertia, placement.xyz[0], ...
+            where = f"{where} {rest}"
         raise SpecError(source, where, exc.reason) from None
     return dataclasses.replace(spec, origin={"format": "urdf", "base": lowered["base"], "tip": lowered["tip"]})
 
