@@ -56,7 +56,8 @@ def main():
     print(f"\nquadratic fit of taylor_pd: {tp[0]:.2f} n^2 + {tp[1]:.1f} n + {tp[2]:.1f}; linear fit of computed_torque"
           f" (n >= 4): {ct[0]:.1f} n + {ct[1]:.1f}; multiplications cross at n = {max(roots) if roots else float('nan'):.0f}")
     print("\nWhat this measures against the paper's O(n) vs O(n^2) claim (section 5.2): the Taylor-PD law is")
-    print("dense matrix-vector products (Kp e + Kd de + A ddq + B q + D dq), so its multiplications grow as n^2;")
+    print("dense matrix-vector products (factored: A (ddq_dr + L1 de + L2 e) + B q_r + D dq_r, three of them),")
+    print("so its multiplications grow as n^2;")
     print("computed torque from a customised Newton-Euler recursion grows as n.  The claim holds the other way")
     print("round; Taylor-PD is still cheaper at every n measured here, because its n^2 has a small constant.")
     try:

@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import numpy as np  # noqa: E402
 from common import scaling_robots  # noqa: E402
 
 from rfl_codegen.codegen.bench import (  # noqa: E402
@@ -68,11 +69,24 @@ def main():
                              f"{F_CPU / mi / 1e3:.0f}" if m4f else "n/a", f"{ratio:.2f}" if c == "computed_torque" else ""])
             ratios.append((label, robot.n, ratio))
             print(f"  measured {label}", file=sys.stderr)
-    print(f"Emitted C ({args.precision}), Taylor-PD (eq. 8) against computed torque (eq. 35, customised RNEA):")
+    print(f"Emitted C ({args.precision}), Taylor-PD (eq. 8, factored) against computed torque (eq. 35, customised RNEA):")
     print(table(["robot", "n", "controller", "flops", "host ns/call [IQR]", "host instr (callgrind)",
                  "M4F instr", "M4F cycles >=", "max kHz @168MHz", "CT/TPD (M4F instr)"], rows))
-    print("\nratio computed torque / Taylor-PD in Cortex-M4F instructions per call, by n (goal at n = 6: >= 5):")
+    what = "Cortex-M4F" if m4f else "host (callgrind)"
+    print(f"\nratio computed torque / Taylor-PD in {what} instructions per call, by n (goal at n = 6: >= 5):")
     print("  " + ", ".join(f"{lab} (n={n}): {r:.2f}" for lab, n, r in ratios))
+    # where the two laws would cross, from the random chains (n >= 3): quadratic Taylor-PD, linear CT
+    col = 6 if m4f else 5
+    chains = [(int(r[1]), float(r[col]), r[2]) for r in rows if str(r[0]).startswith("chain") and int(r[1]) >= 3]
+    tp = [(n, y) for n, y, c in chains if c == "taylor_pd"]
+    ct = [(n, y) for n, y, c in chains if c == "computed_torque"]
+    if len(tp) >= 3 and len(ct) >= 2:
+        a = np.polyfit([n for n, _ in tp], [y for _, y in tp], 2)
+        b = np.polyfit([n for n, _ in ct], [y for _, y in ct], 1)
+        roots = [x.real for x in np.roots(a - np.r_[0.0, b]) if abs(x.imag) < 1e-9 and x.real > 0]
+        cross = f"n = {max(roots):.0f}" if roots else "never"
+        print(f"  {what} instructions: Taylor-PD {a[0]:.2f} n^2 + {a[1]:.1f} n + {a[2]:.0f}, computed torque "
+              f"{b[0]:.1f} n + {b[1]:.0f}: they cross at {cross}")
 
 
 if __name__ == "__main__":
