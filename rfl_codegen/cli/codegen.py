@@ -29,7 +29,7 @@ def _gen_options(args) -> GenOptions:
     return GenOptions(precision=args.precision, controllers=ctrls, plant=not args.no_plant,
                       runtime_params=args.runtime_params, param_form=args.param_form, saturate=args.saturate,
                       cse=not args.no_cse,
-                      footprint=args.footprint)
+                      footprint=args.footprint, prefix=args.prefix)
 
 
 def cmd_generate(args):
@@ -135,6 +135,7 @@ def register(add) -> None:
     robot_arg(p)
     p.add_argument("--out", required=True, help="output folder; files go to OUT/<robot>/ and nowhere else")
     p.add_argument("--precision", default="double", choices=PRECISIONS, help="C real type (default double)")
+    p.add_argument("--prefix", help="C symbol prefix, a C identifier (default rfl_<robot>); macros are it upper-cased")
     p.add_argument("--controllers", help=f"comma-separated subset of: {described()} (default all)")
     add_design_opts(p, model=False)
     p.add_argument("--runtime-params", action="store_true", help="pass gains and operating point at run time")

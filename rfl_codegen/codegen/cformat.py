@@ -39,6 +39,22 @@ def c_comment(text: str) -> str:
     return s.replace("*/", "* /").replace("/*", "/ *").replace("??", "? ?")
 
 
+def c_string(text: str) -> str:
+    """``text`` as a C string literal: its UTF-8 bytes, printable ASCII as is except ``"``, ``\\`` and
+    ``?`` (no trigraphs), escaped, and ``*`` (no ``*/`` or ``/*`` in the file, even in a string), every
+    other byte as a three-digit octal escape (which cannot run on into the next character, unlike ``\\x``)."""
+    out = []
+    for b in text.encode("utf-8"):
+        ch = chr(b)
+        if ch in '"\\?':
+            out.append("\\" + ch)
+        elif 32 <= b < 127 and ch != "*":
+            out.append(ch)
+        else:
+            out.append(f"\\{b:03o}")
+    return '"' + "".join(out) + '"'
+
+
 def c_literal(x: float, precision: str) -> str:
     """``x`` as a C literal of ``precision`` ("double" or "float"), exactly round-tripping."""
     x = float(x)
@@ -76,4 +92,4 @@ def float_c(code: str) -> str:
     return _LITERAL_RE.sub(lambda m: c_literal(float(m.group(1)), "float"), code)
 
 
-__all__ = ["c_comment", "c_identifier", "c_literal", "float_c", "require_finite_code"]
+__all__ = ["c_comment", "c_identifier", "c_literal", "c_string", "float_c", "require_finite_code"]

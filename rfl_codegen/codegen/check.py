@@ -19,7 +19,7 @@ _TMP = re.compile(r"^\..+\.[A-Za-z0-9_]{6,}\.tmp$")  # per-file temporaries of e
 def _looks_generated(d: Path) -> bool:
     """A folder that held a package (API header beside its CasADi header), with or without manifest."""
     return any(h.name.endswith("_casadi.h") and (d / (h.name[: -len("_casadi.h")] + ".h")).is_file()
-               for h in d.glob("rfl_*_casadi.h"))
+               for h in d.glob("*_casadi.h"))
 
 
 def _hidden(p: Path, root: Path) -> bool:

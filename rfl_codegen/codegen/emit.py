@@ -25,6 +25,7 @@ from ..control.laws import ParamLayout, controller_function, law_form, plant_fun
 from ..control.registry import REGISTRY
 from ..errors import GenerationError
 from .cformat import c_comment, c_identifier, c_literal, float_c, require_finite_code
+from .constants import constant_macros
 from .firmware import measure_footprint
 from .manifest import is_bundled, manifest_bytes, source_ref
 from .opcount import count_ops
@@ -140,7 +141,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     opts = opts.resolved(design.controllers)
     real = opts.precision
     cid = c_identifier(robot.name)
-    prefix = f"rfl_{cid}"
+    prefix = opts.prefix or f"rfl_{cid}"  # a C identifier (GenOptions.validate)
     macro = prefix.upper()
     cg_prefix = f"{prefix}_cg"
     n = robot.n
@@ -233,6 +234,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
         joint_comment=c_comment(", ".join(robot.joint_names)),
         q_l_text=", ".join(f"{x:.6g}" for x in design.q_l), at_name=c_comment(design.at_name or ""),
         lambda1_text=diag_text(design.lambda1), lambda2_text=diag_text(design.lambda2),
+        constants=constant_macros(design, opts.controllers, macro, real),
         **files_names,
     )
     if opts.saturate:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from ..errors import GenerationError
@@ -9,6 +10,11 @@ from ..model.robot import Robot
 
 PRECISIONS = ("double", "float")
 PARAM_FORMS = ("direct", "factored")  # = control.laws.FORMS; options imports nothing of control
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if inline int long "
+    "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
+    "_Bool _Complex _Imaginary".split())
+MAX_PREFIX = 40  # + "_cg_" + a function name stays within the 63 significant characters C99 guarantees
 
 
 @dataclass
@@ -36,6 +42,8 @@ class GenOptions:
         CasADi's common-subexpression elimination.
     footprint : bool
         Measure Cortex-M4F flash/RAM/stack after rendering (needs arm-none-eabi-gcc).
+    prefix : str or None
+        The C symbol prefix (a C identifier; macros are it upper-cased); None: ``rfl_<robot>``.
     """
 
     precision: str = "double"
@@ -46,6 +54,7 @@ class GenOptions:
     saturate: bool = False
     cse: bool = True
     footprint: bool = False
+    prefix: str | None = None
 
     def resolved(self, available: tuple[str, ...]) -> GenOptions:
         """A copy with ``controllers`` filled in from ``available`` (the design's) when None."""
@@ -77,6 +86,8 @@ class GenOptions:
             raise GenerationError("nothing to generate: no controllers and --no-plant")
         if len(set(ctrls)) != len(ctrls):
             raise GenerationError("--controllers: a controller is listed twice")
+        if self.prefix is not None:
+            check_prefix(self.prefix)
         if self.saturate:
             for j in robot.spec.joints:
                 if j.limits.torque is None:
@@ -93,16 +104,34 @@ class GenOptions:
             "saturate": self.saturate,
             "cse": self.cse,
             "footprint": self.footprint,
+            **({"prefix": self.prefix} if self.prefix is not None else {}),
         }
 
     @classmethod
     def from_dict(cls, d: dict) -> GenOptions:
         """The inverse of :meth:`as_dict`; unknown keys (a manifest's design request) are ignored."""
         kw = {k: d[k] for k in ("precision", "plant", "runtime_params", "param_form", "saturate", "cse",
-                                         "footprint") if k in d}
+                                         "footprint", "prefix") if k in d}
         if d.get("controllers") is not None:
             kw["controllers"] = tuple(d["controllers"])
         return cls(**kw)
 
 
-__all__ = ["PARAM_FORMS", "PRECISIONS", "GenOptions"]
+def check_prefix(prefix) -> str:
+    """``prefix`` if it can start every C symbol of a package: an identifier (ASCII letters, digits,
+    underscores, not starting with a digit), not a C keyword, not reserved to the implementation
+    (``_X...``, ``__...``), at most :data:`MAX_PREFIX` characters; else GenerationError."""
+    if not isinstance(prefix, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", prefix):
+        raise GenerationError(f"--prefix: must be a C identifier (letters, digits, underscores, not starting with a "
+                              f"digit), got {prefix!r}")
+    if prefix in C_KEYWORDS:
+        raise GenerationError(f"--prefix: {prefix!r} is a C keyword")
+    if prefix.startswith("__") or re.match(r"_[A-Z]", prefix):
+        raise GenerationError(f"--prefix: {prefix!r} is reserved to the C implementation (leading __ or _ and a "
+                              "capital)")
+    if len(prefix) > MAX_PREFIX:
+        raise GenerationError(f"--prefix: at most {MAX_PREFIX} characters, got {len(prefix)}")
+    return prefix
+
+
+__all__ = ["MAX_PREFIX", "PARAM_FORMS", "PRECISIONS", "GenOptions", "check_prefix"]

@@ -40,6 +40,28 @@ typedef double rfl_exo4_real;
 #define RFL_EXO4_SZ_W 36
 #define RFL_EXO4_SZ_IW 1
 
+/* The robot and the default design as brace initialisers, e.g.
+ *   static const char *const names[RFL_EXO4_N] = RFL_EXO4_JOINT_NAMES;
+ *   static const rfl_exo4_real q_max[RFL_EXO4_N] = RFL_EXO4_Q_MAX;
+ * Gain matrices are row-major n x n (RFL_EXO4_N * RFL_EXO4_N values). */
+#define RFL_EXO4_JOINT_NAMES { "shoulder_1", "shoulder_2", "shoulder_3", "elbow" }  /* joint names, base to tip, exactly as in the spec (UTF-8) */
+#define RFL_EXO4_Q_MIN { -3.1, -0.5, -3.1, -2.5 }  /* position lower limits, rad or m */
+#define RFL_EXO4_Q_MAX { 3.1, 3.6, 3.1, 2.5 }  /* position upper limits, rad or m */
+#define RFL_EXO4_DQ_MIN { -2.0, -2.0, -2.5, -2.5 }  /* velocity lower limits, rad/s or m/s */
+#define RFL_EXO4_DQ_MAX { 2.0, 2.0, 2.5, 2.5 }  /* velocity upper limits, rad/s or m/s */
+#define RFL_EXO4_TAU_MIN { -134.0, -134.0, -56.0, -21.0 }  /* torque lower limits, N m or N */
+#define RFL_EXO4_TAU_MAX { 134.0, 134.0, 56.0, 21.0 }  /* torque upper limits, N m or N */
+#define RFL_EXO4_U1_KP { 229.3539007592829, 0.0, -39.972455676110805, 0.0, 0.0, 556.5554309096519, 0.0, 173.73371545482595, -159.88982270444322, 0.0, 312.7693786808122, 0.0, 0.0, 173.73371545482595, 0.0, 69.712 }  /* Kp, the design's gains of u1 (model double-integrator), row-major n x n */
+#define RFL_EXO4_U1_KD { 7.64513002530943, 0.0, -2.664830378407387, 0.0, 0.0, 27.827771545482598, 0.0, 8.6866857727413, -5.329660756814774, 0.0, 20.851291912054148, 0.0, 0.0, 8.6866857727413, 0.0, 3.4856000000000003 }  /* Kd, the design's gains of u1 (model double-integrator), row-major n x n */
+#define RFL_EXO4_U2_KP { 229.3539007592829, 11.552535436688201, -39.972455676110805, 2.8554925792009067, 11.5525354366882, 556.5554309096519, 0.0, 173.73371545482595, -159.88982270444322, 0.0, 312.7693786808122, 0.29087164773969915, 2.8554925792009067, 173.73371545482595, 0.2908716477396992, 69.712 }  /* Kp, the design's gains of u2 (model gravity), row-major n x n */
+#define RFL_EXO4_U2_KD { 7.64513002530943, 0.0, -2.664830378407387, 0.0, 0.0, 27.827771545482598, 0.0, 8.6866857727413, -5.329660756814774, 0.0, 20.851291912054148, 0.0, 0.0, 8.6866857727413, 0.0, 3.4856000000000003 }  /* Kd, the design's gains of u2 (model gravity), row-major n x n */
+#define RFL_EXO4_U3_KP { 229.3539007592829, 11.552535436688201, -39.972455676110805, 2.8554925792009067, 11.5525354366882, 556.5554309096519, 0.0, 173.73371545482595, -159.88982270444322, 0.0, 312.7693786808122, 0.29087164773969915, 2.8554925792009067, 173.73371545482595, 0.2908716477396992, 69.712 }  /* Kp, the design's gains of u3 (model full-derivative), row-major n x n */
+#define RFL_EXO4_U3_KD { 7.64513002530943, 0.0, -2.664830378407387, 0.0, 0.0, 27.827771545482598, 0.0, 8.6866857727413, -5.329660756814774, 0.0, 20.851291912054148, 0.0, 0.0, 8.6866857727413, 0.0, 3.4856000000000003 }  /* Kd, the design's gains of u3 (model full-derivative), row-major n x n */
+#define RFL_EXO4_TAYLOR_PD_KP { 229.3539007592829, 11.552535436688201, -39.972455676110805, 2.8554925792009067, 11.5525354366882, 556.5554309096519, 0.0, 173.73371545482595, -159.88982270444322, 0.0, 312.7693786808122, 0.29087164773969915, 2.8554925792009067, 173.73371545482595, 0.2908716477396992, 69.712 }  /* Kp, the design's gains of taylor_pd (model taylor), row-major n x n */
+#define RFL_EXO4_TAYLOR_PD_KD { 7.64513002530943, 0.0, -2.664830378407387, 0.0, 0.0, 27.827771545482598, 0.0, 8.6866857727413, -5.329660756814774, 0.0, 20.851291912054148, 0.0, 0.0, 8.6866857727413, 0.0, 3.4856000000000003 }  /* Kd, the design's gains of taylor_pd (model taylor), row-major n x n */
+#define RFL_EXO4_COMPUTED_TORQUE_LAMBDA1 { 120.0, 0.0, 0.0, 0.0, 0.0, 80.0, 0.0, 0.0, 0.0, 0.0, 60.0, 0.0, 0.0, 0.0, 0.0, 80.0 }  /* Lambda1, the desired closed loop of computed_torque, row-major n x n */
+#define RFL_EXO4_COMPUTED_TORQUE_LAMBDA2 { 3600.0, 0.0, 0.0, 0.0, 0.0, 1600.0, 0.0, 0.0, 0.0, 0.0, 900.0, 0.0, 0.0, 0.0, 0.0, 1600.0 }  /* Lambda2, the desired closed loop of computed_torque, row-major n x n */
+
 /* Caller-owned work memory for the re-entrant *_r variants. */
 typedef struct {
   rfl_exo4_real w[36];

@@ -40,6 +40,28 @@ typedef double rfl_pendulum1_real;
 #define RFL_PENDULUM1_SZ_W 6
 #define RFL_PENDULUM1_SZ_IW 1
 
+/* The robot and the default design as brace initialisers, e.g.
+ *   static const char *const names[RFL_PENDULUM1_N] = RFL_PENDULUM1_JOINT_NAMES;
+ *   static const rfl_pendulum1_real q_max[RFL_PENDULUM1_N] = RFL_PENDULUM1_Q_MAX;
+ * Gain matrices are row-major n x n (RFL_PENDULUM1_N * RFL_PENDULUM1_N values). */
+#define RFL_PENDULUM1_JOINT_NAMES { "q1" }  /* joint names, base to tip, exactly as in the spec (UTF-8) */
+#define RFL_PENDULUM1_Q_MIN { -12.0 }  /* position lower limits, rad or m */
+#define RFL_PENDULUM1_Q_MAX { 12.0 }  /* position upper limits, rad or m */
+#define RFL_PENDULUM1_DQ_MIN { -40.0 }  /* velocity lower limits, rad/s or m/s */
+#define RFL_PENDULUM1_DQ_MAX { 40.0 }  /* velocity upper limits, rad/s or m/s */
+#define RFL_PENDULUM1_TAU_MIN { -120.0 }  /* torque lower limits, N m or N */
+#define RFL_PENDULUM1_TAU_MAX { 120.0 }  /* torque upper limits, N m or N */
+#define RFL_PENDULUM1_U1_KP { 18.52 }  /* Kp, the design's gains of u1 (model double-integrator), row-major n x n */
+#define RFL_PENDULUM1_U1_KD { 3.704 }  /* Kd, the design's gains of u1 (model double-integrator), row-major n x n */
+#define RFL_PENDULUM1_U2_KP { 15.920000000000002 }  /* Kp, the design's gains of u2 (model gravity), row-major n x n */
+#define RFL_PENDULUM1_U2_KD { 3.704 }  /* Kd, the design's gains of u2 (model gravity), row-major n x n */
+#define RFL_PENDULUM1_U3_KP { 15.920000000000002 }  /* Kp, the design's gains of u3 (model full-derivative), row-major n x n */
+#define RFL_PENDULUM1_U3_KD { 3.6850000000000005 }  /* Kd, the design's gains of u3 (model full-derivative), row-major n x n */
+#define RFL_PENDULUM1_TAYLOR_PD_KP { 15.920000000000002 }  /* Kp, the design's gains of taylor_pd (model taylor), row-major n x n */
+#define RFL_PENDULUM1_TAYLOR_PD_KD { 3.6850000000000005 }  /* Kd, the design's gains of taylor_pd (model taylor), row-major n x n */
+#define RFL_PENDULUM1_COMPUTED_TORQUE_LAMBDA1 { 20.0 }  /* Lambda1, the desired closed loop of computed_torque, row-major n x n */
+#define RFL_PENDULUM1_COMPUTED_TORQUE_LAMBDA2 { 100.0 }  /* Lambda2, the desired closed loop of computed_torque, row-major n x n */
+
 /* Caller-owned work memory for the re-entrant *_r variants. */
 typedef struct {
   rfl_pendulum1_real w[6];

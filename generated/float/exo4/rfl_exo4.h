@@ -40,6 +40,28 @@ typedef float rfl_exo4_real;
 #define RFL_EXO4_SZ_W 36
 #define RFL_EXO4_SZ_IW 1
 
+/* The robot and the default design as brace initialisers, e.g.
+ *   static const char *const names[RFL_EXO4_N] = RFL_EXO4_JOINT_NAMES;
+ *   static const rfl_exo4_real q_max[RFL_EXO4_N] = RFL_EXO4_Q_MAX;
+ * Gain matrices are row-major n x n (RFL_EXO4_N * RFL_EXO4_N values). */
+#define RFL_EXO4_JOINT_NAMES { "shoulder_1", "shoulder_2", "shoulder_3", "elbow" }  /* joint names, base to tip, exactly as in the spec (UTF-8) */
+#define RFL_EXO4_Q_MIN { -3.1e+00f, -5.0e-01f, -3.1e+00f, -2.5e+00f }  /* position lower limits, rad or m */
+#define RFL_EXO4_Q_MAX { 3.1e+00f, 3.6e+00f, 3.1e+00f, 2.5e+00f }  /* position upper limits, rad or m */
+#define RFL_EXO4_DQ_MIN { -2.0e+00f, -2.0e+00f, -2.5e+00f, -2.5e+00f }  /* velocity lower limits, rad/s or m/s */
+#define RFL_EXO4_DQ_MAX { 2.0e+00f, 2.0e+00f, 2.5e+00f, 2.5e+00f }  /* velocity upper limits, rad/s or m/s */
+#define RFL_EXO4_TAU_MIN { -1.34e+02f, -1.34e+02f, -5.6e+01f, -2.1e+01f }  /* torque lower limits, N m or N */
+#define RFL_EXO4_TAU_MAX { 1.34e+02f, 1.34e+02f, 5.6e+01f, 2.1e+01f }  /* torque upper limits, N m or N */
+#define RFL_EXO4_U1_KP { 2.293539e+02f, 0.0e+00f, -3.9972454e+01f, 0.0e+00f, 0.0e+00f, 5.565554e+02f, 0.0e+00f, 1.7373372e+02f, -1.5988982e+02f, 0.0e+00f, 3.1276938e+02f, 0.0e+00f, 0.0e+00f, 1.7373372e+02f, 0.0e+00f, 6.9712e+01f }  /* Kp, the design's gains of u1 (model double-integrator), row-major n x n */
+#define RFL_EXO4_U1_KD { 7.64513e+00f, 0.0e+00f, -2.6648304e+00f, 0.0e+00f, 0.0e+00f, 2.7827772e+01f, 0.0e+00f, 8.686686e+00f, -5.329661e+00f, 0.0e+00f, 2.0851292e+01f, 0.0e+00f, 0.0e+00f, 8.686686e+00f, 0.0e+00f, 3.4856e+00f }  /* Kd, the design's gains of u1 (model double-integrator), row-major n x n */
+#define RFL_EXO4_U2_KP { 2.293539e+02f, 1.1552535e+01f, -3.9972454e+01f, 2.8554926e+00f, 1.1552535e+01f, 5.565554e+02f, 0.0e+00f, 1.7373372e+02f, -1.5988982e+02f, 0.0e+00f, 3.1276938e+02f, 2.9087165e-01f, 2.8554926e+00f, 1.7373372e+02f, 2.9087165e-01f, 6.9712e+01f }  /* Kp, the design's gains of u2 (model gravity), row-major n x n */
+#define RFL_EXO4_U2_KD { 7.64513e+00f, 0.0e+00f, -2.6648304e+00f, 0.0e+00f, 0.0e+00f, 2.7827772e+01f, 0.0e+00f, 8.686686e+00f, -5.329661e+00f, 0.0e+00f, 2.0851292e+01f, 0.0e+00f, 0.0e+00f, 8.686686e+00f, 0.0e+00f, 3.4856e+00f }  /* Kd, the design's gains of u2 (model gravity), row-major n x n */
+#define RFL_EXO4_U3_KP { 2.293539e+02f, 1.1552535e+01f, -3.9972454e+01f, 2.8554926e+00f, 1.1552535e+01f, 5.565554e+02f, 0.0e+00f, 1.7373372e+02f, -1.5988982e+02f, 0.0e+00f, 3.1276938e+02f, 2.9087165e-01f, 2.8554926e+00f, 1.7373372e+02f, 2.9087165e-01f, 6.9712e+01f }  /* Kp, the design's gains of u3 (model full-derivative), row-major n x n */
+#define RFL_EXO4_U3_KD { 7.64513e+00f, 0.0e+00f, -2.6648304e+00f, 0.0e+00f, 0.0e+00f, 2.7827772e+01f, 0.0e+00f, 8.686686e+00f, -5.329661e+00f, 0.0e+00f, 2.0851292e+01f, 0.0e+00f, 0.0e+00f, 8.686686e+00f, 0.0e+00f, 3.4856e+00f }  /* Kd, the design's gains of u3 (model full-derivative), row-major n x n */
+#define RFL_EXO4_TAYLOR_PD_KP { 2.293539e+02f, 1.1552535e+01f, -3.9972454e+01f, 2.8554926e+00f, 1.1552535e+01f, 5.565554e+02f, 0.0e+00f, 1.7373372e+02f, -1.5988982e+02f, 0.0e+00f, 3.1276938e+02f, 2.9087165e-01f, 2.8554926e+00f, 1.7373372e+02f, 2.9087165e-01f, 6.9712e+01f }  /* Kp, the design's gains of taylor_pd (model taylor), row-major n x n */
+#define RFL_EXO4_TAYLOR_PD_KD { 7.64513e+00f, 0.0e+00f, -2.6648304e+00f, 0.0e+00f, 0.0e+00f, 2.7827772e+01f, 0.0e+00f, 8.686686e+00f, -5.329661e+00f, 0.0e+00f, 2.0851292e+01f, 0.0e+00f, 0.0e+00f, 8.686686e+00f, 0.0e+00f, 3.4856e+00f }  /* Kd, the design's gains of taylor_pd (model taylor), row-major n x n */
+#define RFL_EXO4_COMPUTED_TORQUE_LAMBDA1 { 1.2e+02f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 8.0e+01f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 6.0e+01f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 8.0e+01f }  /* Lambda1, the desired closed loop of computed_torque, row-major n x n */
+#define RFL_EXO4_COMPUTED_TORQUE_LAMBDA2 { 3.6e+03f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 1.6e+03f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 9.0e+02f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 0.0e+00f, 1.6e+03f }  /* Lambda2, the desired closed loop of computed_torque, row-major n x n */
+
 /* Caller-owned work memory for the re-entrant *_r variants. */
 typedef struct {
   rfl_exo4_real w[36];
