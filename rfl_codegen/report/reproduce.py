@@ -262,7 +262,11 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
     # ------------------------------------------------- the certificate
     from ..control.certificate import certify_tracking
 
-    tc = certify_tracking(de, "taylor_pd", "exo4", budget=30)
+    from .. import progress
+
+    with progress.ambient(1, "certificate", flag=False):  # its own steps stay off the report's bar
+        tc = certify_tracking(de, "taylor_pd", "exo4", budget=30)
+    progress.advance(1)
     md += ["## The tracking certificate (`rfl-codegen analyze exo4 --reference exo4`)", "",
            f"Verdict for Taylor-PD (eq. 8) on (36), exact model, continuous loop with exact state feedback: "
            f"**{tc.verdict}**.", ""]
