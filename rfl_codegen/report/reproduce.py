@@ -260,9 +260,8 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
     md += ["![Fig. 5](fig5_exo4_mae.png)", ""]
 
     # ------------------------------------------------- the certificate
-    from ..control.certificate import certify_tracking
-
     from .. import progress
+    from ..control.certificate import certify_tracking
 
     with progress.ambient(1, "certificate", flag=False):  # its own steps stay off the report's bar
         tc = certify_tracking(de, "taylor_pd", "exo4", budget=30)
