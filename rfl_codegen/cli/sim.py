@@ -21,7 +21,7 @@ from .common import (
     show_progress,
 )
 
-REPRODUCE_RUNS = 24  # reproduce()'s 23 simulations and its certificate: its progress bar's length (tests/test_sim.py keeps it true)
+REPRODUCE_RUNS = 24  # reproduce()'s 23 simulations and its certificate: the progress bar's length (tests/test_sim.py)
 
 
 PLOT_FORMATS = ("png", "pdf", "svg", "eps", "ps")
