@@ -345,11 +345,13 @@ def test_analyze_options(capsys, ref, unc, e0, region):
        ctrls=opt("--controllers", st.one_of(
            st.sampled_from(["taylor_pd", "taylor_pd,computed_torque", ",", "", "u1,u1", "x", "taylor_pd,,u2",
                             " taylor_pd ", "computed_torque,nope"]), OPT_TEXT)),
-       l1=opt("--lambda1"), l2=opt("--lambda2"), at=opt("--at"))
-@example(precision=[], ctrls=["--controllers=,"], l1=[], l2=[], at=[])
-def test_generate_options(capsys, precision, ctrls, l1, l2, at):
+       l1=opt("--lambda1"), l2=opt("--lambda2"), at=opt("--at"),
+       prefix=opt("--prefix", st.one_of(st.sampled_from(["ctl", "My_Ctl2", "_x", "__x", "_X", "int", "1a", "a-b", "",
+                                                         "a" * 41, "a" * 40, "ü", "a/b", "../x"]), OPT_TEXT)))
+@example(precision=[], ctrls=["--controllers=,"], l1=[], l2=[], at=[], prefix=[])
+def test_generate_options(capsys, precision, ctrls, l1, l2, at, prefix):
     with sandbox() as tmp:
-        argv = ["generate", "pendulum1", "--out", "out", "--no-plant", *precision, *ctrls, *l1, *l2, *at]
+        argv = ["generate", "pendulum1", "--out", "out", "--no-plant", *precision, *ctrls, *l1, *l2, *at, *prefix]
         rc, out, err = run(capsys, argv)
         check_outcome(rc, out, err, argv)
         outdir = tmp / "out"
