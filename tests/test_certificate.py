@@ -256,6 +256,9 @@ def test_sampled_reference_is_never_certified():
     tc = certify_tracking(d, "taylor_pd", "duffing", budget=5, t_end=5.0)
     assert tc.verdict == "not certified"
     assert any("samples" in r for r in tc.reasons)
+    # (34) itself leaves the pendulum's limits; a scaled (34) is certified, conditionally on its samples
+    assert tc.amplitude is not None and 0 < tc.amplitude < 1
+    assert any("conditional on the sampled range" in r for r in tc.reasons)
 
 
 def test_user_region_is_checked_not_trusted():

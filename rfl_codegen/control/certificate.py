@@ -329,7 +329,8 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         reasons.append(why)
     verdict = "certified" if ok and not reasons else "not certified"
     amplitude = 1.0 if verdict == "certified" else None
-    if verdict != "certified" and find_amplitude and ref.rigorous and ref.period is not None:
+    amplitude_ok = ok and not lim  # the full reference failed only for being sampled: nothing to bisect
+    if verdict != "certified" and find_amplitude and (ref.period is not None or not ref.rigorous) and not amplitude_ok:
         lo_a, hi_a = 0.0, 1.0
         t_amp = time.perf_counter()
         steps = 0
@@ -340,8 +341,9 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
             steps += 1
             progress.advance(1)
         amplitude = lo_a
+        cond = "" if ref.rigorous else ", conditional on the sampled range of the reference"
         reasons.append(f"largest certified amplitude of the reference's deviation from O: {amplitude:.3g} "
-                       f"(bisection, {steps} steps; the reference scaled about O by this factor is certified)"
+                       f"(bisection, {steps} steps; the reference scaled about O by this factor is certified{cond})"
                        if amplitude > 0 else "no amplitude of the reference could be certified")
     eta_up = b.eta_upper if ok else None
     method = ("interval enclosure of eta = (N - I) v + M^-1 (rho - h) (N = M^-1 A_hat, ddq eliminated exactly) "
