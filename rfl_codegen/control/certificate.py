@@ -154,13 +154,7 @@ def _eta_bound(loop: ClosedLoop, ref: ReferenceEnclosure, T: np.ndarray, alpha: 
         tl = th = None
 
     def enclose(tlo, thi):
-        if tlo is None:
-            lo, hi = ref.slabs(None, alpha)
-        else:
-            lo, hi = ref._iv.eval(tlo[None, :], thi[None, :])
-            if alpha != 1.0:
-                c = np.concatenate([ref.point.q_l, ref.point.dq_l, ref.point.ddq_l])[:, None]
-                lo, hi = iv.down(c + alpha * (lo - c)), iv.up(c + alpha * (hi - c))
+        lo, hi = ref.between(tlo, thi, alpha)
         el, eh, ul, uh = loop.enclose(lo, hi, T)
         m = np.maximum(np.abs(el), np.abs(eh))
         m[~np.isfinite(m)] = np.inf
@@ -219,20 +213,13 @@ def _fixed_point(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha
             if np.any(guess >= T):
                 its.append({"assumed": [float(x) for x in T], "sampled_bound": [float(x) for x in guess]})
                 if np.any(guess > 10.0) or len(its) >= max_iter:
-                    g = float(np.max(guess / np.maximum(T, 1e-300)))
-                    return False, None, b, its, (
-                        "no self-consistent region: values of eta sampled inside the assumed tube give a bound "
-                        f"{g:.3g}x the tube, growing without bound (the loop gain of the argument is not below 1, "
-                        "however tight the enclosure)")
+                    return False, None, b, its, _sampled_gain_reason(guess, T, growing=True)
                 T = np.maximum(T, guess) * (1.0 + inflate) + 1e-12
                 continue
         b = _eta_bound(loop, ref, T, alpha, budget=budget)
         if not b.finite:
             if k > 0 and np.any(H @ b.eta_lower + x0 >= T):
-                g = float(np.max((H @ b.eta_lower + x0) / np.maximum(T, 1e-300)))
-                return False, None, b, its, (
-                    "no self-consistent region: values of eta sampled inside the assumed tube already give a bound "
-                    f"{g:.3g}x the tube (the loop gain of the argument is not below 1, however tight the enclosure)")
+                return False, None, b, its, _sampled_gain_reason(H @ b.eta_lower + x0, T, growing=False)
             return False, None, b, its, ("the closed loop could not be enclosed over the region (M(q) not shown "
                                          "regular by the interval solve)")
         tube = iv.up(H @ b.eta_upper + x0)
@@ -250,6 +237,14 @@ def _fixed_point(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha
         g = np.max(np.asarray(grow[-1]) / np.maximum(np.asarray(its[-1]["assumed"]), 1e-300))
         why += f" (last step: bound / assumed = {g:.3g}; the loop gain of the argument is not below 1)"
     return False, None, b, its, why
+
+
+def _sampled_gain_reason(bound: np.ndarray, T: np.ndarray, growing: bool) -> str:
+    """Why the iteration stops when values of eta actually sampled inside the tube already violate it."""
+    g = float(np.max(bound / np.maximum(T, 1e-300)))
+    grows = ", growing without bound" if growing else ""
+    return ("no self-consistent region: values of eta sampled inside the assumed tube give a bound "
+            f"{g:.3g}x the tube{grows} (the loop gain of the argument is not below 1, however tight the enclosure)")
 
 
 def certify_tracking(design: Design, controller: str = "taylor_pd", reference: str | None = None,

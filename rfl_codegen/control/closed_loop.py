@@ -193,12 +193,19 @@ class ReferenceEnclosure:
 
     def slabs(self, edges: np.ndarray | None, alpha: float = 1.0):
         """(lo, hi) of shape (3n, S) for the slabs between ``edges`` (or the one box), scaled by alpha."""
+        if edges is None:
+            return self.between(None, None, alpha)
+        return self.between(edges[:-1], edges[1:], alpha)
+
+    def between(self, t_lo, t_hi, alpha: float = 1.0):
+        """(lo, hi) of shape (3n, S) over the time slabs [t_lo, t_hi] (None: the one box of a constant or
+        sampled reference), the reference's deviation from O scaled by alpha."""
         if self.sym is None:
             lo, hi = self._box
-        elif self.period is None:
+        elif self.period is None or t_lo is None:
             lo, hi = self._iv.eval(np.zeros((1, 1)), np.zeros((1, 1)))
         else:
-            lo, hi = self._iv.eval(edges[None, :-1], edges[None, 1:])
+            lo, hi = self._iv.eval(np.asarray(t_lo)[None, :], np.asarray(t_hi)[None, :])
         if alpha != 1.0:
             c = np.concatenate([self.point.q_l, self.point.dq_l, self.point.ddq_l])[:, None]
             lo, hi = iv.down(c + alpha * (lo - c)), iv.up(c + alpha * (hi - c))
