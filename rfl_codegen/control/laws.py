@@ -58,7 +58,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import DesignError
-from ..model.dynamics import rnea
+from ..model.regroup import rnea_cheapest
 from ..model.robot import Robot
 from .design import Design
 from .registry import controller
@@ -190,7 +190,8 @@ def controller_function(design: Design, name: str, runtime_params: bool = False,
     de = dq_d - dq
     if not spec.taylor:  # computed torque, eq. (35)
         v = ddq_d + ca.mtimes(P["lambda2"], e) + ca.mtimes(P["lambda1"], de)
-        tau = rnea(robot.chain, q, dq, v) + robot.dynamics.friction_of(dq)
+        # the RNEA from the base (regrouped) inertial parameters when that is cheaper: model/regroup.py
+        tau = rnea_cheapest(robot.chain, q, dq, v) + robot.dynamics.friction_of(dq)
     elif law == "factored":
         v = ddq_d - P["ddq_l"] + ca.mtimes(P["lambda1"], de) + ca.mtimes(P["lambda2"], e)
         tau = ca.mtimes(P["A"], v)

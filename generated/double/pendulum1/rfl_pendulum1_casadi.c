@@ -483,7 +483,7 @@ int rfl_pendulum1_cg_taylor_pd_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 /* rfl_pendulum1_cg_computed_torque:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5;
-  a0=1.1495608945084020e-01;
+  a0=1.8520000000000000e-01;
   a1=arg[4][0];
   a2=100.;
   a3=arg[2][0];
@@ -498,17 +498,13 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a2=(a2*a3);
   a1=(a1+a2);
   a0=(a0*a1);
-  a2=-2.6503567787971455e-01;
-  a3=9.8100000000000005e+00;
+  a1=2.5999999999999996e+00;
   a4=sin(a4);
-  a3=(a3*a4);
-  a1=(a2*a1);
-  a3=(a3-a1);
-  a2=(a2*a3);
-  a0=(a0-a2);
-  a2=1.9000000000000000e-02;
-  a2=(a2*a5);
-  a0=(a0+a2);
+  a1=(a1*a4);
+  a0=(a0+a1);
+  a1=1.9000000000000000e-02;
+  a1=(a1*a5);
+  a0=(a0+a1);
   res[0][0]=a0;
   return 0;
 }

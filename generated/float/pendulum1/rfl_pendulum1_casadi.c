@@ -483,7 +483,7 @@ int rfl_pendulum1_cg_taylor_pd_work_bytes(casadi_int *sz_arg, casadi_int* sz_res
 /* rfl_pendulum1_cg_computed_torque:(q,dq,q_d,dq_d,ddq_d)->(tau) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a0, a1, a2, a3, a4, a5;
-  a0=1.1495609e-01f;
+  a0=1.852e-01f;
   a1=arg[4][0];
   a2=1.0e+02f;
   a3=arg[2][0];
@@ -498,17 +498,13 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a2=(a2*a3);
   a1=(a1+a2);
   a0=(a0*a1);
-  a2=-2.650357e-01f;
-  a3=9.81e+00f;
+  a1=2.6e+00f;
   a4=sinf(a4);
-  a3=(a3*a4);
-  a1=(a2*a1);
-  a3=(a3-a1);
-  a2=(a2*a3);
-  a0=(a0-a2);
-  a2=1.9e-02f;
-  a2=(a2*a5);
-  a0=(a0+a2);
+  a1=(a1*a4);
+  a0=(a0+a1);
+  a1=1.9e-02f;
+  a1=(a1*a5);
+  a0=(a0+a1);
   res[0][0]=a0;
   return 0;
 }
