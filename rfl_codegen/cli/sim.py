@@ -70,7 +70,8 @@ def cmd_simulate(args):
     if q0 is not None and len(q0) != robot.n:
         raise RflError(f"--q0: {robot.name} has {robot.n} joints, got {len(q0)} values")
     cfg = SimConfig(t_end=args.t_end, dt=args.dt, Ts=args.ts, sensors=preset(args.sensors),
-                    saturate=not args.no_saturate, q0=q0, dq0=[0.0] * robot.n if q0 is not None else None)
+                    saturate=not args.no_saturate, q0=q0, dq0=[0.0] * robot.n if q0 is not None else None,
+                    delay=1 if args.delay else 0)
     if not args.series_dt >= 0:
         raise RflError("--series-dt: must be >= 0")
     cfg.steps()  # the configuration's errors before any work
@@ -99,7 +100,7 @@ def cmd_simulate(args):
     payload = {
         "robot": robot.name, "controller": args.controller, "reference": ref.name, "mode": mode,
         "precision": args.precision if mode != "python" else "double", "t_end": args.t_end, "dt": args.dt,
-        "Ts": cfg.Ts or cfg.dt, "sensors": args.sensors, "mismatch_mass_scale": args.mismatch,
+        "Ts": cfg.Ts or cfg.dt, "sensors": args.sensors, "delay": cfg.delay, "mismatch_mass_scale": args.mismatch,
         "window_s": args.window, "k": args.k, "mse": m, "mean_abs_tau": u,
         "max_abs_e": np.max(np.abs(res.e), axis=0), "saturated_fraction": float(np.mean(np.any(res.tau != res.tau_cmd, axis=1))),
         "wall_time_s": res.wall_time,
@@ -112,7 +113,8 @@ def cmd_simulate(args):
     win = f"last {args.window:g} s" if args.window else "whole run"
     text = "\n".join([
         f"{robot.name}: {args.controller} tracking {ref.name} for {args.t_end:g} s ({mode}, dt {args.dt:g} s, "
-        f"Ts {cfg.Ts or cfg.dt:g} s, sensors {args.sensors}, plant mass x{args.mismatch:g})",
+        f"Ts {cfg.Ts or cfg.dt:g} s, sensors {args.sensors}{', one-period delay' if cfg.delay else ''}, "
+        f"plant mass x{args.mismatch:g})",
         f"MSE (k = {args.k:g}, {win}):   " + "  ".join(f"{x:.4g}" for x in m),
         f"mean |tau| [N m] ({win}): " + "  ".join(f"{x:.4g}" for x in u),
         "max |e| [rad]:             " + "  ".join(f"{x:.4g}" for x in payload["max_abs_e"]),
@@ -186,6 +188,9 @@ def register(add) -> None:
     p.add_argument("--dt", type=float, default=1e-4, help="RK4 step, seconds (default 1e-4, the paper's)")
     p.add_argument("--ts", type=float, default=None, help="controller period, a multiple of --dt (default --dt)")
     p.add_argument("--sensors", default="ideal", help="ideal | pendulum | exo4 (the paper's sensor chains)")
+    p.add_argument("--delay", action="store_true",
+                   help="the rig's one-sample computation delay: the torque computed from the measurement at t_k "
+                        "is applied on [t_k+1, t_k+2) (the first period applies the one from t_0)")
     p.add_argument("--mismatch", type=float, default=1.0, help="plant masses and inertias scaled by this factor")
     p.add_argument("--no-saturate", action="store_true", help="ignore the spec's torque limits")
     p.add_argument("--q0", help="initial joint positions (default: the reference at t = 0)")

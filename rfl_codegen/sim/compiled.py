@@ -1,7 +1,10 @@
 """The whole closed loop as compiled C: many controller periods in one call, plant parameters at run time.
 
 One controller period is what :func:`~rfl_codegen.sim.simulate.simulate` does in mode ``python``: the
-sensor chain on the true state, the controller on the readings, saturation at the plant's torque limits,
+sensor chain on the true state, the controller on the readings, the computation delay (``SimConfig.delay``:
+the delayed commands ride in the loop's state ``s`` after the filters', see
+:func:`~rfl_codegen.sim.simulate.loop_period`; start it with
+:func:`~rfl_codegen.sim.simulate.initial_loop_state`), saturation at the plant's torque limits,
 then ``Ts/dt`` RK4 steps of the plant's forward dynamics with the torque held.  Here the period and the
 RK4 step are CasADi Functions emitted as C by CasADi's code generator, and a small C driver
 (``templates/c/closed_loop.c.jinja2``) loops over the periods, records the run (optional) and measures
@@ -34,7 +37,7 @@ from ..errors import DesignError
 from ..model.robot import Robot
 from ..model.uncertain import UncertainDynamics, payload_robot
 from .sensors import sensor_function
-from .simulate import SimConfig, _limits
+from .simulate import SimConfig, _limits, loop_period
 
 CL_NAME = "rfl_cl"
 # -march=native: each machine (a cluster's worker too) compiles its own copy; no -ffast-math and no
@@ -89,20 +92,18 @@ def parametric_rk4(robot: Robot, dt: float) -> ca.Function:
 
 
 def period_function(robot: Robot, law: ca.Function, cfg: SimConfig) -> ca.Function:
-    """period(x, s, r) -> (q_meas, dq_meas, tau_cmd, tau, s_next): sensors, controller, saturation."""
+    """period(x, s, r) -> (q_meas, dq_meas, tau_cmd, tau, s_next): sensors, controller, delay, saturation
+    (``s``: the sensor state, then the delayed commands)."""
     n = robot.n
     Ts = cfg.Ts or cfg.dt
     sense = sensor_function(cfg.sensors, n, Ts, [j.type == "revolute" for j in robot.spec.joints])
-    ns = cfg.sensors.state_size(n)
+    ns = cfg.state_size(n)
     x = ca.SX.sym("x", 2 * n)
     s = ca.SX.sym("s", ns)
     r = ca.SX.sym("r", 3 * n)
-    qm, dqm, s_next = sense(x[:n], x[n:], s)
     if isinstance(law, ca.Function) and law.is_a("MXFunction"):
         law = law.expand()
-    tau_cmd = law(qm, dqm, r[:n], r[n : 2 * n], r[2 * n :])
-    lims = _limits(robot, cfg.saturate)
-    tau = ca.fmin(ca.fmax(tau_cmd, ca.DM(lims[0])), ca.DM(lims[1])) if lims is not None else tau_cmd
+    qm, dqm, tau_cmd, tau, s_next = loop_period(sense, law, _limits(robot, cfg.saturate), cfg, n, x, s, r)
     return ca.Function(f"{CL_NAME}_period", [x, s, r], [qm, dqm, tau_cmd, tau, s_next], {"cse": True})
 
 
@@ -125,7 +126,7 @@ def loop_source(robot: Robot, law: ca.Function, cfg: SimConfig) -> LoopSource:
     """Emit the closed loop of ``robot`` under ``law`` as one C file (CasADi code + the driver)."""
     m, _ = cfg.steps()
     n = robot.n
-    ns = cfg.sensors.state_size(n)
+    ns = cfg.state_size(n)
     period = period_function(robot, law, cfg)
     rk4 = parametric_rk4(robot, cfg.dt)
     with tempfile.TemporaryDirectory() as tmp:

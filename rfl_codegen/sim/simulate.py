@@ -3,7 +3,10 @@
 The plant is integrated by fixed-step RK4 (the paper's ODE4) at ``dt``; the
 controller runs every ``Ts`` (a multiple of ``dt``) on sensor readings and its
 torque is held (zero-order hold) and saturated at the plant's torque limits.
-One control period -- sensors, controller, saturation, ``Ts/dt`` RK4 steps --
+With ``delay = d`` (the rig's computation delay, in controller periods) the torque applied on
+[t_k, t_k+1) is the command computed from the measurement at t_{k-d}; the first d periods apply
+the command computed from the measurement at t_0 (the controller is running when the run starts).
+One control period -- sensors, controller, delay, saturation, ``Ts/dt`` RK4 steps --
 is one CasADi Function, and the whole run is its ``mapaccum`` (evaluated in
 CasADi's virtual machine, not a Python loop), in chunks for the progress bar.
 
@@ -36,7 +39,9 @@ from .sensors import SensorConfig, initial_sensor_state, sensor_function
 @dataclass
 class SimConfig:
     """How to simulate: duration ``t_end``, RK4 step ``dt``, controller period ``Ts`` (a multiple of ``dt``;
-    default ``dt``), sensor chain, torque saturation, initial state (default: the reference at t = 0)
+    default ``dt``), sensor chain, torque saturation, initial state (default: the reference at t = 0),
+    the computation ``delay`` in controller periods (0: the torque computed from the measurement at t_k
+    is applied on [t_k, t_k+1); 1: the rig's one-sample delay, it is applied on [t_k+1, t_k+2))
     and the progress bar (False, True, or None = only on a terminal)."""
 
     t_end: float
@@ -47,11 +52,21 @@ class SimConfig:
     q0: np.ndarray | None = None
     dq0: np.ndarray | None = None
     progress: bool | None = False  # a bar on stderr; None = only when stderr is a terminal
+    delay: int = 0  # controller periods between a measurement and the torque computed from it
+
+    def state_size(self, n: int) -> int:
+        """Size of the loop's discrete state besides the plant's: the sensor filters, then the delayed
+        commands (newest first)."""
+        return self.sensors.state_size(n) + self.delay * n
 
     def steps(self) -> tuple[int, int]:
         Ts = self.Ts or self.dt
         if not (self.dt > 0 and Ts > 0 and self.t_end > 0):
             raise DesignError("simulation: dt, Ts and t_end must be > 0")
+        if not (isinstance(self.delay, (int, np.integer)) and not isinstance(self.delay, bool)
+                and 0 <= self.delay <= 100):
+            raise DesignError(f"simulation: delay must be a whole number of controller periods in 0..100, "
+                              f"got {self.delay!r}")
         m = Ts / self.dt
         if abs(m - round(m)) > 1e-9 or round(m) < 1:
             raise DesignError(f"simulation: Ts ({Ts:g}) must be a whole multiple of dt ({self.dt:g})")
@@ -66,14 +81,16 @@ class SimConfig:
 @dataclass
 class SimResult:
     """A run, sampled at the controller period: true and measured state, commanded and applied torque,
-    the reference; ``e = q_d - q``, ``de = dq_d - dq``; ``status`` the C API's codes (``sil-api``)."""
+    the reference; ``e = q_d - q``, ``de = dq_d - dq``; ``status`` the C API's codes (``sil-api``).
+    ``tau_cmd[k]`` is the command applied on [t_k, t_k+1) before saturation (with a delay d, the one
+    computed from the measurement at t_{k-d}); ``tau[k]`` the torque applied (saturated)."""
 
     t: np.ndarray  # controller sample times, (N,)
     q: np.ndarray  # true state at the sample times, (N, n)
     dq: np.ndarray
     q_meas: np.ndarray
     dq_meas: np.ndarray
-    tau_cmd: np.ndarray  # controller output
+    tau_cmd: np.ndarray  # controller output applied in the period (computed ``delay`` periods earlier)
     tau: np.ndarray  # applied (saturated)
     q_d: np.ndarray
     dq_d: np.ndarray
@@ -155,16 +172,63 @@ def closed_loop_parts(plant: Robot, cfg: SimConfig):
     return sense, advance, _limits(plant, cfg.saturate)
 
 
+def loop_period(sense, law, lims, cfg: SimConfig, n: int, x, s, r):
+    """One period's discrete part, symbolically: (q_meas, dq_meas, tau_cmd, tau, s_next).
+
+    ``s`` is the sensor state followed by the ``cfg.delay`` commands computed in the last periods,
+    newest first; ``tau_cmd`` is the command applied this period (the oldest of them, or the one just
+    computed without delay) and ``tau`` the same saturated.  Shared by :func:`simulate` and the compiled
+    loop (:mod:`.compiled`), so both run the same loop.
+    """
+    ns = cfg.sensors.state_size(n)
+    qm, dqm, s_next = sense(x[:n], x[n:], s[:ns])
+    u_new = law(qm, dqm, r[:n], r[n : 2 * n], r[2 * n :])
+    d = cfg.delay
+    if d:
+        hist = s[ns:]
+        tau_cmd = hist[(d - 1) * n :]
+        s_next = ca.vertcat(s_next, u_new, *([hist[: (d - 1) * n]] if d > 1 else []))
+    else:
+        tau_cmd = u_new
+    tau = ca.fmin(ca.fmax(tau_cmd, ca.DM(lims[0])), ca.DM(lims[1])) if lims is not None else tau_cmd
+    return qm, dqm, tau_cmd, tau, s_next
+
+
+def initial_loop_state(plant: Robot, cfg: SimConfig, q0, dq0, r0, command=None) -> np.ndarray:
+    """The loop's discrete state at t_0: the sensor filters settled at (q0, dq0) (:func:`initial_sensor_state`)
+    and, with a delay, the command computed from the measurement at t_0 in every slot.
+
+    ``command(q_meas, dq_meas, q_d, dq_d, ddq_d) -> tau`` evaluates the controller (needed only with a
+    delay); ``r0`` is the reference (q_d, dq_d, ddq_d) at t_0, one vector of 3n values.
+    """
+    n = plant.n
+    s0 = np.asarray(initial_sensor_state(cfg.sensors, q0, dq0), dtype=float)
+    if not cfg.delay:
+        return s0
+    if command is None:
+        raise DesignError("simulation: with a delay the initial state needs the controller (command=)")
+    Ts = cfg.Ts or cfg.dt
+    sense = sensor_function(cfg.sensors, n, Ts, [j.type == "revolute" for j in plant.spec.joints])
+    qm, dqm, _ = (np.array(v, dtype=float).reshape(-1) for v in sense(np.asarray(q0, float), np.asarray(dq0, float), s0))
+    r0 = np.asarray(r0, dtype=float).reshape(-1)
+    u0 = np.asarray(command(qm, dqm, r0[:n], r0[n : 2 * n], r0[2 * n :]), dtype=float).reshape(-1)
+    return np.concatenate([s0, np.tile(u0, cfg.delay)])
+
+
+def _casadi_command(law):
+    def call(*args):
+        return np.array(law(*args), dtype=float)
+    return call
+
+
 def _fused_step(plant: Robot, law: ca.Function, cfg: SimConfig, expand: bool) -> tuple[ca.Function, int]:
     n = plant.n
     sense, advance, lims = closed_loop_parts(plant, cfg)
-    ns = cfg.sensors.state_size(n)
+    ns = cfg.state_size(n)
     xs = ca.MX.sym("xs", 2 * n + ns)
     r = ca.MX.sym("r", 3 * n)
     x, s = xs[: 2 * n], xs[2 * n :]
-    qm, dqm, s_next = sense(x[:n], x[n:], s)
-    tau_cmd = law(qm, dqm, r[:n], r[n : 2 * n], r[2 * n :])
-    tau = ca.fmin(ca.fmax(tau_cmd, ca.DM(lims[0])), ca.DM(lims[1])) if lims is not None else tau_cmd
+    qm, dqm, tau_cmd, tau, s_next = loop_period(sense, law, lims, cfg, n, x, s, r)
     x_next = advance(x, tau)
     out = ca.vertcat(x, qm, dqm, tau_cmd, tau)
     F = ca.Function("step", [xs, r], [ca.vertcat(x_next, s_next), out])
@@ -205,7 +269,15 @@ def simulate(plant: Robot, law, ref: Reference, cfg: SimConfig, mode: str = "pyt
     n = plant.n
     R = _reference_on_grid(ref, cfg, N)
     q0, dq0 = _initial(ref, cfg)
-    s0 = initial_sensor_state(cfg.sensors, q0, dq0)
+    if mode == "sil-api":
+        if clib is None or c_name is None:
+            raise DesignError("sil-api needs a compiled package")
+
+        def command(*args):
+            return clib.call(c_name, *args)[1][0].astype(float)
+    else:
+        command = _casadi_command(law)
+    s0 = initial_loop_state(plant, cfg, q0, dq0, R[:, 0], command if cfg.delay else None)
     # inside an ambient bar (reproduce) report there; else a bar of its own when asked (None: on a terminal)
     own = cfg.progress is True or (cfg.progress is None and not progress.has_ambient())
     bar = progress.bar(N, f"simulate {plant.name} ({mode})", "period", cfg.progress if own else False)
@@ -231,18 +303,23 @@ def simulate(plant: Robot, law, ref: Reference, cfg: SimConfig, mode: str = "pyt
         O = np.hstack(outs)
         status = None
     elif mode == "sil-api":
-        if clib is None or c_name is None:
-            raise DesignError("sil-api needs a compiled package")
         sense, advance, lims = closed_loop_parts(plant, cfg)
         x = np.concatenate([q0, dq0])
         s = np.array(s0)
         O = np.empty((6 * n, N))
         status = np.empty(N, dtype=int)
         report_every = max(1, N // 200)
+        ns_s, d = cfg.sensors.state_size(n), cfg.delay
         for k in range(N):
-            qm, dqm, s_next = (np.array(v).reshape(-1) for v in sense(x[:n], x[n:], s))
-            st, (tau_cmd,) = clib.call(c_name, qm, dqm, R[:n, k], R[n : 2 * n, k], R[2 * n :, k])
-            tau_cmd = tau_cmd.astype(float)
+            qm, dqm, s_next = (np.array(v).reshape(-1) for v in sense(x[:n], x[n:], s[:ns_s]))
+            st, (u_new,) = clib.call(c_name, qm, dqm, R[:n, k], R[n : 2 * n, k], R[2 * n :, k])
+            u_new = u_new.astype(float)
+            if d:  # the same shift register as loop_period
+                hist = s[ns_s:]
+                tau_cmd = hist[(d - 1) * n :].copy()
+                s_next = np.concatenate([s_next, u_new, hist[: (d - 1) * n]])
+            else:
+                tau_cmd = u_new
             tau = np.minimum(np.maximum(tau_cmd, lims[0]), lims[1]) if lims is not None else tau_cmd
             O[:, k] = np.concatenate([x, qm, dqm, tau_cmd, tau])
             status[k] = st
@@ -275,4 +352,5 @@ def external_law(pkg_dir, build_dir, name: str) -> ca.Function:
     return ca.external(f"{man['robot']['prefix']}_cg_{name}", str(so))
 
 
-__all__ = ["SimConfig", "SimResult", "closed_loop_parts", "external_law", "reference_grid", "scaled_robot", "simulate"]
+__all__ = ["SimConfig", "SimResult", "closed_loop_parts", "external_law", "initial_loop_state", "loop_period",
+           "reference_grid", "scaled_robot", "simulate"]
