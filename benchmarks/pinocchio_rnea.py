@@ -139,7 +139,7 @@ def main():
             subprocess.run([str(tracer), str(urdf), str(raw), str(snapped), *robot.joint_names], check=True)
             peers = [ca.Function.load(str(raw)), ca.Function.load(str(snapped))]
             _, pkg = generate(make_design(robot, [0.0] * robot.n, omega=[10.0] * robot.n), tmp / label / "gen",
-                              GenOptions(controllers=("computed_torque",)))
+                              GenOptions(functions=("computed_torque", "inverse_dynamics")))
             man = load_manifest(pkg)
             prefix = man["robot"]["prefix"]
             emit_peer(peers, tmp / label / "peer.c")

@@ -42,7 +42,8 @@ def packages(tmp_path_factory):
     out = {}
     for prec in PRECS:
         for name in ROBOTS:
-            _, path = generate(make_design(load_robot(name)), root / prec, GenOptions(precision=prec))
+            # every function: these tests cross-check, sanitise and run the plant functions too
+            _, path = generate(make_design(load_robot(name)), root / prec, GenOptions(precision=prec, functions=("all",)))
             out[(name, prec)] = path
     return out
 
@@ -384,6 +385,10 @@ def test_spec_names_become_safe_c(tmp_path, name, ident):
 @pytest.mark.parametrize("args,needle", [
     (["generate", "exo4"], "--out"),
     (["generate", "exo4", "--out", "X", "--controllers", "pid"], "unknown pid"),
+    (["generate", "exo4", "--out", "X", "--functions", "taylor_pd,fd"], "--functions: unknown fd (valid: u1, "),
+    (["generate", "exo4", "--out", "X", "--functions", "u1", "--controllers", "u1"], "not together"),
+    (["generate", "exo4", "--out", "X", "--functions", "plant", "--no-plant"], "contradicts"),
+    (["generate", "exo4", "--out", "X", "--functions", ","], "no function named"),
     (["generate", "exo4", "--out", "X", "--precision", "half"], "invalid choice"),
     (["generate", "exo4", "--out", "X", "--omega", "1", "--lambda1", "1", "--lambda2", "1"], "not both"),
     (["crosscheck", "/nonexistent/dir"], "no such folder"),
@@ -414,3 +419,45 @@ def test_sample_states_within_limits():
         assert X["q"][:, i].min() >= lo and X["q"][:, i].max() <= hi
         lo, hi = j.limits.torque
         assert X["tau"][:, i].min() >= lo and X["tau"][:, i].max() <= hi
+
+
+def test_compile_cost_warning(tmp_path, monkeypatch, capsys):
+    """The estimate from the op counts (calibrated in options.py by benchmarks/compile_cost.py): a 30-joint
+    forward dynamics (80 000 flops, 56 s measured) warns, the controllers alone at n = 30 do not."""
+    from rfl_codegen.cli import main
+    from rfl_codegen.codegen import options
+    from rfl_codegen.codegen.options import CompileCostWarning, compile_cost, compile_warning
+
+    c = compile_cost({"forward_dynamics": 80000, "mass_matrix": 75403})
+    assert 50 < c["seconds"] < 150 and 600 < c["megabytes"] < 1800 and c["largest"] == "forward_dynamics"
+    assert "forward_dynamics, 80000 flops" in compile_warning({"forward_dynamics": 80000, "taylor_pd": 3825})
+    assert compile_warning({"computed_torque": 6533, "taylor_pd": 3825, "u1": 3000, "u2": 3000, "u3": 3500}) is None
+    monkeypatch.setattr(options, "COMPILE_WARN_S", 0.0)
+    with pytest.warns(CompileCostWarning, match="expected to take about"):
+        generate(make_design(load_robot("pendulum1")), tmp_path / "a")
+    capsys.readouterr()
+    assert main(["generate", "pendulum1", "--out", str(tmp_path / "b"), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert err.startswith("rfl-codegen: warning: compiling this package") and len(err.strip().splitlines()) == 1
+    d = json.loads(out)
+    assert d["warnings"] and set(d["compile_estimate"]) == {"seconds", "megabytes", "largest"}
+
+
+def test_functions_subset_is_recorded_and_checked(tmp_path):
+    """--functions: only those functions in header and manifest; check and crosscheck rebuild them; an
+    old manifest (controllers, plant) reads as the same list."""
+    G = GenOptions
+    r = subprocess.run([sys.executable, "-m", "rfl_codegen", "generate", "exo4", "--out", str(tmp_path),
+                        "--functions", "forward_dynamics,taylor_pd"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    pkg = tmp_path / "exo4"
+    man = load_manifest(pkg)
+    assert man["options"]["functions"] == ["taylor_pd", "forward_dynamics"]  # emission order
+    assert set(man["functions"]) == {"taylor_pd", "forward_dynamics"}
+    h = (pkg / "rfl_exo4.h").read_text()
+    assert "rfl_exo4_forward_dynamics(" in h and "rfl_exo4_mass_matrix(" not in h and "rfl_exo4_u1(" not in h
+    assert check_package(pkg) == ([], [])
+    assert G.from_dict({"controllers": ["u1"], "plant": True}).selected(("u1", "u2")) == (
+        "u1", "inverse_dynamics", "forward_dynamics", "mass_matrix", "coriolis_torque", "gravity_torque")
+    assert G.from_dict({"controllers": None, "plant": False}).selected(("u1", "u2")) == ("u1", "u2")
+    assert G().selected(("u1", "computed_torque")) == ("u1", "computed_torque")  # what firmware needs

@@ -1,5 +1,6 @@
-"""Every combination of the generation options, cross-checked: all 32 of precision x saturate x
-runtime-params x no-cse x controller subset on the host (each compiled once, few samples), and a
+"""Every combination of the generation options, cross-checked: all 48 of precision x saturate x
+runtime-params x no-cse x function list (the default, what firmware needs; ``all``; a --functions subset
+mixing controllers and plant functions) on the host (each compiled once, few samples), and a
 pairwise-covering subset of them on the emulated Cortex-M4F."""
 
 import itertools
@@ -11,37 +12,40 @@ from rfl_codegen import load_robot
 from rfl_codegen.codegen.build import CLibrary, compile_shared, load_manifest
 from rfl_codegen.codegen.crosscheck import crosscheck_library
 from rfl_codegen.codegen.emit import GenOptions, generate
+from rfl_codegen.codegen.options import PLANT_FUNCTIONS
 from rfl_codegen.control.design import make_design
 from rfl_codegen.control.registry import CONTROLLERS
 
 from .conftest import need_tool
 
-FACTORS = ("precision", "saturate", "runtime_params", "no_cse", "subset")
-SUBSET = ("u3", "computed_torque")
-# a strength-2 covering array of five two-level factors: every pair of levels of every two factors
-PAIRWISE = ("00000", "00001", "01110", "10110", "11011", "11101")
+FACTORS = ("precision", "saturate", "runtime_params", "no_cse", "functions")
+LEVELS = ("01", "01", "01", "01", "012")
+# --functions: None (the default: every controller, no plant), everything, a subset of both kinds
+FUNCTIONS = (None, ("all",), ("u3", "computed_torque", "mass_matrix", "gravity_torque"))
+EXPECTED = (set(CONTROLLERS), set(CONTROLLERS) | set(PLANT_FUNCTIONS), set(FUNCTIONS[2]))
+# a strength-2 covering array of four two-level factors and one three-level factor: every pair of
+# levels of every two factors
+PAIRWISE = ("00000", "00111", "01012", "10102", "11001", "11110")
 
 
 def options(bits) -> GenOptions:
-    prec, sat, rt, nocse, sub = (int(b) for b in bits)
+    prec, sat, rt, nocse, fns = (int(b) for b in bits)
     return GenOptions(precision=("double", "float")[prec], saturate=bool(sat), runtime_params=bool(rt),
-                      cse=not nocse, controllers=SUBSET if sub else None, plant=not sub)
+                      cse=not nocse, functions=FUNCTIONS[fns])
 
 
-ALL = ["".join(b) for b in itertools.product("01", repeat=len(FACTORS))]
+ALL = ["".join(b) for b in itertools.product(*LEVELS)]
 
 
 def _check(rows, bits):
-    opts = options(bits)
-    want = set(opts.controllers or CONTROLLERS)
-    assert want <= {r.function for r in rows}, bits
+    assert {r.function for r in rows} == EXPECTED[int(bits[4])], bits
     bad = [r for r in rows if not r.ok]
     assert not bad, (bits, bad)
 
 
 def test_pairwise_array_covers_every_pair():
     for i, j in itertools.combinations(range(len(FACTORS)), 2):
-        assert {(r[i], r[j]) for r in PAIRWISE} == {("0", "0"), ("0", "1"), ("1", "0"), ("1", "1")}, (i, j)
+        assert {(r[i], r[j]) for r in PAIRWISE} == set(itertools.product(LEVELS[i], LEVELS[j])), (i, j)
 
 
 def test_every_combination_on_the_host(tmp_path):

@@ -11,6 +11,7 @@ import pytest
 from rfl_codegen.cli import main
 from rfl_codegen.codegen.build import load_manifest, run
 from rfl_codegen.codegen.cformat import c_string
+from rfl_codegen.control.registry import CONTROLLERS
 
 from .conftest import need_tool
 
@@ -70,7 +71,7 @@ def test_header_constants_compile_and_equal_the_design(capsys, tmp_path, prec):
     assert header.isascii() and header.count("/*") == header.count("*/")
     assert "#define ODD_DQ_MIN" not in header and "no ODD_DQ_MIN/_MAX" in header  # elbow has no velocity limit
     man = load_manifest(pkg)
-    ctrls = man["options"]["controllers"]
+    ctrls = [c for c in man["options"]["functions"] if c in CONTROLLERS]
     prints = ['for (i = 0; i < ODD_N; ++i) printf("%s\\n", names[i]);']
     arrays = {"Q_MIN": "ODD_N", "Q_MAX": "ODD_N", "TAU_MIN": "ODD_N", "TAU_MAX": "ODD_N"}
     for c in ctrls:
@@ -173,7 +174,8 @@ int main(void) {
 def test_inputs_may_alias_each_other(capsys, tmp_path):
     """docs/c-api.md: inputs are const and only read, so they may share buffers; p comes after the inputs."""
     need_tool("gcc")
-    rc, out, err = cli(capsys, "generate", "exo4", "--out", tmp_path, "--runtime-params")
+    rc, out, err = cli(capsys, "generate", "exo4", "--out", tmp_path, "--runtime-params",
+                       "--functions", "taylor_pd,computed_torque,inverse_dynamics")
     assert rc == 0, err
     pkg = tmp_path / "exo4"
     (tmp_path / "alias.c").write_text(ALIAS_C)

@@ -26,7 +26,7 @@ def cases():
 @pytest.mark.parametrize("prec", ["double", "float"])
 @pytest.mark.parametrize("label,robot,kw", cases(), ids=[c[0] for c in cases()])
 def test_c_source_counts_equal_casadi_counts(label, robot, kw, prec):
-    pkg = render_package(make_design(robot, **kw), GenOptions(precision=prec))
+    pkg = render_package(make_design(robot, **kw), GenOptions(precision=prec, functions=("all",)))  # render only
     src = pkg.files[f"rfl_{pkg.c_name}_casadi.c"].decode()
     for k, (name, f) in enumerate(pkg.functions.items()):
         a = count_ops(f)

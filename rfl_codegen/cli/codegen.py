@@ -5,7 +5,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from ..codegen.options import PRECISIONS, GenOptions
+from ..codegen.options import GROUPS, PLANT_FUNCTIONS, PRECISIONS, CompileCostWarning, GenOptions
 from ..control.registry import CONTROLLERS, described
 from ..errors import RflError
 from .common import (
@@ -20,23 +20,44 @@ from .common import (
 )
 
 
+def _names(opt: str, what: str, text: str, valid: str) -> tuple[str, ...]:
+    names = tuple(c.strip() for c in text.split(",") if c.strip())
+    if not names:
+        raise RflError(f"{opt}: no {what} named in {text!r} (use: {valid})")
+    return names
+
+
 def _gen_options(args) -> GenOptions:
-    ctrls = None
-    if args.controllers:
-        ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-        if not ctrls:
-            raise RflError(f"--controllers: no controller named in {args.controllers!r} (use: {', '.join(CONTROLLERS)})")
-    return GenOptions(precision=args.precision, controllers=ctrls, plant=not args.no_plant,
+    funcs = ctrls = None
+    if args.functions is not None:
+        funcs = _names("--functions", "function", args.functions, ", ".join((*CONTROLLERS, *PLANT_FUNCTIONS, *GROUPS)))
+        if args.controllers is not None:
+            raise RflError("--functions: not together with its alias --controllers (give the one list)")
+        if args.no_plant and any(f in PLANT_FUNCTIONS or f in ("plant", "all") for f in funcs):
+            raise RflError("--no-plant: contradicts --functions, which names plant functions")
+    elif args.controllers is not None:
+        ctrls = _names("--controllers", "controller", args.controllers, ", ".join(CONTROLLERS))
+    return GenOptions(precision=args.precision, functions=funcs, controllers=ctrls,
                       runtime_params=args.runtime_params, param_form=args.param_form, saturate=args.saturate,
                       cse=not args.no_cse,
                       footprint=args.footprint, prefix=args.prefix)
 
 
 def cmd_generate(args):
+    import sys
+    import warnings
+
     from ..codegen.emit import generate
 
     robot = load_robot_arg(args)
-    pkg, path = generate(design_from_args(args, robot), args.out, _gen_options(args))
+    opts = _gen_options(args)
+    design = design_from_args(args, robot)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CompileCostWarning)
+        pkg, path = generate(design, args.out, opts)
+    cost_warnings = [str(w.message) for w in caught if issubclass(w.category, CompileCostWarning)]
+    for w in cost_warnings:
+        print(f"rfl-codegen: warning: {w}", file=sys.stderr)
     lines = [f"wrote {path}/ ({', '.join(sorted(pkg.files))})"]
     for f in pkg.manifest["functions"].values():
         ops = f["ops"]
@@ -45,7 +66,8 @@ def cmd_generate(args):
     payload = {"robot": robot.name, "path": str(path), "manifest": str(Path(path) / "manifest.json"),
                "files": sorted(pkg.files),
                "functions": [{"function": name, "c_name": f["c_name"], **f["ops"]}
-                             for name, f in pkg.manifest["functions"].items()]}
+                             for name, f in pkg.manifest["functions"].items()],
+               "compile_estimate": pkg.compile_cost, "warnings": cost_warnings}
     emit(args, payload, "\n".join(lines))
     return 0
 
@@ -136,14 +158,21 @@ def register(add) -> None:
     p.add_argument("--out", required=True, help="output folder; files go to OUT/<robot>/ and nowhere else")
     p.add_argument("--precision", default="double", choices=PRECISIONS, help="C real type (default double)")
     p.add_argument("--prefix", help="C symbol prefix, a C identifier (default rfl_<robot>); macros are it upper-cased")
-    p.add_argument("--controllers", help=f"comma-separated subset of: {described()} (default all)")
+    p.add_argument("--functions", metavar="LIST",
+                   help="comma-separated C functions to emit: controllers "
+                        f"({', '.join(CONTROLLERS)}), plant functions ({', '.join(PLANT_FUNCTIONS)}) or the groups "
+                        "controllers, plant, all; default: what firmware needs, every controller of the design "
+                        "and no plant function")
+    p.add_argument("--controllers", metavar="LIST",
+                   help=f"alias of --functions for a list of controllers: {described()}")
     add_design_opts(p, model=False)
     p.add_argument("--runtime-params", action="store_true", help="pass gains and operating point at run time")
     p.add_argument("--param-form", default="direct", choices=("direct", "factored"),
                    help="with --runtime-params, the Taylor-PD parameters: direct (Kp, Kd, A, B, D, B0, ...) or "
                         "factored (A, B, D, B0, Lambda1, Lambda2, ...; gains from Lambdas); default direct")
     p.add_argument("--saturate", action="store_true", help="clamp tau to the spec's torque limits")
-    p.add_argument("--no-plant", action="store_true", help="omit the plant functions (inverse/forward dynamics, M, C dq, G)")
+    p.add_argument("--no-plant", action="store_true",
+                   help="alias kept from before --functions: no plant function, which is now the default")
     p.add_argument("--no-cse", action="store_true", help="do not apply CasADi's common-subexpression elimination")
     p.add_argument("--footprint", action="store_true",
                    help="measure Cortex-M4F flash/RAM/stack with arm-none-eabi-gcc into the manifest")

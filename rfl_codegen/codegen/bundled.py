@@ -1,5 +1,7 @@
 """Regenerate the committed output in ``generated/``: pendulum1 and exo4 at the paper's
-operating points and Lambdas, in double and float.  Usage: python -m rfl_codegen.codegen.bundled DIR"""
+operating points and Lambdas, in double and float, with every function (``--functions all``:
+the controllers and the plant functions, for software-in-the-loop users of the committed C).
+Usage: python -m rfl_codegen.codegen.bundled DIR"""
 
 from __future__ import annotations
 
@@ -21,7 +23,8 @@ def regenerate(out: str = "generated") -> list:
     for precision in ("double", "float"):
         for name in BUNDLED:
             design = make_design(load_robot(name))
-            _, path = generate(design, f"{out}/{precision}", GenOptions(precision=precision, footprint=footprint))
+            _, path = generate(design, f"{out}/{precision}", GenOptions(precision=precision, functions=("all",),
+                                                                                footprint=footprint))
             paths.append(path)
             print(f"wrote {path}/")
     return paths

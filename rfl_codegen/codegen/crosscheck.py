@@ -63,19 +63,18 @@ def sample_states(robot: Robot, count: int, seed: int = 0) -> dict[str, np.ndarr
 
 def reference_functions(robot: Robot, manifest: dict) -> dict:
     """The Python reference of every function in a package, from the design its manifest records."""
-    opts = options_of(manifest)
     design = design_from_manifest(robot, manifest)
-    if opts.controllers is None:
-        opts.controllers = design.controllers
+    opts = options_of(manifest).resolved(design.controllers)
     refs = {}
-    for name in opts.controllers:
+    for name in opts.controller_names:
         # eq. (8) as written, whichever form the package emits: the check covers the factoring
         refs[name] = controller_function(design, name, runtime_params=opts.runtime_params,
                                          param_form=opts.param_form, law="direct")
-    if opts.plant:
-        refs.update(plant_functions(robot))
+    if opts.plant_names:
+        plant = plant_functions(robot)
+        refs.update({name: plant[name] for name in opts.plant_names})
     params = {c: ParamLayout.for_controller(c, robot.n, law_form(design, c, opts.runtime_params, opts.param_form))
-              .pack(design.values(c)) for c in opts.controllers}
+              .pack(design.values(c)) for c in opts.controller_names}
     return {"functions": refs, "params": params, "runtime": opts.runtime_params}
 
 

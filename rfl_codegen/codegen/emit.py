@@ -12,6 +12,7 @@ import json
 import os
 import re
 import shutil
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -29,10 +30,10 @@ from .constants import constant_macros
 from .firmware import measure_footprint
 from .manifest import is_bundled, manifest_bytes, source_ref
 from .opcount import count_ops
-from .options import GenOptions
+from .options import PLANT_FUNCTIONS, CompileCostWarning, GenOptions, compile_cost, compile_warning
 from .templates import template_env
 
-PLANT = ("inverse_dynamics", "forward_dynamics", "mass_matrix", "coriolis_torque", "gravity_torque")
+PLANT = PLANT_FUNCTIONS
 
 
 @dataclass
@@ -44,6 +45,11 @@ class Package:
     files: dict[str, bytes]
     manifest: dict
     functions: dict[str, ca.Function] = field(default_factory=dict)
+
+    @property
+    def compile_cost(self) -> dict:
+        """The expected cost of ``gcc -O2`` on the package (:func:`~rfl_codegen.codegen.options.compile_cost`)."""
+        return compile_cost({k: f["ops"]["flops"] for k, f in self.manifest["functions"].items()})
 
 
 def _fn_entry(name, f: ca.Function, cg_name, prefix, doc, details, params=None, saturate=False):
@@ -126,7 +132,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     design : Design
         The robot, operating point and gains, emitted as they are.
     opts : GenOptions, optional
-        How to generate (default: every controller of the design, double, with the plant).
+        How to generate (default: every controller of the design, double, no plant function).
     source : str, optional
         The robot's source file as the manifest should name it (relative to the package folder,
         see :func:`~rfl_codegen.codegen.manifest.source_ref`); None for a bundled robot.
@@ -149,7 +155,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     funcs: dict[str, ca.Function] = {}
     forms: dict[str, str] = {}
     entries = []
-    for name in opts.controllers:
+    for name in opts.controller_names:
         f = controller_function(design, name, runtime_params=opts.runtime_params, fname=f"{cg_prefix}_{name}",
                                 cse=opts.cse, param_form=opts.param_form)
         form = law_form(design, name, opts.runtime_params, opts.param_form)
@@ -183,7 +189,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
                           details, params, opts.saturate)
         entry["inputs_first"] = opts.runtime_params or not affine_propagates(design, name, f)
         entries.append(entry)
-    if opts.plant:
+    if opts.plant_names:
         pf = plant_functions(robot, prefix=f"{cg_prefix}_", cse=opts.cse)
         pdoc = {
             "inverse_dynamics": ("tau = M(q) ddq + C(q,dq) dq + F dq + G(q) (RNEA), eq. (2)", []),
@@ -192,7 +198,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
             "coriolis_torque": ("C(q,dq) dq", []),
             "gravity_torque": ("G(q)", []),
         }
-        for name in PLANT:
+        for name in opts.plant_names:
             f = pf[name]
             funcs[name] = f
             entries.append(_fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {pdoc[name][0]}",
@@ -234,7 +240,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
         joint_comment=c_comment(", ".join(robot.joint_names)),
         q_l_text=", ".join(f"{x:.6g}" for x in design.q_l), at_name=c_comment(design.at_name or ""),
         lambda1_text=diag_text(design.lambda1), lambda2_text=diag_text(design.lambda2),
-        constants=constant_macros(design, opts.controllers, macro, real),
+        constants=constant_macros(design, opts.controller_names, macro, real),
         **files_names,
     )
     if opts.saturate:
@@ -273,7 +279,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
         "lambda2": design.lambda2,
         "linear_model": {"A": lin.A, "B": lin.B, "D": lin.D, "B0": lin.B0},
         "gains": {c: {"model": g.lin.model, "Kp": g.Kp, "Kd": g.Kd} for c, g in design.gains.items()
-                  if c in opts.controllers},
+                  if c in opts.controller_names},
         "functions": {e["name"]: {"c_name": f"{prefix}_{e['name']}", "inputs": e["signature"]["inputs"],
                                   "outputs": e["signature"]["outputs"], "n_params": e["np"],
                                   **({"form": forms[e["name"]]} if e["name"] in forms and
@@ -425,9 +431,18 @@ def generate(design: Design, out_dir: str | Path, options: GenOptions | None = N
     -------
     (Package, Path)
         The rendered package and the folder it was written to.
+
+    Warns
+    -----
+    CompileCostWarning
+        When ``gcc -O2`` on the package is expected to take long or much memory
+        (:func:`~rfl_codegen.codegen.options.compile_warning`).
     """
     options = options or GenOptions()
     pkg = render_package(design, options, source_ref(design.robot, Path(out_dir) / c_identifier(design.robot.name)))
+    msg = compile_warning({k: f["ops"]["flops"] for k, f in pkg.manifest["functions"].items()})
+    if msg:
+        warnings.warn(msg, CompileCostWarning, stacklevel=2)
     if options.footprint:
         pkg = with_footprint(pkg)
     return pkg, write_package(pkg, out_dir)

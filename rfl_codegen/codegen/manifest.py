@@ -5,7 +5,9 @@ the package folder, its sha256 and the URDF base and tip), the design
 (``options`` holds the request ``at``, ``lambda1``, ``lambda2``, ``omega``
 beside the generation options; ``gains`` the Kp, Kd of every emitted
 controller; ``design.source`` is ``"given"`` when the gains were not designed
-from the Lambdas) and the functions' signatures.  Imports nothing of codegen
+from the Lambdas), the emitted functions (``options.functions``, the list
+``generate --functions`` resolved to; a manifest from before it has
+``controllers`` and ``plant``) and their signatures.  Imports nothing of codegen
 but the options.
 """
 
@@ -69,9 +71,9 @@ def validate_manifest(man, where) -> dict:
     opts = man["options"]
     if opts.get("precision") not in ("double", "float"):
         raise RflError(f"{where}: not a package manifest: options.precision must be \"double\" or \"float\"")
-    if opts.get("controllers") is not None and not (isinstance(opts["controllers"], list)
-                                                      and all(isinstance(c, str) for c in opts["controllers"])):
-        raise bad("options.controllers", _LIST)
+    for key in ("functions", "controllers"):
+        if opts.get(key) is not None and not (isinstance(opts[key], list) and all(isinstance(c, str) for c in opts[key])):
+            raise bad(f"options.{key}", _LIST)
     for name, f in man["functions"].items():
         if not isinstance(f, dict):
             raise bad(f"functions.{name}", _TABLE)

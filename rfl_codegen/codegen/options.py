@@ -9,6 +9,8 @@ from ..errors import GenerationError
 from ..model.robot import Robot
 
 PRECISIONS = ("double", "float")
+PLANT_FUNCTIONS = ("inverse_dynamics", "forward_dynamics", "mass_matrix", "coriolis_torque", "gravity_torque")
+GROUPS = ("controllers", "plant", "all")  # --functions shorthands: the design's controllers, PLANT_FUNCTIONS, both
 PARAM_FORMS = ("direct", "factored")  # = control.laws.FORMS; options imports nothing of control
 C_KEYWORDS = frozenset(
     "auto break case char const continue default do double else enum extern float for goto if inline int long "
@@ -25,10 +27,18 @@ class GenOptions:
     ----------
     precision : str
         C real type, ``"double"`` or ``"float"``.
+    functions : tuple of str or None
+        The C functions to emit: controller names (``control.registry.CONTROLLERS``), plant
+        function names (:data:`PLANT_FUNCTIONS`) and the groups of :data:`GROUPS`
+        (``controllers``: every controller the design drives; ``plant``; ``all``).  None: what
+        firmware needs, every controller of the design and no plant function (the plant's
+        forward dynamics is O(n^3) and dominates the compile time of a long chain).
     controllers : tuple of str or None
-        Controllers to emit; None: every controller the design can drive.
+        Alias kept from before ``functions``: these controllers (None: all of the design's).
+        Not together with ``functions``.
     plant : bool
-        Also emit inverse/forward dynamics, M, C dq, G.
+        Alias kept from before ``functions``: also the plant functions (default False, what
+        firmware needs).  Not together with ``functions``.
     runtime_params : bool
         Gains, linear model and operating point as a run-time parameter struct.
     param_form : str
@@ -47,8 +57,9 @@ class GenOptions:
     """
 
     precision: str = "double"
+    functions: tuple[str, ...] | None = None
     controllers: tuple[str, ...] | None = None
-    plant: bool = True
+    plant: bool = False
     runtime_params: bool = False
     param_form: str = "direct"
     saturate: bool = False
@@ -56,36 +67,82 @@ class GenOptions:
     footprint: bool = False
     prefix: str | None = None
 
+    def selected(self, available: tuple[str, ...]) -> tuple[str, ...]:
+        """The functions to emit, in emission order (controllers in the registry's order, then the plant
+        in :data:`PLANT_FUNCTIONS` order), for a design that drives the controllers ``available``.
+
+        Raises
+        ------
+        GenerationError
+            One line naming the option (``--functions``, or the alias ``--controllers`` used) for an
+            unknown name (listing the valid ones), a controller the design has nothing for, a name
+            listed twice, ``functions`` together with an alias, or nothing to generate.
+        """
+        from ..control.registry import CONTROLLERS
+
+        valid = (*CONTROLLERS, *PLANT_FUNCTIONS)
+        if self.functions is not None:
+            if self.controllers is not None or self.plant:
+                raise GenerationError("--functions: not together with its aliases --controllers / --no-plant "
+                                      "(GenOptions.controllers / plant); give the one list")
+            opt, names = "--functions", tuple(self.functions)
+        else:
+            opt = "--controllers"
+            names = (tuple(available) if self.controllers is None else tuple(self.controllers)) + (
+                PLANT_FUNCTIONS if self.plant else ())
+        bad = [f for f in names if f not in valid and f not in GROUPS]
+        if bad or (opt == "--controllers" and any(f in GROUPS for f in names)):
+            bad = bad or [f for f in names if f in GROUPS]
+            if opt == "--controllers":
+                raise GenerationError(f"--controllers: unknown {', '.join(bad)} "
+                                      f"(use: {', '.join(CONTROLLERS)})")
+            raise GenerationError(f"--functions: unknown {', '.join(bad)} (valid: "
+                                  f"{', '.join(valid)}, or the groups {', '.join(GROUPS)})")
+        twice = sorted({f for f in names if names.count(f) > 1})
+        if twice:
+            what = "a controller is" if opt == "--controllers" else f"{', '.join(twice)}"
+            raise GenerationError(f"{opt}: {what} listed twice")
+        expand = {"controllers": tuple(available), "plant": PLANT_FUNCTIONS,
+                  "all": (*available, *PLANT_FUNCTIONS)}
+        want = {g for f in names for g in expand.get(f, (f,))}
+        missing = [c for c in CONTROLLERS if c in want and c not in available]
+        if missing:
+            raise GenerationError(f"{opt}: the design has nothing for {', '.join(missing)} "
+                                  f"(it drives: {', '.join(available) or 'none'})")
+        if not want:
+            raise GenerationError("nothing to generate: --functions names no function" if opt == "--functions"
+                                  else "nothing to generate: no controllers and no plant functions")
+        return tuple(f for f in valid if f in want)
+
     def resolved(self, available: tuple[str, ...]) -> GenOptions:
-        """A copy with ``controllers`` filled in from ``available`` (the design's) when None."""
+        """A copy with ``functions`` the explicit list :meth:`selected` (the aliases folded in)."""
         from dataclasses import replace
 
-        return self if self.controllers is not None else replace(self, controllers=tuple(available))
+        return replace(self, functions=self.selected(available), controllers=None, plant=False)
+
+    @property
+    def controller_names(self) -> tuple[str, ...]:
+        """The controllers among ``functions`` (of a :meth:`resolved` copy)."""
+        from ..control.registry import CONTROLLERS
+
+        return tuple(f for f in self.functions or () if f in CONTROLLERS)
+
+    @property
+    def plant_names(self) -> tuple[str, ...]:
+        """The plant functions among ``functions`` (of a :meth:`resolved` copy)."""
+        return tuple(f for f in self.functions or () if f in PLANT_FUNCTIONS)
 
     def validate(self, robot: Robot, available: tuple[str, ...]) -> None:
         """Raise GenerationError for options that cannot be generated for ``robot`` and a design
         that drives the controllers ``available``."""
-        from ..control.registry import CONTROLLERS
-
         if self.precision not in PRECISIONS:
             raise GenerationError(f"--precision: must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
-        ctrls = tuple(available) if self.controllers is None else tuple(self.controllers)
-        bad = [c for c in ctrls if c not in CONTROLLERS]
-        if bad:
-            raise GenerationError(f"--controllers: unknown {', '.join(bad)} (use: {', '.join(CONTROLLERS)})")
-        missing = [c for c in ctrls if c not in available]
-        if missing:
-            raise GenerationError(f"--controllers: the design has nothing for {', '.join(missing)} "
-                                  f"(it drives: {', '.join(available) or 'none'})")
+        self.selected(available)
         if self.param_form not in PARAM_FORMS:
             raise GenerationError(f"--param-form: must be one of {', '.join(PARAM_FORMS)}, got {self.param_form!r}")
         if self.param_form != "direct" and not self.runtime_params:
             raise GenerationError("--param-form: only with --runtime-params (constants are always emitted "
                                   "in the cheapest exact form)")
-        if not ctrls and not self.plant:
-            raise GenerationError("nothing to generate: no controllers and --no-plant")
-        if len(set(ctrls)) != len(ctrls):
-            raise GenerationError("--controllers: a controller is listed twice")
         if self.prefix is not None:
             check_prefix(self.prefix)
         if self.saturate:
@@ -94,11 +151,12 @@ class GenOptions:
                     raise GenerationError(f"--saturate: joint {j.name!r} has no torque limit in {robot.spec.source}")
 
     def as_dict(self) -> dict:
-        """The options as plain JSON values (``controllers`` as a list)."""
+        """The options as plain JSON values (``functions`` as a list; the aliases only when set)."""
         return {
             "precision": self.precision,
-            "controllers": None if self.controllers is None else list(self.controllers),
-            "plant": self.plant,
+            "functions": None if self.functions is None else list(self.functions),
+            **({"controllers": list(self.controllers)} if self.controllers is not None else {}),
+            **({"plant": True} if self.plant else {}),
             "runtime_params": self.runtime_params,
             **({"param_form": self.param_form} if self.param_form != "direct" else {}),
             "saturate": self.saturate,
@@ -109,12 +167,67 @@ class GenOptions:
 
     @classmethod
     def from_dict(cls, d: dict) -> GenOptions:
-        """The inverse of :meth:`as_dict`; unknown keys (a manifest's design request) are ignored."""
-        kw = {k: d[k] for k in ("precision", "plant", "runtime_params", "param_form", "saturate", "cse",
-                                         "footprint", "prefix") if k in d}
-        if d.get("controllers") is not None:
-            kw["controllers"] = tuple(d["controllers"])
+        """The inverse of :meth:`as_dict`; unknown keys (a manifest's design request) are ignored.
+
+        A manifest from before ``functions`` (``controllers`` and ``plant``, whose default was True)
+        reads as the same selection."""
+        kw = {k: d[k] for k in ("precision", "runtime_params", "param_form", "saturate", "cse",
+                                "footprint", "prefix") if k in d}
+        if d.get("functions") is not None:
+            kw["functions"] = tuple(d["functions"])
+        else:
+            kw["plant"] = bool(d.get("plant", "controllers" in d))
+            if d.get("controllers") is not None:
+                kw["controllers"] = tuple(d["controllers"])
         return cls(**kw)
+
+
+# Compile cost of the emitted C from the op count, calibrated by `python benchmarks/compile_cost.py
+# 6 10 15 20 25 30` (gcc 12.2 -std=c99 -O2 -c, one function emitted alone, seeded random DH chains,
+# on the development machine, 2 cores, 2026-12-14): wall seconds and peak resident memory of each of
+# taylor_pd, computed_torque, inverse_dynamics, mass_matrix and forward_dynamics.  Least squares in
+# log space over the 25 functions of 1000 flops or more: seconds = 5.1e-5 flops^1.2 and
+# megabytes = 30 + 6.1e-3 flops^1.05, each measurement within a factor 1.5 of it.  Measured points:
+#   n = 10 forward_dynamics    8488 flops   2.6 s   104 MB
+#   n = 20 forward_dynamics   34042 flops  17.9 s   379 MB
+#   n = 30 mass_matrix        75403 flops  31.9 s   911 MB
+#   n = 30 forward_dynamics   80000 flops  56.1 s  1156 MB (the fit says 39 s, 870 MB)
+#   n = 30 computed_torque     6533 flops   1.4 s    91 MB
+COMPILE_S = (5.1e-5, 1.2)
+COMPILE_MB = (30.0, 6.1e-3, 1.05)
+COMPILE_WARN_S = 30.0  # generate warns above this estimate (the whole n = 30 plant: about 80 s)
+COMPILE_WARN_MB = 1000.0
+
+
+class CompileCostWarning(UserWarning):
+    """:func:`~rfl_codegen.codegen.emit.generate` wrote a package that is expensive to compile."""
+
+
+def compile_cost(flops: dict[str, int]) -> dict:
+    """The expected ``gcc -O2`` cost of a package with the functions ``flops`` (name -> flops).
+
+    Returns ``{"seconds", "megabytes", "largest"}``: the seconds add up over the functions, the
+    peak memory is that of the largest function (GCC optimises one function at a time); see
+    :data:`COMPILE_S` for the calibration (a factor 1.5 either way).
+    """
+    largest = max(flops, key=lambda k: (flops[k], k)) if flops else None
+    a, p = COMPILE_S
+    base, b, q = COMPILE_MB
+    return {"seconds": round(sum(a * f ** p for f in flops.values()), 1),
+            "megabytes": round(base + b * (flops[largest] if largest else 0) ** q),
+            "largest": largest}
+
+
+def compile_warning(flops: dict[str, int]) -> str | None:
+    """A one-line warning when :func:`compile_cost` is above :data:`COMPILE_WARN_S` or
+    :data:`COMPILE_WARN_MB`, naming the largest function; else None."""
+    c = compile_cost(flops)
+    if c["seconds"] < COMPILE_WARN_S and c["megabytes"] < COMPILE_WARN_MB:
+        return None
+    big = c["largest"]
+    return (f"compiling this package with gcc -O2 is expected to take about {c['seconds']:.0f} s and "
+            f"{c['megabytes']:.0f} MB (mostly {big}, {flops[big]} flops); leave out what the target does not "
+            "call with --functions")
 
 
 def check_prefix(prefix) -> str:
@@ -134,4 +247,5 @@ def check_prefix(prefix) -> str:
     return prefix
 
 
-__all__ = ["MAX_PREFIX", "PARAM_FORMS", "PRECISIONS", "GenOptions", "check_prefix"]
+__all__ = ["COMPILE_WARN_MB", "COMPILE_WARN_S", "GROUPS", "MAX_PREFIX", "PARAM_FORMS", "PLANT_FUNCTIONS", "PRECISIONS",
+           "CompileCostWarning", "GenOptions", "check_prefix", "compile_cost", "compile_warning"]

@@ -1,0 +1,58 @@
+"""Compile cost of each emitted function against its op count: the calibration of the
+``generate`` warning (rfl_codegen/codegen/options.py, COMPILE_*).
+
+For a seeded random DH chain of n revolute joints, every function is emitted alone
+(CasADi codegen with the options of emit.py) and compiled with ``gcc -std=c99 -O2 -c``
+under ``/usr/bin/time``: wall seconds and peak resident memory, beside the flops of
+the manifest's op count.  Usage: python benchmarks/compile_cost.py [N ...] (default 6 10 15 20 30).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+
+from rfl_codegen.codegen.opcount import count_ops
+from rfl_codegen.control.design import make_design
+from rfl_codegen.control.laws import controller_function, plant_functions
+from rfl_codegen.model.random import random_spec
+from rfl_codegen.model.robot import Robot
+
+NAMES = ("taylor_pd", "computed_torque", "inverse_dynamics", "mass_matrix", "forward_dynamics")
+
+
+def measure(f: ca.Function, tmp: Path) -> tuple[float, int]:
+    cg = ca.CodeGenerator(f"cc_{f.name()}", {"with_export": False, "casadi_int": "int", "casadi_real": "double",
+                                            "with_header": False, "avoid_stack": False})
+    cg.add(f)
+    src = tmp / f"{f.name()}.c"
+    src.write_text(cg.dump())
+    r = subprocess.run(["/usr/bin/time", "-f", "%e %M", "gcc", "-std=c99", "-O2", "-c", str(src), "-o",
+                        str(tmp / "x.o")], capture_output=True, text=True, check=True)
+    sec, kb = r.stderr.strip().splitlines()[-1].split()
+    return float(sec), int(kb)
+
+
+def main(ns) -> None:
+    print(f"{'n':>3} {'function':18s} {'flops':>8} {'gcc -O2 s':>10} {'peak MB':>8} {'build s':>8}", flush=True)
+    for n in ns:
+        t0 = time.perf_counter()
+        robot = Robot(random_spec(n, seed=0, kinds=("dh",), prismatic=False, name=f"chain{n}"))
+        design = make_design(robot, [0.0] * n, omega=[10.0] * n)
+        fns = {c: controller_function(design, c, fname=c, cse=True) for c in NAMES[:2]}
+        fns.update(plant_functions(robot, cse=True))
+        build = time.perf_counter() - t0
+        with tempfile.TemporaryDirectory() as tmp:
+            for name in NAMES:
+                sec, kb = measure(fns[name], Path(tmp))
+                print(f"{n:3d} {name:18s} {count_ops(fns[name])['flops']:8d} {sec:10.2f} {kb / 1024:8.0f} "
+                      f"{build:8.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main([int(a) for a in sys.argv[1:]] or [6, 10, 15, 20, 30])
