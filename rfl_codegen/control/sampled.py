@@ -1,0 +1,605 @@
+"""The tracking certificate for the loop as it runs: sampled data, sensor filters, delay, quantisation.
+
+:func:`certify_sampled` certifies the loop :func:`~rfl_codegen.sim.simulate.simulate` models: the
+continuous plant, the controller every ``Ts`` on the readings of a sensor chain
+(:mod:`rfl_codegen.sim.sensors`: encoder quantisation, Tustin filters), its torque held (zero-order hold),
+optionally one period late (``delay``).  The argument (docs/stability.md, "The sampled-data
+certificate"):
+
+* **The loop, exactly.** A Taylor-PD law is u = A v + rho(q_m, dq_m) with v = ddq_d(t_j) - K1 e_m - K2 de_m
+  (e_m = q_d(t_j) - q_m, de_m = dq_d(t_j) - dq_m the *measured* errors at the sample t_j the torque was
+  computed from; [K1, K2] the lower block row of the designed A_K) and rho affine,
+  rho(q_m, dq_m) = rho(q, dq) + B_u (q_m - q) + D_u (dq_m - dq).  With the torque held, the plant gives
+  ddq(t) = M(q(t))^-1 (u_j - h(q(t), dq(t))) = v_j + eta(t), and the error obeys, on each period,
+
+      e''(t) = K1 e_m,j + K2 de_m,j + w(t),    w(t) = [ddq_d(t) - ddq_d(t_j)] - eta(t),
+      eta(t) = (N(q(t)) - I) v_j + M(q(t))^-1 [rho(q(t), dq(t)) - h(q(t), dq(t)) + B_u dq_ + D_u ddq_]
+
+  with N = M^-1 A, dq_ = q_m,j - q(t), ddq_ = dq_m,j - dq(t): the remainder mixes the sampled measured state
+  (in u_j) with the current one (in h), and the reference moves within the period.
+* **The linear part, exactly.** e'' = a_j (a_j = K m_j held) is a double integrator: its ZOH discretisation
+  at Ts is exact in closed form, x_k+1 = Phi x_k + Gamma a_j + W_k, |W_k| <= [Ts^2/2; Ts] max|w|.  The sensor
+  chain is linear but for the encoder: its matrices are the Jacobians of the very CasADi Function
+  ``simulate`` runs (without quantisation), and in error coordinates it filters e_raw = e - d with
+  |d| <= half a count.  The measured error adds the chain's error on the reference itself, r_k, bounded
+  from the reference's enclosure (:func:`reference_mismatch_bound`).  Together: a discrete LTI loop
+  (:func:`discrete_loop`) driven by (w, d, r) -- and, with a delay, by its first command.
+* **From the inputs to the error.** Per output (e, de at the samples, the measured errors, the command),
+  the l1 norm of the discrete impulse response (:func:`l1_discrete`: summed in floating point with a
+  relative margin and a Lyapunov tail bound) times the input bounds; between the samples the error is a
+  convex combination of the sample values plus Ts^2/8 max|a| + Ts^2/2 max|w| (de: + Ts max|w|).
+* **Self-consistency**, as in :func:`~.certificate.certify_tracking`: assume tubes on the error (all t)
+  and on the measured error (at the samples), enclose eta over them (interval arithmetic, the machinery
+  of :class:`~.closed_loop.ClosedLoop`), and if the resulting bounds lie strictly inside the tubes they
+  hold for all time (the first time either were reached, the bound, which depends on the past only,
+  would already hold there).
+
+Only the Taylor-PD variants (constant A, affine rho); a start on the reference (at any phase of it,
+the filters started as ``simulate`` starts them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+
+from .. import progress
+from ..errors import DesignError
+from ..model.uncertain import Uncertainty
+from ..sim.sensors import SensorConfig, initial_sensor_state, preset, sensor_function
+from . import interval_ops as iv
+from .certificate import TrackingCertificate, _region_and_limits
+from .closed_loop import ClosedLoop, ReferenceEnclosure, intended_AK
+from .design import Design
+from .interval_linalg import imatmul, isolve, isolve_param
+from .registry import controller as controller_spec
+
+__all__ = ["DiscreteLoop", "SampledCertificate", "certify_sampled", "discrete_loop", "l1_discrete",
+           "reference_mismatch_bound", "sensor_matrices", "zoh_double_integrator"]
+
+#: relative margin on the floating-point sums of the discrete impulse response (their rounding error is
+#: about 1e-16 per step times the number of steps, far below it)
+SUM_MARGIN = 1e-6
+
+
+# ------------------------------------------------------------------ the linear loop
+
+
+def zoh_double_integrator(n: int, Ts: float):
+    """Phi, Gamma of x' = [[0, I], [0, 0]] x + [0; I] a with a held over Ts (exact: e^{A Ts} = [[I, Ts I], [0, I]])."""
+    I, Z = np.eye(n), np.zeros((n, n))
+    Phi = np.block([[I, Ts * I], [Z, I]])
+    Gamma = np.vstack([0.5 * Ts * Ts * I, Ts * I])
+    return Phi, Gamma
+
+
+def sensor_matrices(sensors: SensorConfig, n: int, Ts: float, revolute):
+    """(A_f, B_f, C_f, D_f, d_bar) of the sensor chain ``simulate`` runs, without its quantisation.
+
+    s_next = A_f s + B_f [q; dq], [q_m; dq_m] = C_f s + D_f [q; dq]: the Jacobians of
+    :func:`~rfl_codegen.sim.sensors.sensor_function` (linear once the encoder's rounding is taken out);
+    ``d_bar`` (n,) bounds the encoder's rounding error |quantised q - q| (half a count; 0 without an encoder).
+    """
+    lin = dataclasses.replace(sensors, encoder_counts=None)
+    f = sensor_function(lin, n, Ts, list(revolute))
+    ns = lin.state_size(n)
+    q, dq, s = ca.SX.sym("q", n), ca.SX.sym("dq", n), ca.SX.sym("s", ns)
+    qm, dqm, sn = f(q, dq, s)
+    y, p = ca.vertcat(qm, dqm), ca.vertcat(q, dq)
+    jac = ca.Function("sensor_jacobians", [q, dq, s],
+                      [ca.jacobian(sn, s), ca.jacobian(sn, p), ca.jacobian(y, s), ca.jacobian(y, p)])
+    Af, Bf, Cf, Df = (np.array(M, dtype=float).reshape(sz) for M, sz in
+                      zip(jac(np.zeros(n), np.zeros(n), np.zeros(ns)), [(ns, ns), (ns, 2 * n), (2 * n, ns), (2 * n, 2 * n)]))
+    if sensors.encoder_counts:
+        d_bar = np.array([math.pi / sensors.encoder_counts if r else 0.5e-6 for r in revolute])
+        d_bar = iv.up(d_bar * (1.0 + 1e-12))
+    else:
+        d_bar = np.zeros(n)
+    return Af, Bf, Cf, Df, d_bar
+
+
+@dataclass
+class DiscreteLoop:
+    """The linear loop at the samples: xi_k+1 = Phi xi_k + G u_k, y_k = C xi_k + D u_k.
+
+    xi = [x (2n); sensor state; delayed command (n, with a delay)]; u = [omega1, omega2 (the held input's
+    two weighted averages of w, |.| <= max|w|); d (quantisation); r_q, r_v (the chain's error on the
+    reference)]; y = [e; de; e_m; de_m; a; mu] (a = K m, the command's acceleration part; mu = x - m, the
+    measurement's error in error coordinates).  ``Ez`` maps the
+    initial delayed command into xi.
+    """
+
+    Phi: np.ndarray
+    G: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    Ez: np.ndarray | None
+    n: int
+    Ts: float
+    delay: int
+
+    @property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(self.Phi))))
+
+
+def discrete_loop(K: np.ndarray, Af, Bf, Cf, Df, Ts: float, delay: int = 0) -> DiscreteLoop:
+    """The discrete loop of the designed feedback K = [K1, K2] through the sensor chain, ZOH and delay."""
+    n = K.shape[0]
+    nf = Af.shape[0]
+    Phi0, Gam = zoh_double_integrator(n, Ts)
+    Gw = np.block([[0.5 * Ts * Ts * np.eye(n), np.zeros((n, n))], [np.zeros((n, n)), Ts * np.eye(n)]])
+    P = np.vstack([np.eye(n), np.zeros((n, n))])  # the quantisation enters the position input
+    Z = np.zeros
+    # measured errors m = Cf s + Df x - Df P d + r, command a = K m
+    Cm = np.hstack([Df, Cf])
+    Dm = np.hstack([Z((2 * n, 2 * n)), -Df @ P, np.eye(2 * n)])
+    if delay == 0:
+        Phi = np.block([[Phi0 + Gam @ K @ Df, Gam @ K @ Cf], [Bf, Af]])
+        G = np.block([[Gw, Gam @ K @ Dm[:, 2 * n:]], [Z((nf, 2 * n)), -Bf @ P, Z((nf, 2 * n))]])
+        Cx = np.hstack([np.eye(2 * n), Z((2 * n, nf))])
+        C = np.vstack([Cx, Cm, K @ Cm, Cx - Cm])
+        Ez = None
+    elif delay == 1:
+        Phi = np.block([[Phi0, Z((2 * n, nf)), Gam], [Bf, Af, Z((nf, n))], [K @ Df, K @ Cf, Z((n, n))]])
+        G = np.block([[Gw, Z((2 * n, 3 * n))], [Z((nf, 2 * n)), -Bf @ P, Z((nf, 2 * n))],
+                      [Z((n, 2 * n)), K @ Dm[:, 2 * n:]]])
+        Cm1 = np.hstack([Cm, Z((2 * n, n))])
+        Cx = np.hstack([np.eye(2 * n), Z((2 * n, nf + n))])
+        C = np.vstack([Cx, Cm1, K @ Cm1, Cx - Cm1])
+        Ez = np.vstack([Z((2 * n + nf, n)), np.eye(n)])
+    else:
+        raise DesignError("the sampled-data certificate models a delay of 0 or 1 controller period")
+    D = np.vstack([Z((2 * n, 5 * n)), Dm, K @ Dm, -Dm])
+    return DiscreteLoop(Phi, G, C, D, Ez, n, Ts, delay)
+
+
+def _lyapunov(Phi: np.ndarray, rho: float):
+    """P with (Phi/rho)' P (Phi/rho) - P = -I, so ||Phi x||_P <= rho ||x||_P; None if it fails."""
+    A = Phi / rho
+    P = sla.solve_discrete_lyapunov(A.T, np.eye(Phi.shape[0]))
+    P = 0.5 * (P + P.T)
+    ev = np.linalg.eigvalsh(P)
+    # the contraction, checked: P - A'PA must be positive definite (it is I up to rounding)
+    chk = np.linalg.eigvalsh(P - A.T @ P @ A)
+    if not (ev[0] > 0 and chk[0] > 0.5):
+        return None
+    return P
+
+
+def l1_discrete(loop: DiscreteLoop, tail_rel: float = 1e-7, max_steps: int = 4_000_000):
+    """Upper bounds on sum_k |h_k| (the l1 norm of the impulse response, per output and input) and on
+    sup_k |C Phi^k Ez| (the response to the initial delayed command), and the plain sums.
+
+    h_0 = D, h_k = C Phi^(k-1) G.  The sum runs in blocks of 512 powers until the tail, bounded with a
+    Lyapunov function of Phi / rho (rho = sqrt of the spectral radius): |c_i' Phi^k g| <= ||c_i||_{P^-1}
+    rho^(k-K) ||Phi^K g||_P, so sum_{k >= K} <= ||c_i||_{P^-1} ||Phi^K g||_P / (1 - rho), is below
+    ``tail_rel`` of the sum; the sums get a relative margin :data:`SUM_MARGIN` for rounding.
+
+    Returns (upper (7n, 5n), estimate (7n, 5n), z_sup (7n, n) or None, steps).
+    """
+    Phi, G, C, D = loop.Phi, loop.G, loop.C, loop.D
+    nx = Phi.shape[0]
+    sr = loop.spectral_radius
+    if not sr < 1.0:
+        raise DesignError(f"the discrete loop is not stable (spectral radius {sr:.6g})")
+    rho = math.sqrt(sr) if sr > 0 else 0.5
+    P = _lyapunov(Phi, rho)
+    if P is None:
+        raise DesignError("no Lyapunov function for the tail of the discrete loop's impulse response")
+    Pinv = np.linalg.inv(P)
+    cn = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", C, Pinv, C), 0.0)) * (1 + 1e-9)
+    m = 512
+    powers = np.empty((m, nx, nx))
+    powers[0] = np.eye(nx)
+    for j in range(1, m):
+        powers[j] = Phi @ powers[j - 1]
+    Phim = Phi @ powers[-1]
+    total = np.abs(D).copy()
+    Gk = G.copy()
+    Zk = None if loop.Ez is None else loop.Ez.copy()
+    zsup = None if Zk is None else np.zeros((C.shape[0], Zk.shape[1]))
+    steps = 0
+    while True:
+        Hb = np.einsum("ia,jab,bk->jik", C, powers, Gk, optimize=True)  # (m, ny, nu)
+        total += np.abs(Hb).sum(axis=0)
+        if Zk is not None:
+            zsup = np.maximum(zsup, np.abs(np.einsum("ia,jab,bk->jik", C, powers, Zk, optimize=True)).max(axis=0))
+            Zk = Phim @ Zk
+        Gk = Phim @ Gk
+        steps += m
+        gn = np.sqrt(np.maximum(np.einsum("ak,ab,bk->k", Gk, P, Gk), 0.0))
+        tail = np.outer(cn, gn) / (1.0 - rho)
+        # done when every entry's tail is below tail_rel of it, or (an entry that is zero in exact arithmetic,
+        # a coupling the loop does not have) below 1e-9 of its row's largest
+        small = tail_rel * np.maximum(total, 1e-2 * total.max(axis=1, keepdims=True))
+        if np.all(tail <= small) or steps >= max_steps:
+            break
+    upper = iv.up(total * (1.0 + SUM_MARGIN) + tail)
+    if zsup is not None:
+        zn = np.sqrt(np.maximum(np.einsum("ak,ab,bk->k", Zk, P, Zk), 0.0))
+        zsup = iv.up(np.maximum(zsup * (1.0 + SUM_MARGIN), np.outer(cn, zn)))
+    return upper, total, zsup, steps
+
+
+# ------------------------------------------------------------------ the reference through the chain
+
+
+def _lp(a: float, Ts: float):
+    d = 2.0 + a * Ts
+    al, be = (2.0 - a * Ts) / d, a * Ts / d
+    lag = abs(al + be) / (1.0 - abs(al))  # l1 of (alpha + beta) / (1 - alpha z^-1)
+    l1 = abs(be) + abs(be * (1.0 + al)) / (1.0 - abs(al))  # l1 of the low-pass itself
+    return lag, l1
+
+
+def reference_mismatch_bound(sensors: SensorConfig, Ts: float, dq_sup, ddq_sup):
+    """Bounds (r_q, r_v) on |q_d(t_k) - F_q[q_d]_k| and |dq_d(t_k) - F_v[q_d, dq_d]_k| for all k, the chain's
+    error on the reference itself, for a reference extended into the past as a ramp (the filters then in
+    their ramp steady state; :func:`certify_sampled` adds the difference to the state ``simulate`` starts
+    them in).
+
+    A Tustin low-pass G has 1 - G = (alpha + beta)(1 - z^-1) / (1 - alpha z^-1), so its error is at most
+    lag * max|increment| with lag the l1 norm of (alpha + beta) / (1 - alpha z^-1); the increments of
+    q_d over a period are at most Ts max|dq_d|.  The derivative filter is (1 - z^-1)/Ts * Q(z),
+    Q = (1 - alpha_h)/(1 - alpha_h z^-1): with w_k = (q_d(t_k) - q_d(t_k-1))/Ts,
+    dq_d(t_k) - LP Q w = (dq_d(t_k) - w_k) + (1 - LP) w + LP (1 - Q) w, and |dq_d(t_k) - w_k| <= Ts/2 max|ddq_d|,
+    |w_k - w_k-1| <= Ts max|ddq_d|.
+    """
+    dq_sup, ddq_sup = np.asarray(dq_sup, float), np.asarray(ddq_sup, float)
+    rq = _lp(sensors.position_lowpass, Ts)[0] * Ts * dq_sup if sensors.position_lowpass else 0.0 * dq_sup
+    lag_v, l1_v = _lp(sensors.velocity_lowpass, Ts) if sensors.velocity_lowpass else (0.0, 1.0)
+    if sensors.velocity == "derivative":
+        a = sensors.derivative_highpass
+        ah = (2.0 - a * Ts) / (2.0 + a * Ts)
+        ch = abs(ah) / (1.0 - abs(ah))
+        rv = Ts * ddq_sup * (0.5 + lag_v + l1_v * ch)
+    else:
+        rv = lag_v * Ts * ddq_sup
+    return iv.up(rq * (1.0 + 1e-12)), iv.up(rv * (1.0 + 1e-12))
+
+
+def _start_offset_gain(sensors: SensorConfig, n: int, Ts: float, Af, Bf, Cf):
+    """Entrywise sup_k |C_f A_f^k S| with S = d(s0 - s_ramp)/d[q0; dq0]: the chain's extra error on the
+    reference from the state ``simulate`` starts it in (settled for a constant, not for a ramp)."""
+    nf = Af.shape[0]
+    if nf == 0:
+        return np.zeros((2 * n, 2 * n))
+    cols = []
+    IA = np.eye(nf) - Af
+    for j in range(2 * n):
+        p0 = np.zeros(2 * n)
+        p0[j] = 1.0
+        q0, dq0 = p0[:n], p0[n:]
+        s0 = np.asarray(initial_sensor_state(sensors, q0, dq0), dtype=float)
+        c = np.concatenate([Ts * dq0, np.zeros(n)])  # ramp p_k = p0 + k c
+        b = np.linalg.solve(IA, Bf @ c)
+        a = np.linalg.solve(IA, Bf @ p0 - b)
+        cols.append(s0 - a)
+    S = np.column_stack(cols)
+    sup = np.zeros((2 * n, 2 * n))
+    X = S.copy()
+    for _ in range(200_000):
+        sup = np.maximum(sup, np.abs(Cf @ X))
+        X = Af @ X
+        if np.max(np.abs(X)) < 1e-18 * max(1.0, float(np.max(np.abs(S)))):
+            break
+    else:
+        raise DesignError("the sensor chain's start-up transient does not decay")
+    return iv.up(sup * (1.0 + 1e-9) + 1e-15)
+
+
+# ------------------------------------------------------------------ the remainder
+
+
+class _Remainder:
+    """Rigorous enclosures of eta over the tubes (the sampled-data form; module docstring)."""
+
+    def __init__(self, design: Design, name: str, loop: ClosedLoop, Ts: float, delay: int):
+        spec = controller_spec(name)
+        if not spec.taylor:
+            raise DesignError(f"the sampled-data certificate covers the Taylor-PD variants (constant A, affine "
+                              f"rho); {name} computes A_hat = M(q_meas) (not yet covered)")
+        lin = design.gains[name].lin
+        n = design.robot.n
+        self.n, self.loop, self.Ts, self.delay = n, loop, Ts, delay
+        self.Bu = np.abs(lin.B) if spec.uses("B") else np.zeros((n, n))
+        self.Du = np.abs(lin.D) if spec.uses("D") else np.zeros((n, n))
+        self.K1, self.K2 = np.abs(loop.K[:, :n]), np.abs(loop.K[:, n:])
+
+    def enclose(self, ref_t, ref_j, T, Tm, Tmu, Tdd, dq_sup, ddq_sup):
+        """(eta_lo, eta_hi, u_lo, u_hi) per slab: ``ref_t`` the reference over the slab (the current time),
+        ``ref_j`` over the slab widened by (1 + delay) Ts to the left (the sample the torque is from).
+
+        Tubes: T (2n) on the error at all t, Tm (2n) on the measured error, Tmu (2n) on the measurement's
+        error x_j - m_j at the samples, Tdd (n) on |e''| at all t."""
+        n, loop = self.n, self.loop
+        K = ref_t[0].shape[1]
+        Te, Tde, Tme, Tmde = T[:n, None], T[n:, None], Tm[:n], Tm[n:]
+        lo, hi = ref_t
+        ql, qh = iv.down(lo[:n] - Te), iv.up(hi[:n] + Te)
+        dql, dqh = iv.down(lo[n:2 * n] - Tde), iv.up(hi[n:2 * n] + Tde)
+        plo = np.repeat(loop.par_box[0][:, None], K, axis=1)
+        phi = np.repeat(loop.par_box[1][:, None], K, axis=1)
+
+        def mat(x):
+            return x.T.reshape(K, n, n).transpose(0, 2, 1)
+
+        Dl, Dh = (mat(x) for x in loop.f_D.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
+        rl, rh = loop.f_r.enclose(np.vstack([ql, dql, plo]), np.vstack([qh, dqh, phi]))[:2]
+        # rho at the measured state minus rho at the current one: B_u (q_m - q) + D_u (dq_m - dq), where
+        # q_m,j - q(t) = [q_d(t_j) - q_d(t)] + [e(t) - e(t_j)] + [e_j - e_m,j], t - t_j <= (1 + delay) Ts
+        h = (1 + self.delay) * self.Ts
+        dqb = iv.up(h * dq_sup + h * T[n:] + Tmu[:n])
+        ddqb = iv.up(h * ddq_sup + h * Tdd + Tmu[n:])
+        extra = iv.up(self.Bu @ dqb + self.Du @ ddqb)[:, None]
+        rl, rh = iv.down(rl - extra), iv.up(rh + extra)
+        rhs = (np.concatenate([Dl, rl.T[:, :, None]], axis=2), np.concatenate([Dh, rh.T[:, :, None]], axis=2))
+        if loop.f_parts is None:
+            Ml, Mh = (mat(x) for x in loop.f_M.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
+            xl, xh, _ = isolve(Ml, Mh, *rhs)
+        else:
+            Pl, Ph = loop.f_parts.enclose(ql, qh)[:2]
+            P = loop.par_box[0].size
+            Pc = np.array(loop.f_parts.numeric.map(K)(0.5 * (ql + qh)))
+            Pl, Ph, Pc = (x.T.reshape(K, P, n, n).transpose(0, 1, 3, 2) for x in (Pl, Ph, Pc))
+            xl, xh, _ = isolve_param(Pl, Ph, Pc, loop.par_box[0], loop.par_box[1], n, *rhs)
+        jl, jh = ref_j
+        vr = iv.up(self.K1 @ Tme + self.K2 @ Tmde)[:, None]
+        vl, vh = iv.down(jl[2 * n:] - vr), iv.up(jh[2 * n:] + vr)
+        tl, th = imatmul(xl[:, :, :n], xh[:, :, :n], vl.T[:, :, None], vh.T[:, :, None])
+        el, eh = iv.add(tl[:, :, 0], th[:, :, 0], xl[:, :, n], xh[:, :, n])
+        # the torque computed at t_j: the law at q_m = q_d(t_j) - e_m, dq_m = dq_d(t_j) - de_m
+        Kj = jl.shape[1]
+        zl = np.vstack([jl, np.repeat(-Tme[:, None], Kj, axis=1), np.repeat(-Tmde[:, None], Kj, axis=1)])
+        zh = np.vstack([jh, np.repeat(Tme[:, None], Kj, axis=1), np.repeat(Tmde[:, None], Kj, axis=1)])
+        ul, uh = loop.f_u.enclose(zl, zh)[:2]
+        return el.T, eh.T, ul, uh
+
+
+# ------------------------------------------------------------------ the certificate
+
+
+@dataclass
+class SampledCertificate(TrackingCertificate):
+    """:class:`~.certificate.TrackingCertificate` of the sampled-data loop, with the loop it is for."""
+
+    loop: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        d = super().as_dict()
+        d["loop"] = self.loop
+        d["remainder"]["quantity"] = ("eta = M(q)^-1 (u_j - h(q, dq)) - v_j along the sampled-data loop (ddq "
+                                      "eliminated; u_j from the sampled readings), per joint, rad/s^2")
+        return d
+
+
+@dataclass
+class _Exo:
+    """What the inputs of the discrete loop are bounded by, for one reference amplitude."""
+
+    dq_sup: np.ndarray
+    ddq_sup: np.ndarray
+    dddq: np.ndarray  # max |ddq_d(t) - ddq_d(t_j)| over a period (plus the delay)
+    r: np.ndarray  # (2n,) the chain's error on the reference
+    ref_t: tuple
+    ref_j: tuple
+
+
+def _exogenous(ref: ReferenceEnclosure, alpha: float, Ts: float, delay: int, sensors, start_gain, slabs: int) -> _Exo:
+    h = (1 + delay) * Ts
+    n = ref.n
+    if ref.period:
+        step = max(Ts, ref.period / 200_000)
+        m = np.arange(int(math.ceil(ref.period / step)) + 1) * step
+        wl, wh = ref.between(m, m + step + h, alpha)
+        edges = np.linspace(0.0, ref.period, slabs + 1)
+        ref_t = ref.slabs(edges, alpha)
+        ref_j = ref.between(edges[:-1] - h, edges[1:], alpha)
+    else:
+        wl, wh = ref.between(None, None, alpha)
+        ref_t = ref_j = (wl, wh)
+    mag = np.maximum(np.abs(wl), np.abs(wh)).max(axis=1)
+    q_sup, dq_sup, ddq_sup = mag[:n], mag[n:2 * n], mag[2 * n:]
+    dddq = iv.up(np.max(wh[2 * n:] - wl[2 * n:], axis=1))
+    rq, rv = reference_mismatch_bound(sensors, Ts, dq_sup, ddq_sup)
+    r = iv.up(np.concatenate([rq, rv]) + start_gain @ np.concatenate([q_sup, dq_sup]))
+    return _Exo(dq_sup, ddq_sup, dddq, r, ref_t, ref_j)
+
+
+def _outputs(H, Zs, n, K, Df, wbar, dbar, r, Ts):
+    """The tubes implied by bounds on the inputs: T (2n, all t), Tm (2n, measured, at the samples), a_bar (n,
+    the command), Tmu (2n, the measurement's error)."""
+    u = np.concatenate([wbar, wbar, dbar, r])
+    Y = H @ u
+    if Zs is not None:  # the first period's command, the one computed from the readings at t_0
+        m0 = np.abs(Df[:, :n]) @ dbar + r
+        Y = Y + Zs @ iv.up(np.abs(K) @ m0)
+    Y = iv.up(Y * (1 + 1e-12))
+    ye, yde, ym, ya, ymu = Y[:n], Y[n:2 * n], Y[2 * n:4 * n], Y[4 * n:5 * n], Y[5 * n:]
+    Te = iv.up(ye + Ts * Ts / 8.0 * ya + Ts * Ts / 2.0 * wbar)
+    Tde = iv.up(yde + Ts * wbar)
+    return np.concatenate([Te, Tde]), ym, ya, ymu
+
+
+def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "ideal", delay: int = 0,
+                    controller: str = "taylor_pd", reference: str | None = None, uncertainty: Uncertainty | None = None,
+                    region=None, budget: float = 30.0, find_amplitude: bool = True, t_end: float = 20.0,
+                    slabs: int = 512, max_iter: int = 30, inflate: float = 0.15,
+                    amplitude: float = 1.0) -> SampledCertificate:
+    """Certify the sampled-data loop: controller period ``Ts``, the sensor chain ``sensors`` (a preset name
+    of :mod:`rfl_codegen.sim.sensors` or a SensorConfig) and ``delay`` (0 or 1 period), as ``simulate``
+    runs it.  The other parameters are those of :func:`~.certificate.certify_tracking`; ``slabs`` time
+    slabs cut the reference's period; ``amplitude`` scales the reference's deviation from O (the
+    bisection for the largest certifiable one then runs below it).  The verdict, reasons and bounds have
+    the same meaning; the bounds hold for all t (between the samples too) from a start on the reference.
+    """
+    t_start = time.perf_counter()
+    robot = design.robot
+    n = robot.n
+    unc = uncertainty or Uncertainty()
+    if reference is None:
+        raise DesignError("certify_sampled: give a reference (e.g. exo4, setpoint:0.5, duffing, csv:FILE)")
+    if not (np.isfinite(Ts) and Ts > 0):
+        raise DesignError("--ts: the controller period must be a finite number of seconds > 0")
+    if delay not in (0, 1):
+        raise DesignError("--delay: the sampled-data certificate models a delay of 0 or 1 controller period")
+    sname = sensors if isinstance(sensors, str) else "custom"
+    scfg = preset(sensors) if isinstance(sensors, str) else sensors
+    design.require(controller)
+    AK = intended_AK(design, controller)
+    K = AK[n:, :]
+    revolute = [j.type == "revolute" for j in robot.spec.joints]
+    Af, Bf, Cf, Df, dbar = sensor_matrices(scfg, n, Ts, revolute)
+    dl = discrete_loop(K, Af, Bf, Cf, Df, Ts, delay)
+    sr = dl.spectral_radius
+    loop_info = {"ts": Ts, "sensors": sname, "sensor_chain": dataclasses.asdict(scfg), "delay": delay,
+                 "spectral_radius": sr, "quantisation_bound": [float(x) for x in dbar],
+                 "l1_rows": ["e", "de", "e_meas", "de_meas", "a", "e - e_meas", "de - de_meas"],
+                 "l1_columns": ["w (e part)", "w (de part)", "quantisation", "reference error q", "reference error dq"]}
+    ref = ReferenceEnclosure(reference, design, t_end)
+    notes = [f"sampled-data loop: the controller every Ts = {Ts:g} s on the readings of the sensor chain {sname!r}, "
+             f"its torque held (zero-order hold){', one period late (computation delay)' if delay else ''}; "
+             "the plant continuous",
+             ("encoder quantisation as a bounded measurement error, |d| <= " + str([float(x) for x in dbar]))
+             if scfg.encoder_counts else "no encoder quantisation in this chain",
+             "start on the reference (any phase), the filters started as simulate starts them"
+             + ("; the first period applies the command computed from the readings at t_0" if delay else ""),
+             "the discrete l1 gains are floating-point sums with a relative margin of "
+             f"{SUM_MARGIN:g} and a Lyapunov tail bound (as the continuous certificate's)"]
+    reasons: list[str] = []
+    base = dict(robot=robot.name, controller=controller, reference=ref.name, reference_enclosure=ref.kind,
+                uncertainty=unc, notes=notes, joint_names=list(robot.joint_names), loop=loop_info,
+                remainder_method=_METHOD)
+    if not sr < 1.0:
+        reasons.append(f"the sampled-data linear loop (ZOH at Ts = {Ts:g} s, sensors {sname!r}"
+                       f"{', one-period delay' if delay else ''}) is unstable: the spectral radius of its "
+                       f"transition matrix is {sr:.6g} >= 1, so no reference amplitude can be certified "
+                       "(a shorter Ts, a faster chain or lower gains)")
+        return SampledCertificate(verdict="not certified", reasons=reasons, tracking_bound=None, velocity_bound=None,
+                                  region=None, eta_upper=None, eta_lower=None, eta_norm_upper=None,
+                                  torque_upper=None, L1=np.zeros((7 * n, 5 * n)), L1_estimate=np.zeros((7 * n, 5 * n)),
+                                  decay=_decay(dl), iterations=[], amplitude=0.0,
+                                  seconds=time.perf_counter() - t_start, **base)
+    H, H_est, Zs, steps = l1_discrete(dl)
+    loop_info["l1_steps"] = steps
+    start_gain = _start_offset_gain(scfg, n, Ts, Af, Bf, Cf)
+    cl = ClosedLoop(design, controller, unc)
+    rem = _Remainder(design, controller, cl, Ts, delay)
+    if not ref.rigorous:
+        reasons.append(f"the reference {reference!r} is known only on samples: its range is estimated, so "
+                       "any bound here is conditional on that estimate")
+
+    def fixed_point(alpha, budget_s):
+        ex = _exogenous(ref, alpha, Ts, delay, scfg, start_gain, slabs)
+        w = ex.dddq.copy()
+        T, Tm, abar, Tmu = _outputs(H, Zs, n, K, Df, w, dbar, ex.r, Ts)
+        Tdd = iv.up(ex.dddq + abar)
+        tubes = [x * (1 + inflate) + 1e-12 for x in (T, Tm, Tmu, Tdd)]
+        its = []
+        t0 = time.perf_counter()
+        for k in range(max_iter):
+            if time.perf_counter() - t0 > budget_s:
+                return False, None, its, f"time budget ({budget_s:g} s) spent after {k} iterations", ex
+            T, Tm, Tmu, Tdd = tubes
+            el, eh, ul, uh = rem.enclose(ex.ref_t, ex.ref_j, T, Tm, Tmu, Tdd, ex.dq_sup, ex.ddq_sup)
+            eta = np.maximum(np.abs(el), np.abs(eh)).max(axis=1)
+            tau = np.maximum(np.abs(ul), np.abs(uh)).max(axis=1)
+            if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(tau))):
+                grew = ""
+                if len(its) >= 2:
+                    g = float(np.max(np.asarray(its[-1]["bound"]) / np.maximum(its[-1]["assumed"], 1e-300)))
+                    grew = (f"; the tube had grown for {len(its)} iterations (last step: bound / assumed = {g:.3g}): "
+                            "no self-consistent region, the loop gain of the argument is not below 1")
+                return False, None, its, ("the closed loop could not be enclosed over the region (M(q) not shown "
+                                          "regular by the interval solve)" + grew), ex
+            w = iv.up(ex.dddq + eta)
+            Tn, Tmn, abar, Tmun = _outputs(H, Zs, n, K, Df, w, dbar, ex.r, Ts)
+            Tddn = iv.up(ex.dddq + abar + eta)
+            new = [Tn, Tmn, Tmun, Tddn]
+            its.append({"assumed": [float(x) for x in T], "bound": [float(x) for x in Tn],
+                        "assumed_measured": [float(x) for x in Tm], "bound_measured": [float(x) for x in Tmn],
+                        "eta_upper": [float(x) for x in eta]})
+            if all(np.all(a < b) for a, b in zip(new, tubes)):
+                return True, SimpleNamespace(T=Tn, Tm=Tmn, Tmu=Tmun, Tdd=Tddn, abar=abar, eta=eta, tau=tau, w=w), \
+                    its, "", ex
+            if np.any(Tn > 1e3) or not np.all(np.isfinite(Tn)):
+                break
+            tubes = [np.maximum(b, a * (1 + inflate) + 1e-12) for a, b in zip(new, tubes)]
+        g = max(float(np.max(a / np.maximum(b, 1e-300))) for a, b in zip(new, tubes))
+        return False, None, its, ("no self-consistent region: the bound on the error grows with the error it "
+                                  f"assumes (last step: bound / assumed = {g:.3g}; the loop gain of the argument "
+                                  "is not below 1)"), ex
+
+    def attempt(alpha, budget_s):
+        ok, res, its, why, ex = fixed_point(alpha * amplitude, budget_s)
+        reg, lim = None, []
+        if ok:
+            # the acceleration error |e''| <= |ddq_d(t) - ddq_d(t_j)| + |a| + |eta|, handed to the region as
+            # the part beyond |K1| T_e + |K2| T_de that _region_and_limits adds
+            extra = np.maximum(0.0, res.Tdd - (np.abs(K[:, :n]) @ res.T[:n] + np.abs(K[:, n:]) @ res.T[n:]))
+            reg, lim = _region_and_limits(design, ref, res.T, SimpleNamespace(eta_upper=iv.up(extra),
+                                                                              torque_upper=res.tau),
+                                          cl, region, alpha * amplitude)
+            res.r = ex.r
+        return ok, res, its, why, reg, lim
+
+    ok, res, its, why, region_out, lim = attempt(1.0, budget)
+    progress.advance(1)
+    reasons += lim if ok else [why]
+    verdict = "certified" if ok and not reasons else "not certified"
+    found = amplitude if verdict == "certified" else None
+    if (verdict != "certified" and find_amplitude and (ref.period is not None or not ref.rigorous)
+            and not (ok and not lim)):
+        lo_a, hi_a, steps_a = 0.0, 1.0, 0
+        t_amp = time.perf_counter()
+        while steps_a < 7 and time.perf_counter() - t_amp < 3 * budget:  # the same bisection as certify_tracking
+            mid = 0.5 * (lo_a + hi_a)
+            ok_m, _, _, _, _, lim_m = attempt(mid, budget)
+            lo_a, hi_a = (mid, hi_a) if ok_m and not lim_m else (lo_a, mid)
+            steps_a += 1
+            progress.advance(1)
+        found = lo_a * amplitude
+        cond = "" if ref.rigorous else ", conditional on the sampled range of the reference"
+        reasons.append(f"largest certified amplitude of the reference's deviation from O: {found:.3g} "
+                       f"(bisection, {steps_a} steps; the reference scaled about O by this factor is certified{cond})"
+                       if found > 0 else "no amplitude of the reference could be certified")
+    return SampledCertificate(
+        verdict=verdict, reasons=reasons, tracking_bound=res.T[:n] if ok else None,
+        velocity_bound=res.T[n:] if ok else None, region=region_out, eta_upper=res.eta if ok else None,
+        eta_lower=None, eta_norm_upper=float(np.linalg.norm(res.eta)) if ok else None,
+        torque_upper=res.tau if ok else None, L1=H, L1_estimate=H_est, decay=_decay(dl), iterations=its,
+        amplitude=found, seconds=time.perf_counter() - t_start,
+        **{**base, "loop": {**loop_info, "amplitude_checked": amplitude,
+                            **({"measured_bound": [float(x) for x in res.Tm],
+                                "command_bound": [float(x) for x in res.abar],
+                                "measurement_error_bound": [float(x) for x in res.Tmu],
+                                "acceleration_error_bound": [float(x) for x in res.Tdd],
+                                "reference_error_bound": [float(x) for x in res.r]} if ok else {})}})
+
+
+_METHOD = ("interval enclosure of eta = (N - I) v_j + M(q)^-1 (rho(q, dq) - h(q, dq) + B_u (q_m - q) + D_u (dq_m - dq)) "
+           "(ddq eliminated exactly, v_j and the readings of the sample the held torque is from, q, dq the current "
+           "state) on time slabs of the reference, outward rounding, centred forms and an interval linear solve")
+
+
+def _decay(dl: DiscreteLoop, frac: float = 0.9) -> dict:
+    """||xi_k|| <= kappa r^k ||xi_0|| with r = rho^frac (rho the spectral radius), as a continuous rate -ln(r)/Ts."""
+    sr = dl.spectral_radius
+    out = {"spectral_radius": sr, "slowest_pole": math.log(sr) / dl.Ts if sr > 0 else -math.inf,
+           "fraction_of_slowest": frac, "kind": "discrete loop: ||xi_k|| <= overshoot exp(-rate k Ts) ||xi_0||"}
+    if not sr < 1.0:
+        return {**out, "rate": None, "overshoot": None}
+    r = sr ** frac if sr > 0 else 0.5
+    P = _lyapunov(dl.Phi, r)
+    if P is None:
+        return {**out, "rate": None, "overshoot": None}
+    ev = np.linalg.eigvalsh(P)
+    return {**out, "rate": -math.log(r) / dl.Ts, "overshoot": math.sqrt(ev[-1] / ev[0])}
