@@ -50,6 +50,10 @@ def cmd_analyze(args):
     de0 = floats(args.de0, "--de0") if args.de0 else None
     from .. import progress
 
+    if args.ts is not None:
+        return _analyze_sampled(args, design, ctrl, reference, unc, user_region, e0, de0)
+    if args.sensors is not None or args.delay:
+        raise RflError("--sensors and --delay describe the sampled-data loop: give --ts too")
     # one step for the certificate; the amplitude search, when it fails, adds up to 7 more
     with progress.ambient(1, "analyze", "step", show_progress(args)):
         tc = certify_tracking(design, ctrl, reference, uncertainty=unc, region=user_region, budget=args.budget,
@@ -76,6 +80,30 @@ def cmd_analyze(args):
     return 0
 
 
+def _analyze_sampled(args, design, ctrl, reference, unc, user_region, e0, de0):
+    """``analyze --ts``: the certificate of the sampled-data loop (rfl_codegen.control.sampled)."""
+    from .. import progress
+    from ..control.registry import controller
+    from ..control.sampled import certify_sampled
+    from ..report.text import tracking_payload, tracking_text
+    from ..sim.sensors import preset
+
+    if not (np.isfinite(args.ts) and args.ts > 0):
+        raise RflError("--ts: the controller period must be a finite number of seconds > 0")
+    if e0 is not None or de0 is not None:
+        raise RflError("--e0/--de0: the sampled-data certificate (--ts) starts on the reference only, for now")
+    if not controller(ctrl).taylor:
+        raise RflError(f"--ts: the sampled-data certificate covers the Taylor-PD variants, not {ctrl} (for now)")
+    sensors = args.sensors or "ideal"
+    preset(sensors)  # an unknown name fails here, before any work
+    with progress.ambient(1, "analyze", "step", show_progress(args)):
+        tc = certify_sampled(design, args.ts, sensors, 1 if args.delay else 0, ctrl, reference, uncertainty=unc,
+                             region=user_region, budget=args.budget)
+    gains = design.gains[ctrl]
+    emit(args, tracking_payload(tc, None, None, gains), tracking_text(tc, None, None, gains))
+    return 0
+
+
 def register(add) -> None:
     """Add ``analyze`` with ``add(name, func, help) -> parser``."""
     p = add("analyze", cmd_analyze,
@@ -95,6 +123,13 @@ def register(add) -> None:
                                     "(a:b:c per joint); checked, not trusted")
     p.add_argument("--e0", help="a start off the reference: |e(0)| per joint, rad (one value or n; default 0)")
     p.add_argument("--de0", help="a start off the reference: |de(0)| per joint, rad/s (one value or n; default 0)")
+    p.add_argument("--ts", type=float, default=None,
+                   help="certify the sampled-data loop instead: the controller every TS seconds (e.g. 1e-4), its "
+                        "torque held; with --sensors and --delay the loop simulate runs")
+    p.add_argument("--sensors", default=None,
+                   help="with --ts: the sensor chain, ideal | pendulum | exo4 (as simulate --sensors; default ideal)")
+    p.add_argument("--delay", action="store_true",
+                   help="with --ts: the rig's one-sample computation delay (as simulate --delay)")
     p.add_argument("--budget", type=float, default=30.0, help="seconds for the bound's iteration (default 30; the "
                                                               "amplitude search on failure takes as much again)")
     p.add_argument("--samples", type=int, default=4096, help="Sobol samples of the sampled remainder search")

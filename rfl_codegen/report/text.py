@@ -142,6 +142,21 @@ def analysis_text(g, rb, c) -> str:
 # ------------------------------------------------------------------ analyze: the tracking certificate
 
 
+def _sampled_lines(tc, loop) -> list[str]:
+    """The sampled-data certificate's own lines: the loop, its linear part and the measured-error tube."""
+    lines = [f"remainder eta along the sampled-data loop: {tc.remainder_method}",
+             f"discrete loop (exact ZOH of the error dynamics, the sensor chain {loop['sensors']}, "
+             f"{'one-period delay' if loop['delay'] else 'no delay'}): spectral radius {loop['spectral_radius']:.8g}"
+             + (f"; l1 gains summed over {loop['l1_steps']} samples plus a tail bound" if "l1_steps" in loop else "")]
+    if "measured_bound" in loop:
+        n = len(tc.joint_names)
+        mb = loop["measured_bound"]
+        lines.append(f"measured error at the samples: |e_m| <= {_vec(mb[:n])} rad, |de_m| <= {_vec(mb[n:])} rad/s; "
+                     f"the chain's error on the reference: {_vec(loop['reference_error_bound'])}")
+    return lines
+
+
+
 def _vec(x, d=4) -> str:
     return "n/a" if x is None else "[" + ", ".join(fmt_num(float(v), d) for v in np.asarray(x).reshape(-1)) + "]"
 
@@ -183,6 +198,8 @@ def tracking_payload(tc, sampled, cert, gains) -> dict:
         "remainder": rem,
         "tracking": d,
     }
+    if "loop" in d:  # the sampled-data certificate: the loop it is for, at the top level
+        out["loop"] = d.pop("loop")
     if cert is not None:
         c = cert.as_dict()
         tube = None if tc.tracking_bound is None else float(np.linalg.norm(np.r_[tc.tracking_bound, tc.velocity_bound]))
@@ -198,11 +215,15 @@ def tracking_text(tc, sampled, cert, gains) -> str:
     """The text of ``analyze``: the verdict on the first line."""
     n = len(tc.joint_names)
     lines = []
+    loop = getattr(tc, "loop", None)
+    what = f"{tc.controller}, reference {tc.reference}, uncertainty {tc.uncertainty}"
+    if loop:
+        what += (f"; sampled-data loop: Ts {loop['ts']:g} s, sensors {loop['sensors']}, "
+                 f"{'one-period delay' if loop['delay'] else 'no delay'}")
     if tc.certified:
-        lines.append(f"certified: |q_d - q| <= {_vec(tc.tracking_bound)} rad per joint for all t "
-                     f"({tc.controller}, reference {tc.reference}, uncertainty {tc.uncertainty})")
+        lines.append(f"certified: |q_d - q| <= {_vec(tc.tracking_bound)} rad per joint for all t ({what})")
     else:
-        lines.append(f"not certified ({tc.controller}, reference {tc.reference}, uncertainty {tc.uncertainty})")
+        lines.append(f"not certified ({what})")
     for r in tc.reasons:
         lines.append(f"  reason: {r}")
     lines.append("")
@@ -211,17 +232,27 @@ def tracking_text(tc, sampled, cert, gains) -> str:
         lines.append(table(["joint", "|e| bound [rad]", "|de| bound [rad/s]", "|eta| upper", "|eta| sampled",
                             "|tau| upper [N m]"],
                            [[names[j], fmt_num(tc.tracking_bound[j], 4), fmt_num(tc.velocity_bound[j], 4),
-                             fmt_num(tc.eta_upper[j], 4), fmt_num(tc.eta_lower[j], 4), fmt_num(tc.torque_upper[j], 4)]
+                             fmt_num(tc.eta_upper[j], 4),
+                             "-" if tc.eta_lower is None else fmt_num(tc.eta_lower[j], 4),
+                             fmt_num(tc.torque_upper[j], 4)]
                             for j in range(n)]))
         reg = tc.region
         lines.append(f"region (reference plus error tube): q in {_vec(reg['q']['lo'])} .. {_vec(reg['q']['hi'])}")
         lines.append(f"  dq in {_vec(reg['dq']['lo'])} .. {_vec(reg['dq']['hi'])}")
         lines.append(f"  ddq in {_vec(reg['ddq']['lo'])} .. {_vec(reg['ddq']['hi'])}")
     lines.append(f"reference enclosure: {tc.reference_enclosure}")
-    lines.append(f"remainder eta = A^-1 eps_f along the loop: {tc.remainder_method}")
     dec = tc.decay
-    lines.append(f"decay: ||x(t)|| <= {fmt_num(dec['overshoot'], 4)} exp(-{fmt_num(dec['rate'], 4)} t) ||x(0)|| "
-                 f"(valid; {dec['fraction_of_slowest']:.0%} of the slowest pole {fmt_num(dec['slowest_pole'], 4)})")
+    if loop:
+        lines += _sampled_lines(tc, loop)
+        if dec.get("rate") is not None:
+            lines.append(f"decay of the discrete loop: ||xi_k|| <= {fmt_num(dec['overshoot'], 4)} exp(-"
+                         f"{fmt_num(dec['rate'], 4)} k Ts) ||xi_0|| (valid; spectral radius "
+                         f"{dec['spectral_radius']:.8g}, {dec['fraction_of_slowest']:.0%} of its rate "
+                         f"{fmt_num(-dec['slowest_pole'], 4)} 1/s)")
+    else:
+        lines.append(f"remainder eta = A^-1 eps_f along the loop: {tc.remainder_method}")
+        lines.append(f"decay: ||x(t)|| <= {fmt_num(dec['overshoot'], 4)} exp(-{fmt_num(dec['rate'], 4)} t) ||x(0)|| "
+                     f"(valid; {dec['fraction_of_slowest']:.0%} of the slowest pole {fmt_num(dec['slowest_pole'], 4)})")
     for note in tc.notes:
         lines.append(f"assumes: {note}")
     lines.append(f"({tc.seconds:.1f} s; {len(tc.iterations)} iterations)")
