@@ -3,7 +3,9 @@
 Each case is certified by `certify_tracking` (what `rfl-codegen analyze` runs) and then simulated
 (nonlinear plant, RK4 at 0.1 ms, exact state feedback, start on the reference, no saturation): the
 simulated worst error must lie inside the bound, and the ratio says how tight the bound is.
-Run: ``python benchmarks/certificate.py`` (about 2 minutes).
+The sampled-data rows (:mod:`rfl_codegen.control.sampled`) are simulated with the same sensor chain, period
+and delay, so they are asserted with no allowance.
+Run: ``python benchmarks/certificate.py`` (about 2 minutes, then under a minute for the sampled-data rows).
 """
 
 from __future__ import annotations
@@ -99,7 +101,66 @@ def main() -> int:
         sim_worst(exo, de, "computed_torque", exo4_trajectory, 12.0), sec)
     print(f"\n(simulated: RK4 and a zero-order-hold controller at 0.1 ms, which the continuous-time certificate "
           f"does not model; soundness is asserted with an allowance of {ZOH:g} rad for it)")
+    sampled_rows(pend, dp, exo, de)
     return 0
+
+
+def sampled_worst(plant, design, ref, Ts, sensors, delay, t_end):
+    """Worst |e_j| of simulate with the sampled-data loop the certificate is for (no allowance: same loop)."""
+    cfg = SimConfig(t_end=t_end, Ts=Ts, sensors=preset(sensors), delay=delay, saturate=False)
+    r = ref(reference_grid(cfg))
+    cfg.q0, cfg.dq0 = r.q_d[0].copy(), r.dq_d[0].copy()
+    res = simulate(plant, controller_function(design, "taylor_pd"), r, cfg)
+    return np.max(np.abs(res.e), axis=0)
+
+
+def sampled_rows(pend, dp, exo, de) -> None:
+    """The sampled-data certificate (rfl_codegen.control.sampled, ``analyze --ts --sensors [--delay]``) against
+    simulate with the same sensor chain, period and delay."""
+    from rfl_codegen.control.sampled import certify_sampled
+
+    print("\nSampled-data loop (analyze --ts TS --sensors NAME [--delay]; simulated with the same chain, period and "
+          "delay, started on the reference):\n")
+    print("| case | verdict | certified |e_j| bound [rad] | simulated worst |e_j| | bound / worst | seconds |")
+    print("|---|---|---|---|---|--:|")
+
+    def line(label, c, worst, sec):
+        if not c.certified:
+            print(f"| {label} | not certified: {c.reasons[0][:80]}... | | | | {sec:.1f} |")
+            return
+        ratio = c.tracking_bound / np.maximum(worst, 1e-300)
+        print(f"| {label} | certified | {', '.join(f'{x:.3g}' for x in c.tracking_bound)} | "
+              f"{', '.join(f'{x:.3g}' for x in worst)} | {', '.join(f'{x:.2f}' for x in ratio)} | {sec:.1f} |")
+        assert np.all(worst <= c.tracking_bound), "UNSOUND: the simulated sampled-data loop left the certified bound"
+
+    for delay in (0, 1):
+        t0 = time.perf_counter()
+        c = certify_sampled(dp, 1e-3, "pendulum", delay, reference="setpoint:1.2", budget=20)
+        sec = time.perf_counter() - t0
+        worst = sampled_worst(pend, dp, lambda t: make_reference("setpoint:1.2", t, 1), 1e-3, "pendulum", delay, 3.0)
+        line(f"pendulum1, set-point 1.2 rad, pendulum chain (encoder, 50 rad/s filters), Ts 1 ms"
+             f"{', delay' if delay else ''}", c, worst, sec)
+    t0 = time.perf_counter()
+    c = certify_sampled(de, 1e-4, "exo4", 0, reference="exo4", budget=30)
+    sec = time.perf_counter() - t0
+    print(f"| exo4, reference (36), exo4 chain, Ts 0.1 ms | {c.verdict}: {c.reasons[0][:70]}...; largest certified "
+          f"amplitude {c.amplitude:.3g} | | | | {sec:.1f} |")
+    a = c.amplitude or 0.0
+    if a > 0:
+        q_l = de.lin.point.q_l
+
+        def scaled(t):
+            r = exo4_trajectory(t)
+            return Reference("exo4*a", t, q_l + a * (r.q_d - q_l), a * r.dq_d, a * r.ddq_d)
+
+        for delay in (0, 1):
+            t0 = time.perf_counter()
+            ca_ = certify_sampled(de, 1e-4, "exo4", delay, reference="exo4", amplitude=a, find_amplitude=False,
+                                  budget=30)
+            sec = time.perf_counter() - t0
+            worst = sampled_worst(exo, de, scaled, 1e-4, "exo4", delay, 12.0)
+            line(f"exo4, (36) scaled by {a:.3g} about O, exo4 chain (derivative 300 rad/s, low-pass 500 rad/s), "
+                 f"Ts 0.1 ms{', delay' if delay else ''}", ca_, worst, sec)
 
 
 if __name__ == "__main__":
