@@ -7,6 +7,8 @@ reference over time slabs.  :mod:`.certificate` turns them into a guaranteed err
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
 
@@ -20,7 +22,7 @@ from .laws import controller_function
 from .registry import controller as controller_spec
 from .stability import closed_loop_matrix
 
-__all__ = ["ClosedLoop", "ReferenceEnclosure", "intended_AK"]
+__all__ = ["ClosedLoop", "LawParts", "ReferenceEnclosure", "intended_AK", "law_parts"]
 
 
 def intended_AK(design: Design, name: str) -> np.ndarray:
@@ -31,6 +33,65 @@ def intended_AK(design: Design, name: str) -> np.ndarray:
         return closed_loop_matrix(g.lin.A, g.lin.B, g.lin.D, g.Kp, g.Kd)
     L1, L2 = np.asarray(design.lambda1), np.asarray(design.lambda2)
     return np.block([[np.zeros((n, n)), np.eye(n)], [-L2, -L1]])
+
+
+@dataclass
+class LawParts:
+    """A controller written as u = A_hat(q) v + rho(q, dq), v = ddq_d - K1 e - K2 de, and the plant M ddq + h = u.
+
+    Symbolic (CasADi SX) in q, dq and the plant's parameters ``par`` (empty without uncertainty);
+    K = [K1, K2] is the lower block row of the intended A_K.
+    """
+
+    n: int
+    q: ca.SX
+    dq: ca.SX
+    par: ca.SX
+    M: ca.SX
+    h: ca.SX
+    Ahat: ca.SX
+    rho: ca.SX
+    K: np.ndarray
+    par_box: tuple
+    ud: UncertainDynamics | None
+
+
+def law_parts(design: Design, name: str, unc: Uncertainty) -> LawParts:
+    """The pieces every certificate of ``name`` on ``design`` under ``unc`` is built from (see :class:`LawParts`)."""
+    robot = design.robot
+    n = robot.n
+    design.require(name)
+    dyn = robot.dynamics
+    K = intended_AK(design, name)[n:, :]
+    q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
+    ud = None
+    if unc.none:
+        par = ca.SX.sym("par", 0)
+        Mt = dyn.f_M(q)
+        h = dyn.f_Cdq(q, dq) + dyn.f_G(q) + dyn.friction_of(dq)
+        par_box = (np.zeros(0), np.zeros(0))
+    else:
+        ud = UncertainDynamics(robot)
+        par = ud.params
+        Mt = ud.M(q)
+        h = ud.h(q, dq)
+        par_box = ud.box(unc)
+    spec = controller_spec(name)
+    if spec.taylor:
+        L = design.gains[name].lin
+        pt = L.point
+        Ahat = ca.SX(ca.DM(L.A))
+        rho = -ca.mtimes(Ahat, ca.DM(pt.ddq_l))
+        if spec.uses("B"):
+            rho = rho + ca.mtimes(ca.DM(L.B), q - pt.q_l)
+        if spec.uses("D"):
+            rho = rho + ca.mtimes(ca.DM(L.D), dq - pt.dq_l)
+        if spec.uses("B0"):
+            rho = rho + ca.DM(L.B0)
+    else:
+        Ahat = dyn.f_M(q)
+        rho = dyn.f_Cdq(q, dq) + dyn.f_G(q) + dyn.friction_of(dq)
+    return LawParts(n, q, dq, par, Mt, h, Ahat, rho, K, par_box, ud)
 
 
 class ClosedLoop:
@@ -50,43 +111,17 @@ class ClosedLoop:
     """
 
     def __init__(self, design: Design, name: str, unc: Uncertainty):
-        robot = design.robot
-        n = robot.n
-        self.n = n
-        design.require(name)
-        dyn = robot.dynamics
+        parts = law_parts(design, name, unc)
+        n = self.n = parts.n
+        dyn = design.robot.dynamics
+        ud = parts.ud
+        q, dq, par, Mt, h, Ahat, rho = parts.q, parts.dq, parts.par, parts.M, parts.h, parts.Ahat, parts.rho
+        self.K = parts.K
+        self.par_box = parts.par_box
         self.f_parts = None
-        AK = intended_AK(design, name)
-        self.K = AK[n:, :]
-        q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
-        if unc.none:
-            par = ca.SX.sym("par", 0)
-            Mt = dyn.f_M(q)
-            h = dyn.f_Cdq(q, dq) + dyn.f_G(q) + dyn.friction_of(dq)
-            self.par_box = (np.zeros(0), np.zeros(0))
-        else:
-            ud = UncertainDynamics(robot)
-            par = ud.params
-            Mt = ud.M(q)
-            h = ud.h(q, dq)
-            self.par_box = ud.box(unc)
+        if ud is not None:
             # the inertia is linear in the parameters: solve with its parts (interval_linalg.isolve_param)
             self.f_parts = CentredForm(ca.Function("M_parts", [q], [ca.vertcat(*[ca.vec(Mj) for Mj in ud.M_parts(q)])]))
-        spec = controller_spec(name)
-        if spec.taylor:
-            L = design.gains[name].lin
-            pt = L.point
-            Ahat = ca.DM(L.A)
-            rho = -ca.mtimes(Ahat, ca.DM(pt.ddq_l))
-            if spec.uses("B"):
-                rho = rho + ca.mtimes(ca.DM(L.B), q - pt.q_l)
-            if spec.uses("D"):
-                rho = rho + ca.mtimes(ca.DM(L.D), dq - pt.dq_l)
-            if spec.uses("B0"):
-                rho = rho + ca.DM(L.B0)
-        else:
-            Ahat = dyn.f_M(q)
-            rho = dyn.f_Cdq(q, dq) + dyn.f_G(q) + dyn.friction_of(dq)
         self.f_M = CentredForm(ca.Function("M_plant", [q, par], [ca.vec(Mt)]))
         self.f_D = CentredForm(ca.Function("Ahat_minus_M", [q, par], [ca.vec(Ahat - Mt)]))
         self.f_r = CentredForm(ca.Function("rho_minus_h", [q, dq, par], [rho - h]))
@@ -96,7 +131,7 @@ class ClosedLoop:
         self.f_u = CentredForm(ca.Function("u", [qd, dqd, ddqd, e, de], [law(qd - e, dqd - de, qd, dqd, ddqd)]))
         # eta itself, numerically (for the lower bounds): the plant's forward dynamics under the law
         uu = law(qd - e, dqd - de, qd, dqd, ddqd)
-        if unc.none:
+        if ud is None:
             ddq = dyn.f_fd(qd - e, dqd - de, uu)
         else:
             ddq = ud.forward(qd - e, dqd - de, uu)
