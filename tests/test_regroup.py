@@ -110,8 +110,10 @@ def test_puma560_computed_torque_needs_fewer_multiplications():
     before, after = count_ops(original_computed_torque(d)), count_ops(controller_function(d, "computed_torque"))
     assert before["mul"] == 223  # measured before this change (docs/performance.md)
     assert after["mul"] < before["mul"] and after["add"] < before["add"]
-    assert after["mul"] <= 193  # measured with the regrouping
-    assert after["trig"] == 10  # sin and cos of q2..q6 once each (q1 never acts)
+    assert after["mul"] <= 185  # measured with the regrouping and the axisymmetric tip
+    # sin and cos of q2..q5 once each: q1 never acts, and the last link (ZZ only after regrouping)
+    # is computed in the frame before its joint's rotation
+    assert after["trig"] == 8
     assert trivial_ops(controller_function(d, "computed_torque")) == []
 
 
@@ -138,3 +140,27 @@ def test_cheapest_model_keeps_the_cheaper_parameters():
     f = ca.Function("f", [q, dq, ddq], [rnea_cheapest(p.chain, q, dq, ddq)], {"cse": True})
     g = ca.Function("g", [q, dq, ddq], [rnea(p.chain, q, dq, ddq)], {"cse": True})
     assert count_ops(f)["mul"] < count_ops(g)["mul"]
+
+
+def test_axisymmetric_tip_needs_no_sine_of_its_joint(rng):
+    """A tip link symmetric about its own axis is computed before its joint's rotation: the same tau,
+    and neither sin(q_n) nor cos(q_n) in the algorithm."""
+    from rfl_codegen.model.regroup import axisymmetric
+    from rfl_codegen.model.spec import spec_from_dict
+
+    def joint(i, dh, com, inertia):
+        return {"name": f"j{i}", "type": "revolute", "dh": dh, "mass": 1.5, "com": com, "inertia": inertia}
+
+    joints = [joint(1, {"d": 0.3, "a": 0.1, "alpha": 1.5707963267948966}, [0.05, -0.02, 0.01],
+                    {"ixx": 0.02, "iyy": 0.03, "izz": 0.025, "ixy": 0.001}),
+              joint(2, {"d": 0.0, "a": 0.4, "alpha": 0.0}, [-0.2, 0.01, 0.03], {"ixx": 0.01, "iyy": 0.05, "izz": 0.05}),
+              joint(3, {"d": 0.0, "a": 0.0, "alpha": 0.0}, [0.0, 0.0, 0.07], {"ixx": 0.004, "iyy": 0.004, "izz": 0.001})]
+    doc = {"schema": 1, "name": "tip", "gravity": [0.0, 0.0, -9.81], "joints": joints}
+    r = Robot(spec_from_dict(doc, "<tip>", "0" * 64))
+    base = regroup(r.chain)
+    assert axisymmetric(base.frames[-1], base.links[-1])
+    assert_same_tau(r.chain, r.n, rng)
+    q, dq, ddq = (ca.SX.sym(s, 3) for s in ("q", "dq", "ddq"))
+    tau = rnea_base(base, q, dq, ddq)
+    assert not ca.depends_on(tau, q[2])  # the tip's angle does not act (dq, ddq of the tip do)
+    assert ca.depends_on(tau, dq[2]) and ca.depends_on(tau, ddq[2])

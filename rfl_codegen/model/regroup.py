@@ -267,12 +267,26 @@ def _moment(J: np.ndarray, h: np.ndarray, dw: ca.SX, P: dict, a: ca.SX) -> ca.SX
     return ca.vertcat(*out)
 
 
-def _rnea(gravity, frames, links, q, dq, ddq, with_gravity: bool) -> ca.SX:
+def axisymmetric(jf: _JointFrame, par: LinkParams) -> bool:
+    """True if link j's parameters do not change under its own joint's rotation: a revolute joint
+    about a coordinate axis u, h along u and J = a (I - u u') + b u u' (e.g. the PUMA 560's last
+    link after regrouping: ZZ only)."""
+    k = _coordinate_axis(jf.axis) if jf.revolute else None
+    if k is None:
+        return False
+    o1, o2 = [x for x in range(3) if x != k]
+    off = [par.J[a, b] for a in range(3) for b in range(3) if a != b]
+    return par.h[o1] == 0.0 and par.h[o2] == 0.0 and all(v == 0.0 for v in off) and par.J[o1, o1] == par.J[o2, o2]
+
+
+def _rnea(gravity, frames, links, q, dq, ddq, with_gravity: bool, still: frozenset = frozenset()) -> ca.SX:
     """The RNEA of :func:`~rfl_codegen.model.dynamics.rnea` on linear parameters (m, h, J about the origin):
 
     f_i = m a_i + U_i h + (children), n_i = J dw_i + w_i x J w_i + h x a_i + (children),
     with U = [dw]x + [w]x^2 from the six products w_a w_b.  Numeric parameters fold their zeros;
-    symbolic ones (SX) give the regressor.
+    symbolic ones (SX) give the regressor.  Links in ``still`` (the tip, when :func:`axisymmetric`)
+    are computed in the frame J_{i-1} F_i before their joint's rotation, where their parameters
+    are the same: that rotation, and the sine and cosine of q_i, are not needed.
     """
     n = len(frames)
     zero3 = ca.SX.zeros(3, 1)
@@ -283,9 +297,12 @@ def _rnea(gravity, frames, links, q, dq, ddq, with_gravity: bool) -> ca.SX:
     for i, jf in enumerate(frames):
         p = _origin(jf, q[i])
         a_par = a + ca.mtimes(U, p) if (p is not None and U is not None) else a
-        a_i = _rot_T(jf, q[i], a_par)
-        w_i = _rot_T(jf, q[i], w)
-        dw_i = _rot_T(jf, q[i], dw)
+        if i in still:
+            a_i, w_i, dw_i = (ca.mtimes(_const(jf.R_F.T), x) for x in (a_par, w, dw))
+        else:
+            a_i = _rot_T(jf, q[i], a_par)
+            w_i = _rot_T(jf, q[i], w)
+            dw_i = _rot_T(jf, q[i], dw)
         z = jf.axis
         if jf.revolute:
             if dq is not None:
@@ -320,9 +337,12 @@ def _rnea(gravity, frames, links, q, dq, ddq, with_gravity: bool) -> ca.SX:
         f, nn = F_list[i], N_list[i]
         if f_next is not None:
             nxt = frames[i + 1]
-            f_par = _rot(nxt, q[i + 1], f_next)
+            if i + 1 in still:
+                f_par, n_par = ca.mtimes(_const(nxt.R_F), f_next), ca.mtimes(_const(nxt.R_F), n_next)
+            else:
+                f_par, n_par = _rot(nxt, q[i + 1], f_next), _rot(nxt, q[i + 1], n_next)
             f = f + f_par
-            nn = nn + _rot(nxt, q[i + 1], n_next)
+            nn = nn + n_par
             p = _origin(nxt, q[i + 1])
             if p is not None:
                 nn = nn + ca.cross(p, f_par)
@@ -368,7 +388,9 @@ def rnea_cheapest(chain: Chain, q, dq, ddq) -> ca.SX:
 def rnea_base(model: BaseModel, q, dq, ddq, gravity: bool = True) -> ca.SX:
     """Rigid-body inverse dynamics (no friction) of a :class:`BaseModel`; ``dq``/``ddq`` may be ``None`` (zero)."""
     links = [(p.mass, p.h, p.J) for p in model.links]
-    return _rnea(model.gravity, model.frames, links, q, dq, ddq, gravity)
+    tip = model.n - 1
+    still = frozenset([tip]) if model.n and axisymmetric(model.frames[tip], model.links[tip]) else frozenset()
+    return _rnea(model.gravity, model.frames, links, q, dq, ddq, gravity, still)
 
 
 __all__ = ["CHECK_RTOL", "NAMES", "BaseModel", "LinkParams", "cheapest_model", "movable", "regressor", "regroup",
