@@ -2,7 +2,7 @@
 
 NOT part of the certificate: this script reproduces the figures docs/stability.md gives for the
 attempt ("A parameter-dependent Lyapunov function, tried").  Run: ``python benchmarks/energy_attempt.py``
-(about a minute).  It prints each iteration of the tube: the first energy function is found and
+(about 2.5 minutes; needs cvxpy, in the `.[bench]` extra).  It prints each iteration of the tube: the first energy function is found and
 verified rigorously over every slab, but the worst case over all bounded d lets the velocity error
 reach 1-4 rad/s (against 0.02-0.24 simulated), and over that tube d's bound grows from under 1 N m
 to 17 N m, so the tube does not close.
