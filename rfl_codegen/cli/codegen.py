@@ -51,6 +51,16 @@ def cmd_generate(args):
 
     robot = load_robot_arg(args)
     opts = _gen_options(args)
+    if args.certified_region is not None:
+        import dataclasses
+        import os
+
+        from ..codegen.emit import c_identifier
+        from ..codegen.region import read_certified_region
+
+        pkg_dir = Path(args.out) / c_identifier(robot.name)
+        rel = Path(os.path.relpath(Path(args.certified_region).resolve(), pkg_dir.resolve())).as_posix()
+        opts = dataclasses.replace(opts, certified_region=read_certified_region(args.certified_region, rel))
     design = design_from_args(args, robot)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", CompileCostWarning)
@@ -173,6 +183,9 @@ def register(add) -> None:
     p.add_argument("--saturate", action="store_true", help="clamp tau to the spec's torque limits")
     p.add_argument("--no-plant", action="store_true",
                    help="alias kept from before --functions: no plant function, which is now the default")
+    p.add_argument("--certified-region", metavar="FILE",
+                   help="the JSON of rfl-codegen analyze ROBOT --json (certified, same robot, a controller of the "
+                        "package): its box as header macros and the status OUT_OF_REGION of that controller")
     p.add_argument("--no-cse", action="store_true", help="do not apply CasADi's common-subexpression elimination")
     p.add_argument("--footprint", action="store_true",
                    help="measure Cortex-M4F flash/RAM/stack with arm-none-eabi-gcc into the manifest")

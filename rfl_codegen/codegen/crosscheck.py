@@ -29,6 +29,7 @@ from ..control.registry import REGISTRY
 from ..model.robot import Robot
 from .build import CLibrary
 from .manifest import design_from_manifest, options_of
+from .region import OUT_OF_REGION, face_states, region_status
 
 DOUBLE_RTOL = 1e-12
 FLOAT_RTOL = 5e-5
@@ -59,6 +60,28 @@ def sample_states(robot: Robot, count: int, seed: int = 0) -> dict[str, np.ndarr
         "ddq": rng.uniform(-5, 5, (count, n)),
         "tau": u(trq),
     }
+
+
+def check_states(robot: Robot, man: dict, count: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """:func:`sample_states`, and with a certified region the states at its faces
+    (:func:`~rfl_codegen.codegen.region.face_states`) after them."""
+    X = sample_states(robot, count, seed)
+    region = man["options"].get("certified_region")
+    if region:
+        F = face_states(region, man["options"]["precision"], robot.n, seed)
+        m = len(F["q"])
+        extra = sample_states(robot, m, seed + 1)
+        extra.update(F)
+        X = {k: np.concatenate([X[k], extra[k]]) for k in X}
+    return X
+
+
+def expected_region(man: dict, name: str, X: dict) -> np.ndarray | None:
+    """The OUT_OF_REGION bit the C should return per sample for function ``name`` (None: not tested)."""
+    region = man["options"].get("certified_region")
+    if not region or region["controller"] != name:
+        return None
+    return region_status(region, man["options"]["precision"], X["q"], X["dq"], X["q_d"], X["dq_d"])
 
 
 def reference_functions(robot: Robot, manifest: dict) -> dict:
@@ -122,14 +145,19 @@ def reference_outputs(robot: Robot, man: dict, X: dict, dtype) -> dict[str, tupl
     return out
 
 
-def compare(name: str, prec: str, r_out: np.ndarray, c_out: np.ndarray, status: np.ndarray) -> CheckRow:
-    """Error of C outputs against the reference (see the module docstring for the measure)."""
+def compare(name: str, prec: str, r_out: np.ndarray, c_out: np.ndarray, status: np.ndarray,
+            region: np.ndarray | None = None) -> CheckRow:
+    """Error of C outputs against the reference (see the module docstring for the measure); with
+    ``region`` (the expected OUT_OF_REGION bit per sample) a status whose bit differs is bad too."""
     err = np.abs(c_out - r_out).max(axis=1)
     mag = np.abs(r_out).max(axis=1)
     scale = max(float(np.median(mag)), 1e-300)
     rel = err / np.maximum(mag, scale)
     tol = DOUBLE_RTOL if prec == "double" else FLOAT_RTOL
-    bad = int(np.sum(~np.isin(status, (0, 1))))
+    if region is None:
+        bad = int(np.sum(~np.isin(status, (0, 1))))
+    else:
+        bad = int(np.sum(~np.isin(status, (0, 1, 2, 3)) | ((status & OUT_OF_REGION) != region)))
     return CheckRow(name, prec, len(r_out), float(err.max()), float(rel.max()), tol, bad)
 
 
@@ -137,16 +165,28 @@ def crosscheck_library(lib: CLibrary, robot: Robot, samples: int = 1000, seed: i
     """Compare every function of a compiled package (called through ctypes) with the Python reference."""
     man = lib.manifest
     prec = man["options"]["precision"]
-    X = sample_states(robot, samples, seed)
+    X = check_states(robot, man, samples, seed)
+    count = len(X["q"])
     rows = []
     for name, (cols, r_out) in reference_outputs(robot, man, X, lib.dtype).items():
         c_out = np.empty_like(r_out)
-        status = np.empty(samples, dtype=int)
-        for k in range(samples):
+        status = np.empty(count, dtype=int)
+        for k in range(count):
             status[k], outs = lib.call(name, *[c[k] for c in cols])
             c_out[k] = outs[0]
-        rows.append(compare(name, prec, r_out, c_out, status))
+        want = expected_region(man, name, X)
+        row = compare(name, prec, r_out, c_out, status, want)
+        if want is not None:  # a NaN in each input: ERR_INPUT (-1) before the region test, zero torque
+            for i, (nm, _) in enumerate(man["functions"][name]["inputs"]):
+                if nm == "p":
+                    continue
+                args = [c[0].copy() for c in cols]
+                args[i][0] = np.nan
+                st, outs = lib.call(name, *args)
+                row.bad_status += int(st != -1 or np.any(outs[0] != 0))
+        rows.append(row)
     return rows
 
 
-__all__ = ["CheckRow", "crosscheck_library", "reference_functions", "sample_states"]
+__all__ = ["CheckRow", "check_states", "crosscheck_library", "expected_region", "reference_functions",
+           "sample_states"]

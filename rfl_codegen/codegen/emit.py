@@ -31,6 +31,8 @@ from .firmware import measure_footprint
 from .manifest import is_bundled, manifest_bytes, source_ref
 from .opcount import count_ops
 from .options import PLANT_FUNCTIONS, CompileCostWarning, GenOptions, compile_cost, compile_warning
+from .region import bounds as region_bounds
+from .region import check_region
 from .templates import template_env
 
 PLANT = PLANT_FUNCTIONS
@@ -145,6 +147,9 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     opts = opts or GenOptions()
     opts.validate(robot, design.controllers)
     opts = opts.resolved(design.controllers)
+    region = opts.certified_region
+    if region is not None:
+        check_region(region, robot, opts.controller_names, design)
     real = opts.precision
     cid = c_identifier(robot.name)
     prefix = opts.prefix or f"rfl_{cid}"  # a C identifier (GenOptions.validate)
@@ -185,9 +190,14 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
                 details.append("B0 = { " + ", ".join(f"{x:.6g}" for x in g.lin.B0) + " }")
         if opts.saturate:
             details.append("tau is clamped to the spec's torque limits (status SATURATED when it was).")
+        in_region = region is not None and region["controller"] == name
+        if in_region:
+            details.append(f"Status bit {macro}_OUT_OF_REGION when (q, dq) leaves {macro}_REGION_* or q_d - q, dq_d - dq "
+                           f"leave {macro}_TUBE_*; tau is computed all the same.")
         entry = _fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {REGISTRY[name].doc}",
                           details, params, opts.saturate)
         entry["inputs_first"] = opts.runtime_params or not affine_propagates(design, name, f)
+        entry["region"] = in_region
         entries.append(entry)
     if opts.plant_names:
         pf = plant_functions(robot, prefix=f"{cg_prefix}_", cse=opts.cse)
@@ -201,8 +211,8 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
         for name in opts.plant_names:
             f = pf[name]
             funcs[name] = f
-            entries.append(_fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {pdoc[name][0]}",
-                                     pdoc[name][1]))
+            entries.append({**_fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {pdoc[name][0]}",
+                                        pdoc[name][1]), "region": False})
 
     cg = ca.CodeGenerator(cg_prefix, {"with_export": False, "casadi_int": "int", "casadi_real": real,
                                       "with_header": False, "avoid_stack": False})
@@ -246,6 +256,14 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     if opts.saturate:
         ctx["tau_lo_text"] = ", ".join(c_literal(j.limits.torque[0], real) for j in spec.joints)
         ctx["tau_hi_text"] = ", ".join(c_literal(j.limits.torque[1], real) for j in spec.joints)
+    ctx["region"] = None
+    if region is not None:
+        b = region_bounds(region, real)
+        ctx["region"] = {
+            "controller": region["controller"], "file": c_comment(os.path.basename(region["file"])),
+            "sha256": region["sha256"],
+            **{k: ", ".join(c_literal(v, real) for v in b[k]) for k in b},
+        }
     if opts.runtime_params:
         for e in entries:
             if e["params"]:

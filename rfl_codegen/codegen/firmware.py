@@ -12,7 +12,7 @@ from ..errors import BuildError
 from ..model.robot import Robot
 from .build import CORTEX_M4_FLAGS, STRICT_FLAGS, load_manifest, require, run, sources
 from .cformat import c_literal
-from .crosscheck import CheckRow, compare, reference_outputs, sample_states
+from .crosscheck import CheckRow, check_states, compare, expected_region, reference_outputs
 from .stack import load_call_graph, stack_of
 from .templates import template_env
 
@@ -69,7 +69,7 @@ def _compare_all(man, robot, X, parsed) -> list[CheckRow]:
     rows = []
     for name, (_, r_out) in reference_outputs(robot, man, X, dtype).items():
         st, c_out = parsed[name]
-        rows.append(compare(name, prec, r_out, c_out, st))
+        rows.append(compare(name, prec, r_out, c_out, st, expected_region(man, name, X)))
     return rows
 
 
@@ -83,7 +83,7 @@ def run_sanitized(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, samp
     """Host build with -fsanitize=address,undefined of the vector program; compare with the reference."""
     pkg_dir, build_dir = Path(pkg_dir), Path(build_dir)
     man = load_manifest(pkg_dir)
-    X = _quantize(sample_states(robot, samples, seed), man["options"]["precision"])
+    X = _quantize(check_states(robot, man, samples, seed), man["options"]["precision"])
     main_c = build_dir / "vectors_main.c"
     build_dir.mkdir(parents=True, exist_ok=True)
     main_c.write_text(render_vectors_main(pkg_dir, man, X))
@@ -94,7 +94,7 @@ def run_sanitized(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, samp
     r = run([str(exe)], timeout=600)
     if r.stderr.strip():
         raise BuildError(f"sanitizer reported:\n{r.stderr[:2000]}")
-    return _compare_all(man, robot, X, parse_output(r.stdout, man, samples))
+    return _compare_all(man, robot, X, parse_output(r.stdout, man, len(X["q"])))
 
 
 def build_firmware(pkg_dir: str | Path, build_dir: str | Path, main_source: str, name: str = "fw",
@@ -154,7 +154,8 @@ def crosscheck_firmware(pkg_dir: str | Path, robot: Robot, build_dir: str | Path
 
     pkg_dir = Path(pkg_dir)
     man = load_manifest(pkg_dir)
-    X = _quantize(sample_states(robot, samples, seed), man["options"]["precision"])
+    X = _quantize(check_states(robot, man, samples, seed), man["options"]["precision"])
+    samples = len(X["q"])
     bar = prog.bar(samples * len(man["functions"]), f"crosscheck {man['robot']['name']} on cortex-m4", "call",
                    progress)
     try:

@@ -74,6 +74,8 @@ def validate_manifest(man, where) -> dict:
     for key in ("functions", "controllers"):
         if opts.get(key) is not None and not (isinstance(opts[key], list) and all(isinstance(c, str) for c in opts[key])):
             raise bad(f"options.{key}", _LIST)
+    if opts.get("certified_region") is not None and not isinstance(opts["certified_region"], dict):
+        raise bad("options.certified_region", _TABLE)
     for name, f in man["functions"].items():
         if not isinstance(f, dict):
             raise bad(f"functions.{name}", _TABLE)

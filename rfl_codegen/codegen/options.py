@@ -54,6 +54,9 @@ class GenOptions:
         Measure Cortex-M4F flash/RAM/stack after rendering (needs arm-none-eabi-gcc).
     prefix : str or None
         The C symbol prefix (a C identifier; macros are it upper-cased); None: ``rfl_<robot>``.
+    certified_region : dict or None
+        The certified box of one controller (:func:`~rfl_codegen.codegen.region.read_certified_region`):
+        header macros and the status bit ``OUT_OF_REGION`` of that controller's entry point.
     """
 
     precision: str = "double"
@@ -66,6 +69,7 @@ class GenOptions:
     cse: bool = True
     footprint: bool = False
     prefix: str | None = None
+    certified_region: dict | None = None
 
     def selected(self, available: tuple[str, ...]) -> tuple[str, ...]:
         """The functions to emit, in emission order (controllers in the registry's order, then the plant
@@ -163,6 +167,8 @@ class GenOptions:
             "cse": self.cse,
             "footprint": self.footprint,
             **({"prefix": self.prefix} if self.prefix is not None else {}),
+            **({"certified_region": {k: v for k, v in self.certified_region.items() if k not in ("gains", "path")}}
+               if self.certified_region is not None else {}),
         }
 
     @classmethod
@@ -172,7 +178,7 @@ class GenOptions:
         A manifest from before ``functions`` (``controllers`` and ``plant``, whose default was True)
         reads as the same selection."""
         kw = {k: d[k] for k in ("precision", "runtime_params", "param_form", "saturate", "cse",
-                                "footprint", "prefix") if k in d}
+                                "footprint", "prefix", "certified_region") if k in d}
         if d.get("functions") is not None:
             kw["functions"] = tuple(d["functions"])
         else:

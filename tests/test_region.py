@@ -1,0 +1,175 @@
+"""``generate --certified-region`` (issue 13, item 3): the certified box of ``analyze --json`` in the
+header, and the controller's OUT_OF_REGION status equal to the Python reference predicate, on the host
+(double and float, faces and NaN) and on the emulated Cortex-M4F."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rfl_codegen import load_robot
+from rfl_codegen.codegen.build import CLibrary, compile_shared, load_manifest
+from rfl_codegen.codegen.check import check_package
+from rfl_codegen.codegen.crosscheck import check_states, crosscheck_library, expected_region
+from rfl_codegen.codegen.region import OUT_OF_REGION, bounds, face_states, region_status
+
+from .conftest import need_tool
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "rfl_codegen", *map(str, args)], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def analysis(tmp_path_factory):
+    """The pendulum's certificate for a set-point (a few seconds)."""
+    path = tmp_path_factory.mktemp("analyze") / "pendulum1.json"
+    r = _cli("analyze", "pendulum1", "--reference", "setpoint", "--json")
+    assert r.returncode == 0, r.stderr
+    path.write_text(r.stdout)
+    assert json.loads(r.stdout)["verdict"] == "certified"
+    return path
+
+
+@pytest.fixture(scope="module")
+def packages(analysis, tmp_path_factory):
+    root = tmp_path_factory.mktemp("gen")
+    out = {}
+    for prec in ("double", "float"):
+        r = _cli("generate", "pendulum1", "--out", root / prec, "--precision", prec, "--functions", "taylor_pd,u1",
+                 "--certified-region", analysis)
+        assert r.returncode == 0, r.stderr
+        out[prec] = root / prec / "pendulum1"
+    return out
+
+
+def test_header_has_the_box_and_the_status(packages, analysis):
+    doc = json.loads(analysis.read_text())
+    h = (packages["double"] / "rfl_pendulum1.h").read_text()
+    assert "#define RFL_PENDULUM1_OUT_OF_REGION 2" in h
+    assert f"#define RFL_PENDULUM1_REGION_Q_LO {{ {doc['region']['q']['lo'][0]!r} }}" in h
+    assert f"#define RFL_PENDULUM1_TUBE_E {{ {doc['tracking_bound'][0]!r} }}" in h
+    for m in ("REGION_Q_HI", "REGION_DQ_LO", "REGION_DQ_HI", "TUBE_DE"):
+        assert f"#define RFL_PENDULUM1_{m} {{" in h
+    man = load_manifest(packages["float"])
+    reg = man["options"]["certified_region"]
+    assert reg["controller"] == "taylor_pd" and len(reg["sha256"]) == 64 and reg["robot"] == "pendulum1"
+    # float: rounded inward, so a state the C calls inside is inside the analysis' box
+    b = bounds(reg, "float")
+    assert b["q_lo"][0] >= reg["q_lo"][0] and b["q_hi"][0] <= reg["q_hi"][0] and b["tube_e"][0] <= reg["tube_e"][0]
+    # only the certified controller tests the region
+    src = (packages["double"] / "rfl_pendulum1.c").read_text()
+    assert src.count("rfl_pendulum1_outside_region(q, dq, q_d, dq_d)") == 1
+
+
+@pytest.mark.parametrize("prec", ["double", "float"])
+def test_status_equals_the_python_predicate(packages, tmp_path, prec):
+    """Random states, states at every face (one ulp inside, on, outside) and NaN: the C's status bit is
+    the reference predicate's, exactly; tau is the law's either way."""
+    need_tool("gcc")
+    pkg = packages[prec]
+    man = load_manifest(pkg)
+    robot = load_robot("pendulum1")
+    lib = CLibrary(compile_shared(pkg, tmp_path), man)
+    rows = crosscheck_library(lib, robot, samples=300, seed=4)
+    assert all(r.ok for r in rows), rows
+    X = check_states(robot, man, 300, seed=4)
+    want = expected_region(man, "taylor_pd", X)
+    assert expected_region(man, "u1", X) is None
+    assert 0 < np.count_nonzero(want == 0) < len(want)  # both sides are exercised
+    st = np.array([lib.call("taylor_pd", *(X[k][i] for k in ("q", "dq", "q_d", "dq_d", "ddq_d")))[0]
+                   for i in range(len(want))])
+    assert np.array_equal(st, want)
+    # faces: for each one, states inside and outside it
+    reg = man["options"]["certified_region"]
+    F = face_states(reg, prec, 1, seed=0)
+    fs = region_status(reg, prec, F["q"], F["dq"], F["q_d"], F["dq_d"])
+    faces = fs[: 40].reshape(8, 5)  # q lo/hi, dq lo/hi, e +/-, de +/-: one ulp in, on, out, ...
+    assert np.all((faces == 0).any(axis=1)) and np.all((faces == OUT_OF_REGION).any(axis=1))
+    # NaN: ERR_INPUT and zero torque before any region test
+    s, (tau,) = lib.call("taylor_pd", [np.nan], X["dq"][0], X["q_d"][0], X["dq_d"][0], X["ddq_d"][0])
+    assert s == -1 and tau[0] == 0
+    # the status is informational: the same tau inside and outside
+    x = [X[k][0] for k in ("q", "dq", "q_d", "dq_d", "ddq_d")]
+    s_out, (t_out,) = lib.call("taylor_pd", *x)
+    s_u1, (t_u1,) = lib.call("u1", *x)
+    assert s_u1 == 0 and np.isfinite(t_out).all()
+
+
+def test_check_rebuilds_and_sees_a_changed_file(packages, analysis, tmp_path):
+    assert check_package(packages["double"]) == ([], [])
+    r = _cli("check", packages["float"].parent)
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads(analysis.read_text())
+    moved = tmp_path / "a.json"
+    moved.write_text(json.dumps(doc))
+    r = _cli("generate", "pendulum1", "--out", tmp_path / "g", "--certified-region", moved)
+    assert r.returncode == 0, r.stderr
+    assert check_package(tmp_path / "g" / "pendulum1")[0] == []
+    doc["tracking_bound"] = [0.5 * doc["tracking_bound"][0]]
+    moved.write_text(json.dumps(doc))
+    problems, _ = check_package(tmp_path / "g" / "pendulum1")
+    assert any("certified region" in p and "changed" in p for p in problems), problems
+
+
+def _edited(analysis, tmp_path, **change):
+    doc = json.loads(analysis.read_text())
+    for k, v in change.items():
+        doc[k] = v
+    p = tmp_path / "edited.json"
+    p.write_text(json.dumps(doc))
+    return p
+
+
+def test_refusals_are_one_line(analysis, tmp_path):
+    doc = json.loads(analysis.read_text())
+    two = {k: {"lo": v["lo"] * 2, "hi": v["hi"] * 2} for k, v in doc["region"].items()}
+    cases = [
+        (["pendulum1", "--certified-region", _edited(analysis, tmp_path, verdict="not certified")], "not certified"),
+        (["exo4", "--certified-region", analysis], "certifies robot 'pendulum1', not 'exo4'"),
+        (["pendulum1", "--functions", "computed_torque", "--certified-region", analysis],
+         "certifies controller 'taylor_pd', which the package does not emit"),
+        (["pendulum1", "--omega", "5", "--certified-region", analysis], "certifies other gains"),
+        (["pendulum1", "--certified-region", tmp_path / "none.json"], "cannot read"),
+    ]
+    for args, needle in cases:
+        r = _cli("generate", args[0], "--out", tmp_path / "out", *args[1:])
+        assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
+    p = _edited(analysis, tmp_path, region=two, tracking_bound=doc["tracking_bound"] * 2,
+                velocity_bound=doc["velocity_bound"] * 2)
+    r = _cli("generate", "pendulum1", "--out", tmp_path / "out", "--certified-region", p)
+    assert r.returncode == 2 and "has 2 joints; pendulum1 has 1" in r.stderr, r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_cortex_m4_status_where_the_reference_says_outside(packages, tmp_path):
+    """Acceptance (issue 13): the float firmware on the emulated Cortex-M4F returns OUT_OF_REGION exactly
+    where the Python reference says the state is outside the box (crosscheck_firmware compares the
+    printed status of every state, faces included, with the predicate)."""
+    need_tool("arm-none-eabi-gcc", "qemu-system-arm")
+    from rfl_codegen.codegen.firmware import crosscheck_firmware
+
+    robot = load_robot("pendulum1")
+    rows = crosscheck_firmware(packages["float"], robot, tmp_path, samples=60, seed=2)
+    assert all(r.ok for r in rows), rows
+    man = load_manifest(packages["float"])
+    want = expected_region(man, "taylor_pd", check_states(robot, man, 60, seed=2))
+    assert np.count_nonzero(want == 0) > 10 and np.count_nonzero(want == OUT_OF_REGION) > 10
+
+
+def test_saturated_and_out_of_region_is_both_bits(analysis, tmp_path):
+    need_tool("gcc")
+    r = _cli("generate", "pendulum1", "--out", tmp_path, "--saturate", "--functions", "taylor_pd",
+             "--certified-region", analysis)
+    assert r.returncode == 0, r.stderr
+    pkg = tmp_path / "pendulum1"
+    man = load_manifest(pkg)
+    lib = CLibrary(compile_shared(pkg, tmp_path / "b"), man)
+    assert all(r.ok for r in crosscheck_library(lib, load_robot("pendulum1"), samples=200, seed=1))
+    reg = man["options"]["certified_region"]
+    q = reg["q_lo"][0] + 0.5 * (reg["q_hi"][0] - reg["q_lo"][0])
+    st_in = lib.call("taylor_pd", [q], [0.0], [q], [0.0], [0.0])[0]
+    st_both = lib.call("taylor_pd", [q], [0.0], [q + 3.0], [0.0], [5000.0])[0]  # far off: clamped (120) and outside
+    assert (st_in, st_both) == (0, 1 | OUT_OF_REGION)
