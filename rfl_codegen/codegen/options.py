@@ -199,6 +199,9 @@ class GenOptions:
 #   n = 30 mass_matrix        75403 flops  31.9 s   911 MB
 #   n = 30 forward_dynamics   80000 flops  56.1 s  1156 MB (the fit says 39 s, 870 MB)
 #   n = 30 computed_torque     6533 flops   1.4 s    91 MB
+# The whole rfl_chain30_casadi.c of that 30-joint chain in one gcc -O2 -c: --functions all 95.9 s and
+# 1216 MB measured (estimate 85 s, 888 MB); the default, the controllers only, 2.4 s and 105 MB
+# (estimate 5.1 s, 82 MB).
 COMPILE_S = (5.1e-5, 1.2)
 COMPILE_MB = (30.0, 6.1e-3, 1.05)
 COMPILE_WARN_S = 30.0  # generate warns above this estimate (the whole n = 30 plant: about 80 s)
