@@ -164,3 +164,19 @@ def test_axisymmetric_tip_needs_no_sine_of_its_joint(rng):
     tau = rnea_base(base, q, dq, ddq)
     assert not ca.depends_on(tau, q[2])  # the tip's angle does not act (dq, ddq of the tip do)
     assert ca.depends_on(tau, dq[2]) and ca.depends_on(tau, ddq[2])
+
+
+def test_regrouped_parameters_are_a_base_set():
+    """The non-zero regrouped parameters act independently (no combination of them is idle), and the
+    regressor of the PUMA 560 has rank 36, the count of its base parameters (Khalil and Dombre)."""
+    from rfl_codegen.model import regroup as rg
+
+    for name, rank in (("puma560", 36), ("exo4", None)):
+        r = load_robot(name)
+        base = regroup(r.chain)
+        W = rg._columns(base, rg._states(r.n, 20, 5))
+        tol = 1e-9 * np.abs(W).max()
+        nz = np.concatenate([p.vector() for p in base.links]) != 0
+        assert np.linalg.matrix_rank(W[:, nz], tol=tol) == nz.sum()
+        if rank is not None:
+            assert np.linalg.matrix_rank(W, tol=tol) == rank
