@@ -514,10 +514,10 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
             tau = np.maximum(np.abs(ul), np.abs(uh)).max(axis=1)
             if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(tau))):
                 grew = ""
-                if len(its) >= 2:
+                if its:
                     g = float(np.max(np.asarray(its[-1]["bound"]) / np.maximum(its[-1]["assumed"], 1e-300)))
-                    grew = (f"; the tube had grown for {len(its)} iterations (last step: bound / assumed = {g:.3g}): "
-                            "no self-consistent region, the loop gain of the argument is not below 1")
+                    grew = (f", after the tube grew for {len(its)} iteration(s) (last step: bound / assumed = "
+                            f"{g:.3g}): no self-consistent region, the loop gain of the argument is not below 1")
                 return False, None, its, ("the closed loop could not be enclosed over the region (M(q) not shown "
                                           "regular by the interval solve)" + grew), ex
             w = iv.up(ex.dddq + eta)
