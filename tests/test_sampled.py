@@ -253,6 +253,7 @@ def test_pendulum_uncertain_plant_is_sound(pend):
     unc = parse_uncertainty("mass=0.2")
     c = S.certify_sampled(d, 1e-3, "pendulum", 1, reference="setpoint:0.5", uncertainty=unc)
     assert c.certified, c.reasons
+    assert np.all(c.eta_lower <= c.eta_upper) and np.all(c.eta_lower > 0)
     cfg = SimConfig(t_end=2.0, dt=1e-4, Ts=1e-3, sensors=preset("pendulum"), delay=1)
     for s in (0.8, 1.2):
         we, _ = _worst(payload_robot(robot, [s], 0.0), d, "setpoint:0.5", cfg)
@@ -270,6 +271,8 @@ def test_exo4_with_its_chain_is_sound(exo, delay):
     robot, d = exo
     c = S.certify_sampled(d, 1e-4, "exo4", delay, reference="exo4", amplitude=EXO_AMPLITUDE, find_amplitude=False)
     assert c.certified, c.reasons
+    # the enclosure against values sampled in the same boxes: above them, and not far above (0.75-0.9 of it)
+    assert np.all(c.eta_lower <= c.eta_upper) and np.all(c.eta_upper <= 2.0 * c.eta_lower)
     q_l = d.lin.point.q_l
     rng = np.random.default_rng(delay)
     cfg = SimConfig(t_end=6.0, Ts=1e-4, sensors=preset("exo4"), delay=delay, saturate=False)

@@ -310,9 +310,42 @@ class _Remainder:
         lin = design.gains[name].lin
         n = design.robot.n
         self.n, self.loop, self.Ts, self.delay = n, loop, Ts, delay
-        self.Bu = np.abs(lin.B) if spec.uses("B") else np.zeros((n, n))
-        self.Du = np.abs(lin.D) if spec.uses("D") else np.zeros((n, n))
+        self.B = np.array(lin.B, dtype=float) if spec.uses("B") else np.zeros((n, n))
+        self.D = np.array(lin.D, dtype=float) if spec.uses("D") else np.zeros((n, n))
+        self.Bu, self.Du = np.abs(self.B), np.abs(self.D)
         self.K1, self.K2 = np.abs(loop.K[:, :n]), np.abs(loop.K[:, n:])
+
+    def _offsets(self, T, Tmu, Tdd, dq_sup, ddq_sup):
+        """Bounds on |q_m,j - q(t)| and |dq_m,j - dq(t)|, from q_m,j - q(t) = [q_d(t_j) - q_d(t)] + [e(t) - e(t_j)]
+        + [e_j - e_m,j] with t - t_j <= (1 + delay) Ts (and the same for the velocity)."""
+        n = self.n
+        h = (1 + self.delay) * self.Ts
+        return iv.up(h * dq_sup + h * T[n:] + Tmu[:n]), iv.up(h * ddq_sup + h * Tdd + Tmu[n:])
+
+    def sample(self, ref_t, ref_j, T, Tm, Tmu, Tdd, dq_sup, ddq_sup, per_box: int = 4, seed: int = 0):
+        """max |eta_k| at points of the boxes :meth:`enclose` covers (their centres and random points): a lower
+        bound on the maximum the enclosure bounds from above."""
+        n, loop = self.n, self.loop
+        rng = np.random.default_rng(seed)
+        lo, hi = ref_t
+        jl, jh = ref_j
+        K = lo.shape[1]
+        dqb, ddqb = self._offsets(T, Tmu, Tdd, dq_sup, ddq_sup)
+        vr = (self.K1 @ Tm[:n] + self.K2 @ Tm[n:])[:, None]
+        blo = np.vstack([lo[:n] - T[:n, None], lo[n:2 * n] - T[n:, None], jl[2 * n:] - vr, -np.repeat(dqb[:, None], K, 1),
+                         -np.repeat(ddqb[:, None], K, 1), np.repeat(loop.par_box[0][:, None], K, 1)])
+        bhi = np.vstack([hi[:n] + T[:n, None], hi[n:2 * n] + T[n:, None], jh[2 * n:] + vr, np.repeat(dqb[:, None], K, 1),
+                         np.repeat(ddqb[:, None], K, 1), np.repeat(loop.par_box[1][:, None], K, 1)])
+        Z = np.hstack([0.5 * (blo + bhi)] + [blo + rng.random(blo.shape) * (bhi - blo) for _ in range(per_box - 1)])
+        m = Z.shape[1]
+        q, dq, v, oq, odq = (Z[i * n:(i + 1) * n] for i in range(5))
+        par = Z[5 * n:]
+        M = np.array(loop.f_M.numeric.map(m)(np.vstack([q, par]))).T.reshape(m, n, n).transpose(0, 2, 1)
+        Dm = np.array(loop.f_D.numeric.map(m)(np.vstack([q, par]))).T.reshape(m, n, n).transpose(0, 2, 1)
+        r = np.array(loop.f_r.numeric.map(m)(np.vstack([q, dq, par]))).T
+        rhs = np.einsum("kij,jk->ki", Dm, v) + r + (self.B @ oq + self.D @ odq).T
+        eta = np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
+        return np.max(np.abs(eta), axis=0)
 
     def enclose(self, ref_t, ref_j, T, Tm, Tmu, Tdd, dq_sup, ddq_sup):
         """(eta_lo, eta_hi, u_lo, u_hi) per slab: ``ref_t`` the reference over the slab (the current time),
@@ -334,11 +367,7 @@ class _Remainder:
 
         Dl, Dh = (mat(x) for x in loop.f_D.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
         rl, rh = loop.f_r.enclose(np.vstack([ql, dql, plo]), np.vstack([qh, dqh, phi]))[:2]
-        # rho at the measured state minus rho at the current one: B_u (q_m - q) + D_u (dq_m - dq), where
-        # q_m,j - q(t) = [q_d(t_j) - q_d(t)] + [e(t) - e(t_j)] + [e_j - e_m,j], t - t_j <= (1 + delay) Ts
-        h = (1 + self.delay) * self.Ts
-        dqb = iv.up(h * dq_sup + h * T[n:] + Tmu[:n])
-        ddqb = iv.up(h * ddq_sup + h * Tdd + Tmu[n:])
+        dqb, ddqb = self._offsets(T, Tmu, Tdd, dq_sup, ddq_sup)
         extra = iv.up(self.Bu @ dqb + self.Du @ ddqb)[:, None]
         rl, rh = iv.down(rl - extra), iv.up(rh + extra)
         rhs = (np.concatenate([Dl, rl.T[:, :, None]], axis=2), np.concatenate([Dh, rh.T[:, :, None]], axis=2))
@@ -528,8 +557,9 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
                         "assumed_measured": [float(x) for x in Tm], "bound_measured": [float(x) for x in Tmn],
                         "eta_upper": [float(x) for x in eta]})
             if all(np.all(a < b) for a, b in zip(new, tubes)):
-                return True, SimpleNamespace(T=Tn, Tm=Tmn, Tmu=Tmun, Tdd=Tddn, abar=abar, eta=eta, tau=tau, w=w), \
-                    its, "", ex
+                lower = rem.sample(ex.ref_t, ex.ref_j, T, Tm, Tmu, Tdd, ex.dq_sup, ex.ddq_sup)
+                return True, SimpleNamespace(T=Tn, Tm=Tmn, Tmu=Tmun, Tdd=Tddn, abar=abar, eta=eta, tau=tau, w=w,
+                                             lower=lower), its, "", ex
             if np.any(Tn > 1e3) or not np.all(np.isfinite(Tn)):
                 break
             tubes = [np.maximum(b, a * (1 + inflate) + 1e-12) for a, b in zip(new, tubes)]
@@ -574,7 +604,7 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
     return SampledCertificate(
         verdict=verdict, reasons=reasons, tracking_bound=res.T[:n] if ok else None,
         velocity_bound=res.T[n:] if ok else None, region=region_out, eta_upper=res.eta if ok else None,
-        eta_lower=None, eta_norm_upper=float(np.linalg.norm(res.eta)) if ok else None,
+        eta_lower=res.lower if ok else None, eta_norm_upper=float(np.linalg.norm(res.eta)) if ok else None,
         torque_upper=res.tau if ok else None, L1=H, L1_estimate=H_est, decay=_decay(dl), iterations=its,
         amplitude=found, seconds=time.perf_counter() - t_start,
         **{**base, "loop": {**loop_info, "amplitude_checked": amplitude,
@@ -587,7 +617,8 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
 
 _METHOD = ("interval enclosure of eta = (N - I) v_j + M(q)^-1 (rho(q, dq) - h(q, dq) + B_u (q_m - q) + D_u (dq_m - dq)) "
            "(ddq eliminated exactly, v_j and the readings of the sample the held torque is from, q, dq the current "
-           "state) on time slabs of the reference, outward rounding, centred forms and an interval linear solve")
+           "state) on time slabs of the reference, outward rounding, centred forms and an interval linear solve; "
+           "lower = largest |eta| at sampled points of the same boxes")
 
 
 def _decay(dl: DiscreteLoop, frac: float = 0.9) -> dict:
