@@ -143,8 +143,12 @@ def sampled_rows(pend, dp, exo, de) -> None:
     t0 = time.perf_counter()
     c = certify_sampled(de, 1e-4, "exo4", 0, reference="exo4", budget=30)
     sec = time.perf_counter() - t0
-    print(f"| exo4, reference (36), exo4 chain, Ts 0.1 ms | {c.verdict}: {c.reasons[0][:70]}...; largest certified "
-          f"amplitude {c.amplitude:.3g} | | | | {sec:.1f} |")
+    import re
+
+    g = re.search(r"bound / assumed = ([0-9.e+-]+)", c.reasons[0])
+    why = f"the tube does not close (bound / assumed = {g.group(1)})" if g else c.reasons[0][:70] + "..."
+    print(f"| exo4, reference (36), exo4 chain, Ts 0.1 ms | {c.verdict}: {why}; largest certified amplitude "
+          f"{c.amplitude:.3g} | | | | {sec:.1f} |")
     a = c.amplitude or 0.0
     if a > 0:
         q_l = de.lin.point.q_l
