@@ -97,9 +97,15 @@ def sensor_matrices(sensors: SensorConfig, n: int, Ts: float, revolute):
                       [ca.jacobian(sn, s), ca.jacobian(sn, p), ca.jacobian(y, s), ca.jacobian(y, p)])
     Af, Bf, Cf, Df = (np.array(M, dtype=float).reshape(sz) for M, sz in
                       zip(jac(np.zeros(n), np.zeros(n), np.zeros(ns)), [(ns, ns), (ns, 2 * n), (2 * n, ns), (2 * n, 2 * n)]))
+    # the chain must be linear once the rounding is out (it is for every Tustin filter): checked at a point
+    z = np.linspace(0.3, 1.7, 2 * n + ns)
+    got = np.concatenate([np.array(v, dtype=float).reshape(-1) for v in f(z[:n], z[n:2 * n], z[2 * n:])])
+    lin_ = np.concatenate([Cf @ z[2 * n:] + Df @ z[:2 * n], Af @ z[2 * n:] + Bf @ z[:2 * n]])
+    if not np.allclose(got, lin_, rtol=1e-12, atol=1e-12):
+        raise DesignError("the sensor chain is not linear without its quantisation: the certificate does not cover it")
     if sensors.encoder_counts:
         d_bar = np.array([math.pi / sensors.encoder_counts if r else 0.5e-6 for r in revolute])
-        d_bar = iv.up(d_bar * (1.0 + 1e-12))
+        d_bar = iv.up(d_bar * (1.0 + 1e-12) + 1e-12)  # and the rounding of floor(q / res + 0.5) * res
     else:
         d_bar = np.zeros(n)
     return Af, Bf, Cf, Df, d_bar
