@@ -43,6 +43,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -170,7 +171,9 @@ def discrete_loop(K: np.ndarray, Af, Bf, Cf, Df, Ts: float, delay: int = 0) -> D
 def _lyapunov(Phi: np.ndarray, rho: float):
     """P with (Phi/rho)' P (Phi/rho) - P = -I, so ||Phi x||_P <= rho ||x||_P; None if it fails."""
     A = Phi / rho
-    P = sla.solve_discrete_lyapunov(A.T, np.eye(Phi.shape[0]))
+    with warnings.catch_warnings():  # ill-conditioned solves are caught by the check below, not trusted
+        warnings.simplefilter("ignore", sla.LinAlgWarning)
+        P = sla.solve_discrete_lyapunov(A.T, np.eye(Phi.shape[0]))
     P = 0.5 * (P + P.T)
     ev = np.linalg.eigvalsh(P)
     # the contraction, checked: P - A'PA must be positive definite (it is I up to rounding)
