@@ -202,7 +202,7 @@ def test_reference_mismatch_bound_holds_and_is_tight(exo):
     for k in range(t.size):
         err = np.maximum(err, np.abs(P[k, 4:] - (Cf @ s + Df @ P[k])[4:]))
         s = Af @ s + Bf @ P[k]
-    g = S._start_offset_gain(cfg, 4, Ts, Af, Bf, Cf)
+    g = S.start_offset_gain(cfg, 4, Ts, Af, Bf, Cf)
     dq_sup, ddq_sup = np.max(np.abs(ref.dq_d), axis=0), np.max(np.abs(ref.ddq_d), axis=0)
     rq, rv = S.reference_mismatch_bound(cfg, Ts, dq_sup, ddq_sup)
     bound = rv + (g @ np.r_[np.max(np.abs(ref.q_d), axis=0), dq_sup])[4:]
