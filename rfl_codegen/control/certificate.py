@@ -27,6 +27,11 @@ The argument (docs/stability.md, "The tracking certificate"):
    hold there): the bound holds for all time.  The box is iterated (bound ->
    inflated box -> bound) until this holds or it diverges.
 
+When this small-gain argument does not close on a closed-form reference (exo4 on (36): the
+plant's inertia scales the designed gains by 0.23-5.4 along it), the orbit certificate of
+:mod:`.orbit` is tried: a validated enclosure of the loop's own computed trajectory, proved with
+an energy function in the true inertia; the result's ``method`` says which argument holds.
+
 The region the bound holds on (reference plus tube) is checked against the
 joint position and velocity limits, and the torque over it against the torque
 limits, since saturation would void the argument.  A user region is checked,
@@ -49,6 +54,7 @@ from . import interval_ops as iv
 from .closed_loop import ClosedLoop, ReferenceEnclosure, intended_AK
 from .design import Design
 from .linear_bounds import decay_rate, l1_gain_matrix, sup_transition
+from .orbit import certify_orbit
 from .stability import is_hurwitz
 
 # ClosedLoop, ReferenceEnclosure, intended_AK and the linear bounds are re-exported for convenience
@@ -86,6 +92,9 @@ class TrackingCertificate:
     remainder_method: str
     notes: list[str] = field(default_factory=list)
     joint_names: list[str] = field(default_factory=list)
+    method: str = "small gain"
+    remainder_label: str = "eta"
+    remainder_quantity: str = "eta = A^-1 eps_f along the closed loop (ddq eliminated), per joint, rad/s^2"
 
     @property
     def certified(self) -> bool:
@@ -102,6 +111,7 @@ class TrackingCertificate:
         return {
             "verdict": self.verdict,
             "reasons": list(self.reasons),
+            "method": self.method,
             "robot": self.robot,
             "controller": self.controller,
             "reference": self.reference,
@@ -114,7 +124,7 @@ class TrackingCertificate:
                 "upper": fl(self.eta_upper),
                 "lower": fl(self.eta_lower),
                 "norm_upper": self.eta_norm_upper,
-                "quantity": "eta = A^-1 eps_f along the closed loop (ddq eliminated), per joint, rad/s^2",
+                "quantity": self.remainder_quantity,
                 "method": self.remainder_method,
             },
             "torque_upper": fl(self.torque_upper),
@@ -249,7 +259,8 @@ def _sampled_gain_reason(bound: np.ndarray, T: np.ndarray, growing: bool) -> str
 
 def certify_tracking(design: Design, controller: str = "taylor_pd", reference: str | None = None,
                      uncertainty: Uncertainty | None = None, region=None, budget: float = 30.0,
-                     find_amplitude: bool = True, t_end: float = 20.0, e0=None, de0=None) -> TrackingCertificate:
+                     find_amplitude: bool = True, t_end: float = 20.0, e0=None, de0=None,
+                     orbit: bool = True) -> TrackingCertificate:
     """Certify that the robot under ``controller`` tracks ``reference`` within a guaranteed bound.
 
     Parameters
@@ -275,6 +286,10 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     e0, de0 : array_like, optional
         A start off the reference: |e(0)| <= e0, |de(0)| <= de0 per joint (rad, rad/s).  The bound then
         adds the transient sup_t |e^{A_K t}| [e0; de0] (:func:`sup_transition`).
+    orbit : bool
+        When the small-gain argument does not close on a closed-form reference, try the orbit
+        certificate (:mod:`.orbit`: a validated enclosure of the loop's computed trajectory); the
+        result's ``method`` says which argument holds.
 
     Returns
     -------
@@ -318,6 +333,18 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
 
     ok, tube, b, its, why, region_out, lim = attempt(1.0, budget)
     progress.advance(1)
+    orb = None
+    if not ok and ref.rigorous and orbit:
+        # the small-gain argument does not close: prove the loop's own computed orbit instead (control/orbit.py)
+        orb = certify_orbit(design, controller, unc, ref, 1.0, budget=2 * budget,
+                            x0_box=None if transient is None else x0)
+        if orb.ok:
+            ok, tube = True, np.concatenate([orb.tracking_bound, orb.velocity_bound])
+            b = _eta_bound(loop, ref, tube, 1.0, budget=min(budget, 10.0))  # the torque over the region
+            region_out, lim = _region_and_limits(design, ref, tube, b, loop, region, 1.0)
+            its = its + [{"orbit": it} for it in orb.iterations]
+        else:
+            why += f"; the orbit certificate: {orb.reason}"
     if ok:
         reasons += lim
     else:
@@ -340,6 +367,25 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         reasons.append(f"largest certified amplitude of the reference's deviation from O: {amplitude:.3g} "
                        f"(bisection, {steps} steps; the reference scaled about O by this factor is certified{cond})"
                        if amplitude > 0 else "no amplitude of the reference could be certified")
+    if orb is not None and orb.ok:
+        o = orb.orbit
+        d_up = orb.d_upper
+        return TrackingCertificate(
+            verdict=verdict, reasons=reasons, robot=robot.name, controller=controller, reference=ref.name,
+            reference_enclosure=ref.kind, uncertainty=unc, tracking_bound=tube[:n], velocity_bound=tube[n:],
+            region=region_out, eta_upper=d_up, eta_lower=orb.d_lower, eta_norm_upper=None,
+            torque_upper=b.torque_upper, L1=H, L1_estimate=H_est, decay=decay_rate(AK), iterations=its,
+            amplitude=amplitude, seconds=time.perf_counter() - t_start, notes=notes + [
+                f"orbit certificate: |e_j| <= max |e_s,j| + xi_j with max |e_s| = {_fmt(orb.es_max[:n])} rad (the "
+                f"computed orbit, enclosed) and xi <= {_fmt(orb.xi_bound[:n])} rad (energy function, lambda = "
+                f"{orb.lam:.3g} 1/s, verified on {orb.slabs} slabs); orbit settled after {o.t_b:.3g} s to "
+                f"{o.settle:.1e}"], joint_names=list(robot.joint_names), method="orbit",
+            remainder_method=("interval enclosure of d, the defect of the computed orbit plus the tube's "
+                              "second-order effect, on one slab per knot piece (outward rounding, centred form); "
+                              "lower = largest |d| at the slab centres on the orbit"),
+            remainder_label="d",
+            remainder_quantity=("d = w(q, dq, ddq_d) - M e_s'' - K_D e_s' - K_P e_s less its part linear in the "
+                                "tube (the orbit certificate's remainder), per joint, N m"))
     eta_up = b.eta_upper if ok else None
     method = ("interval enclosure of eta = (N - I) v + M^-1 (rho - h) (N = M^-1 A_hat, ddq eliminated exactly) "
               "on time slabs of the reference, outward rounding, centred forms and an interval linear solve; "
@@ -355,6 +401,10 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         seconds=time.perf_counter() - t_start, remainder_method=method, notes=notes,
         joint_names=list(robot.joint_names),
     )
+
+
+def _fmt(x) -> str:
+    return "[" + ", ".join(f"{v:.3g}" for v in np.asarray(x)) + "]"
 
 
 def _start(v, n: int, what: str) -> np.ndarray:

@@ -195,6 +195,7 @@ def tracking_payload(tc, sampled, cert, gains) -> dict:
         "tracking_bound": d.pop("tracking_bound"),
         "velocity_bound": d.pop("velocity_bound"),
         "region": d.pop("region"),
+        "method": d.pop("method", "small gain"),
         "remainder": rem,
         "tracking": d,
     }
@@ -203,8 +204,9 @@ def tracking_payload(tc, sampled, cert, gains) -> dict:
     if cert is not None:
         c = cert.as_dict()
         tube = None if tc.tracking_bound is None else float(np.linalg.norm(np.r_[tc.tracking_bound, tc.velocity_bound]))
-        c["bounds"] = {"xi_bar": tc.eta_norm_upper, "xi_bar_kind": "rigorous upper bound" if tc.certified else
-                       "none (no certified remainder bound)", **_section4_bounds(cert, tube)}
+        kind = ("rigorous upper bound" if tc.certified and tc.eta_norm_upper is not None else
+                "none (the orbit certificate bounds d, not eta)" if tc.certified else "none (no certified remainder bound)")
+        c["bounds"] = {"xi_bar": tc.eta_norm_upper, "xi_bar_kind": kind, **_section4_bounds(cert, tube)}
         out["certificate"] = c
     if gains is not None:
         out["gains"] = gains.as_dict()
@@ -229,7 +231,8 @@ def tracking_text(tc, sampled, cert, gains) -> str:
     lines.append("")
     if tc.certified:
         names = tc.joint_names
-        lines.append(table(["joint", "|e| bound [rad]", "|de| bound [rad/s]", "|eta| upper", "|eta| sampled",
+        lab = getattr(tc, "remainder_label", "eta")
+        lines.append(table(["joint", "|e| bound [rad]", "|de| bound [rad/s]", f"|{lab}| upper", f"|{lab}| sampled",
                             "|tau| upper [N m]"],
                            [[names[j], fmt_num(tc.tracking_bound[j], 4), fmt_num(tc.velocity_bound[j], 4),
                              fmt_num(tc.eta_upper[j], 4),
@@ -250,7 +253,11 @@ def tracking_text(tc, sampled, cert, gains) -> str:
                          f"{dec['spectral_radius']:.8g}, {dec['fraction_of_slowest']:.0%} of its rate "
                          f"{fmt_num(-dec['slowest_pole'], 4)} 1/s)")
     else:
-        lines.append(f"remainder eta = A^-1 eps_f along the loop: {tc.remainder_method}")
+        if getattr(tc, "method", "small gain") == "orbit":
+            lines.append(f"method: the orbit certificate (docs/stability.md); remainder {tc.remainder_quantity}: "
+                         f"{tc.remainder_method}")
+        else:
+            lines.append(f"remainder eta = A^-1 eps_f along the loop: {tc.remainder_method}")
         lines.append(f"decay: ||x(t)|| <= {fmt_num(dec['overshoot'], 4)} exp(-{fmt_num(dec['rate'], 4)} t) ||x(0)|| "
                      f"(valid; {dec['fraction_of_slowest']:.0%} of the slowest pole {fmt_num(dec['slowest_pole'], 4)})")
     for note in tc.notes:
@@ -272,7 +279,8 @@ def tracking_text(tc, sampled, cert, gains) -> str:
         lines.append(f"  Theorems 3-4 (T = {cert.T:.4g} s): valid rho = {fmt_num(cert.rho, 5)}, gamma2 = "
                      f"{fmt_num(cert.gamma2, 4)} 1/s; the paper's alpha, gamma2 use beta2 (not valid)")
         tube = None if tc.tracking_bound is None else float(np.linalg.norm(np.r_[tc.tracking_bound, tc.velocity_bound]))
-        xi = "rigorous" if tc.certified else "none: no certified bound on eta"
+        xi = ("rigorous" if tc.certified and tc.eta_norm_upper is not None else
+              "none: the orbit certificate bounds d, not eta" if tc.certified else "none: no certified bound on eta")
         lines.append(f"  norm bounds with xi_bar = {fmt_num(tc.eta_norm_upper, 5) if tc.eta_norm_upper else 'n/a'} "
                      f"({xi}):")
         for key, b in _section4_bounds(cert, tube).items():

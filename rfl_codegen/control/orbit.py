@@ -1,0 +1,555 @@
+"""The orbit certificate: a validated enclosure of the loop's own trajectory, proved with an energy function.
+
+The small-gain certificate (:mod:`.certificate`) bounds the error by the worst response of the
+*designed* loop to a bounded remainder.  Along the exoskeleton's reference (36) the loop the robot runs
+has up to 23x different gains from the designed one (N = M(q)^-1 A has eigenvalues 0.23-5.4), and no
+tube closes.  This certificate does not ask the designed loop to explain the error: it computes the
+error the nonlinear loop actually makes and proves how far the true error can be from it.
+
+1. **A computed orbit.**  The nominal closed loop is integrated (DOP853, tolerance 1e-12) from a start
+   on the reference until it is periodic with the reference (or at rest, for a set-point).  Its error
+   e*, e*' and e*'' at knots (1 ms apart while the start's transient lasts, 10 ms on the periodic orbit)
+   define e_s(t): the quintic Hermite interpolant of those values, C^2 exactly (each piece is written
+   in the Hermite basis of its two knots' values, so adjacent pieces agree in real arithmetic) and
+   periodic after the transient (the last knot repeats the first of the period).  e_s(0) = e_s'(0) =
+   0 for a start on the reference.  e_s is only a guess: nothing below assumes it is accurate.
+2. **The exact error dynamics about it.**  With e = q_d - q, the law u = A_hat v + rho, v = ddq_d -
+   K1 e - K2 e' (:class:`~.closed_loop.LawParts`) and the plant M ddq + h = u,
+
+       M(q) e'' + K_D(q) e' + K_P(q) e = w,   K_P = -A_hat K1, K_D = -A_hat K2,
+       w = (M - A_hat) ddq_d + h - rho,
+
+   so xi = e - e_s obeys M xi'' + K_D xi' + K_P xi = d with d = w(q, dq, ddq_d) - M e_s'' - K_D e_s'
+   - K_P e_s at q = q_d - e_s - xi: d is the defect of the computed orbit plus the change of w across
+   the tube, enclosed rigorously on every piece (interval evaluation with outward rounding, centred
+   form, slabs bisected where d is largest).
+3. **An energy function with the true inertia.**  V = 1/2 xi'^T (s M(q)) xi' + 1/2 xi^T S xi + g xi^T
+   M(q) xi', i.e. V = 1/2 x^T X x, X = [[S, g M], [g M, s M]].  Along the loop V' is affine in (M, M',
+   K_P, K_D).  If
+
+       [[Psi(M, M', K_P, K_D) + lam/2 X(M), Psi_xd], [Psi_xd^T, -diag(mu)]] <= 0        (LMI)
+
+   on the region, then V' + lam V <= sum_k mu_k d_k^2 <= lam (with sum_k mu_k dbar_k^2 = lam): V <=
+   max(V(0), 1) for all time, and |xi_j| <= sqrt(2 gamma_j max(V(0), 1)), gamma_j >= (X^-1)_jj.
+   (s, S, g, mu, gamma) come from a semidefinite program (cvxpy, Clarabel) on sampled data; the LMI
+   and the gamma bounds are then *verified* on every slab: the LMI is affine in the data, the data
+   has a centred form in (t, xi, xi'), so over a slab it is a centre matrix plus a perturbation
+   bounded entrywise by R, and lambda_max(centre) + ||R||_2 < 0 proves it (Weyl).
+4. **A closed tube.**  The tube of xi is iterated until the bound is strictly inside the tube it
+   assumed; then |e_j| <= max_t |e_s,j| + xi_bar_j for all time.
+
+The result is as rigorous as the small-gain one, and much tighter when it applies, but it is a
+certificate of one plant: under ``--uncertainty`` the orbit is the nominal plant's and d carries the
+parameters' whole effect, so the tube is that of the worst-case energy bound.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..model.uncertain import Uncertainty
+from . import interval_ops as iv
+from .closed_loop import ReferenceEnclosure, law_parts
+from .design import Design
+from .interval import CentredForm, IntervalFunction
+
+_DEBUG = False
+
+__all__ = ["OrbitLoop", "OrbitResult", "certify_orbit"]
+
+
+# ------------------------------------------------------------------ the LMI, its SDP and its verification
+
+
+def _sym(X):
+    return 0.5 * (X + X.T)
+
+
+def lmi_matrix(M, Md, KP, KD, S, g, mu, s, lam):
+    """The matrix of (LMI) at one point of data (numpy), for V = 1/2 x^T [[S, g M], [g M, s M]] x."""
+    n = M.shape[0]
+    I = np.eye(n)
+    X = np.block([[S, g * M], [g * M, s * M]])
+    Pee = -g * _sym(KP)
+    Ped = 0.5 * (S - s * KP.T + g * Md - g * KD)
+    Pdd = s * (-_sym(KD) + 0.5 * Md) + g * M
+    Pxx = np.block([[Pee, Ped], [Ped.T, Pdd]]) + 0.5 * lam * X
+    Pxw = np.vstack([0.5 * g * I, 0.5 * s * I])
+    return _sym(np.block([[Pxx, Pxw], [Pxw.T, -np.diag(mu)]]))
+
+
+def split_data(v, n):
+    """data vector (4 n^2,) -> M, M', K_P, K_D (column-major vec, as CasADi stores them)."""
+    return [np.asarray(v[k * n * n:(k + 1) * n * n]).reshape(n, n, order="F") for k in range(4)]
+
+
+
+@dataclass
+class DataEnclosure:
+    """data(z) in [dc - rc, dc + rc] + J (z - c), J in [Jm - Jr, Jm + Jr], |z - c| <= delta, per slab."""
+
+    dc: np.ndarray  # (ndata, S)
+    rc: np.ndarray
+    Jm: np.ndarray  # (ndata, nz, S)
+    Jr: np.ndarray
+    delta: np.ndarray  # (nz, S)
+
+    @property
+    def finite(self) -> bool:
+        return bool(all(np.all(np.isfinite(x)) for x in (self.dc, self.rc, self.Jm, self.Jr, self.delta)))
+
+    def radius(self) -> np.ndarray:
+        """Entrywise half-width of the data over each slab, (ndata, S)."""
+        return iv.up(self.rc + np.einsum("iks,ks->is", np.abs(self.Jm) + self.Jr, self.delta))
+
+
+def enclose_data(f: IntervalFunction, nd: int, lo, hi) -> DataEnclosure:
+    """The mean-value form of data(z) over boxes [lo, hi]; f evaluates [data; vec(d data / dz)]."""
+    c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
+    nz, S = lo.shape
+    bl, bh = f.eval(np.hstack([c, lo]), np.hstack([c, hi]))
+    cl, ch = bl[:nd, :S], bh[:nd, :S]
+    Jl = bl[nd:, S:].reshape(nz, nd, S).transpose(1, 0, 2)  # column-major vec of the (nd, nz) Jacobian
+    Jh = bh[nd:, S:].reshape(nz, nd, S).transpose(1, 0, 2)
+    return DataEnclosure(0.5 * (cl + ch), iv.up(0.5 * (ch - cl)), 0.5 * (Jl + Jh), iv.up(0.5 * (Jh - Jl)),
+                         iv.up(np.maximum(hi - c, c - lo)))
+
+
+def _affine_parts(fun, nd):
+    z = fun(np.zeros(nd))
+    return z, np.stack([fun(np.eye(nd)[i]) - z for i in range(nd)])
+
+
+def verify_negative(fun, enc: DataEnclosure):
+    """Per slab, an upper bound on lambda_max(D fun(data(z)) D) over the slab (negative: proved there).
+
+    ``fun`` is affine in the data: fun = Z + sum_i data_i L_i.  With the centred form of the data,
+    fun(data(z)) = C + Delta, C = Z + sum_i dc_i L_i, and entrywise
+
+        |Delta| <= R = sum_i rc_i |L_i| + sum_k delta_k |sum_i Jm_ik L_i| + sum_k delta_k sum_i Jr_ik |L_i|
+
+    (the middle term keeps the entries of M that move together coherent), so lambda_max <=
+    lambda_max(C) + ||R||_2 by Weyl's inequality.  D = diag(|C_ii|)^-1/2 is a congruence: it keeps
+    each eigenvalue's sign and balances the units.  A margin of 1e-10 ||.||_F covers the rounding of
+    the (backward stable) eigenvalue solver and of forming C and R.
+    """
+    nd = enc.dc.shape[0]
+    z, Li = _affine_parts(fun, nd)
+    used = np.flatnonzero(np.any(Li != 0.0, axis=(1, 2)))  # data entries the matrix depends on
+    Li = Li[used]
+    aL = np.abs(Li)
+    live = np.flatnonzero(np.any(enc.delta > 0.0, axis=1))  # inputs that vary over some slab (t, xi, xi', par)
+    dc, rc = enc.dc[used], enc.rc[used]
+    Jm, Jr, delta = enc.Jm[used][:, live], enc.Jr[used][:, live], enc.delta[live]
+    C = z[None] + np.einsum("is,ijk->sjk", dc, Li, optimize=True)
+    R = np.einsum("is,ijk->sjk", rc, aL, optimize=True)
+    coh = np.einsum("iks,ijm->skjm", Jm, Li, optimize=True)  # (S, k, m, m)
+    R += np.einsum("ks,skjm->sjm", delta, np.abs(coh), optimize=True)
+    R += np.einsum("is,ijm->sjm", np.einsum("ks,iks->is", delta, Jr), aL, optimize=True)
+    dg = np.abs(np.einsum("sii->si", C))
+    D = 1.0 / np.sqrt(np.maximum(dg, 1e-300 + 1e-30 * dg.max(axis=1, keepdims=True)))
+    C = C * D[:, :, None] * D[:, None, :]
+    R = R * D[:, :, None] * D[:, None, :]
+    top = np.linalg.eigvalsh(C)[:, -1]
+    rn = np.minimum(np.sqrt(R.sum(axis=1).max(axis=1) * R.sum(axis=2).max(axis=1)),
+                    np.sqrt((R * R).sum(axis=(1, 2)))) * (1 + 1e-12)
+    return top + rn + 1e-10 * (np.sqrt((C * C).sum(axis=(1, 2))) + np.sqrt((R * R).sum(axis=(1, 2))))
+
+
+def solve_sdp(samples, dbar, lam, weights, n, margin=0.3):
+    """(S, g, mu, gamma, s) minimising weights . gamma on sampled data, or None.
+
+    The LMI is imposed with lam (1 + margin), mu / (1 + margin) and dbar (1 + margin), which leaves
+    room for the verification's perturbation between samples.
+    """
+    import cvxpy as cp
+
+    S = cp.Variable((n, n), symmetric=True)
+    g = cp.Variable()
+    s = cp.Variable(nonneg=True)
+    mu = cp.Variable(n, nonneg=True)
+    gam = cp.Variable(2 * n)
+    I = np.eye(n)
+    lam_s = lam * (1.0 + margin)
+    cons = []
+    for v in samples:
+        M, Md, KP, KD = split_data(v, n)
+        X = cp.bmat([[S, g * M], [g * M, s * M]])
+        Pee = -g * _sym(KP)
+        Ped = (S + g * Md - g * KD - s * KP.T) / 2
+        Pdd = s * (0.5 * Md - _sym(KD)) + g * M
+        Pxx = cp.bmat([[Pee, Ped], [Ped.T, Pdd]]) + X * (lam_s / 2)
+        Pxw = cp.vstack([g * (I / 2), s * (I / 2)])
+        Lm = cp.bmat([[Pxx, Pxw], [Pxw.T, -cp.diag(mu) / (1.0 + margin)]])
+        cons.append((Lm + Lm.T) / 2 << 0)
+        Xs = (X + X.T) / 2
+        for j in range(2 * n):
+            u = np.zeros((2 * n, 1))
+            u[j] = 1.0
+            cons.append(cp.bmat([[Xs, cp.Constant(u)], [cp.Constant(u.T), cp.reshape(gam[j], (1, 1), order="F")]]) >> 0)
+    cons.append(mu @ ((np.asarray(dbar) * (1.0 + margin)) ** 2) <= lam)
+    prob = cp.Problem(cp.Minimize(weights @ gam), cons)
+    try:
+        prob.solve(solver="CLARABEL")
+    except Exception:  # noqa: BLE001 - a failed solve is a reported fact, never a certificate
+        return None
+    if prob.status not in ("optimal", "optimal_inaccurate") or S.value is None:  # verified afterwards
+        return None
+    return (np.asarray(S.value), float(g.value), np.maximum(np.asarray(mu.value), 0.0), np.asarray(gam.value),
+            float(s.value))
+
+
+def _X(M, S, g, s):
+    return np.block([[S, g * M], [g * M, s * M]])
+
+
+def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8) -> np.ndarray:
+    """gamma_j >= (X(M)^-1)_jj on every slab, proved as [[X, u_j], [u_j^T, gamma_j]] >= 0 (inf where not)."""
+    S, g, _mu, gam, s = sol
+    out = np.empty(2 * n)
+    for j in range(2 * n):
+        gj = max(float(gam[j]), 1e-300) * 1.02
+        for _ in range(tries):
+            def bord(v, gj=gj, j=j):
+                u = np.zeros((2 * n, 1))
+                u[j] = 1.0
+                return -_sym(np.block([[_X(split_data(v, n)[0], S, g, s), u], [u.T, np.array([[gj]])]]))
+
+            if np.all(verify_negative(bord, enc) < 0.0):
+                break
+            gj *= 1.5
+        else:
+            gj = math.inf
+        out[j] = gj
+    return out
+
+
+# ------------------------------------------------------------------ the computed orbit
+
+
+@dataclass
+class Orbit:
+    """Knots of the computed error: times, and e, e', e'' at each (K, n); the periodic part starts at t_b."""
+
+    t: np.ndarray
+    e: np.ndarray
+    de: np.ndarray
+    dde: np.ndarray
+    t_b: float
+    period: float | None
+    settle: float  # max |x(t) - x(t + P)| (or - x_end) past t_b, as integrated
+    seconds: float
+
+
+def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fast: float = 1e-3,
+                  h_slow: float = 1e-2) -> Orbit | None:
+    """Integrate the nominal loop from a start on the reference until periodic (or at rest); None if it does not settle."""
+    from scipy.integrate import solve_ivp
+
+    t0 = time.perf_counter()
+    n = parts.n
+    K1, K2 = parts.K[:, :n], parts.K[:, n:]
+    t = ca.SX.sym("t")
+    r_q, r_dq, r_dd = ref.sym.f(t)
+    qd = point.q_l + alpha * (r_q - point.q_l)
+    dqd = point.dq_l + alpha * (r_dq - point.dq_l)
+    ddqd = point.ddq_l + alpha * (r_dd - point.ddq_l)
+    sub = ca.Function("parts", [parts.q, parts.dq, parts.par], [parts.M, parts.h, parts.Ahat, parts.rho])
+    x = ca.SX.sym("x", 2 * n)
+    q, dq = x[:n], x[n:]
+    M, h, Ah, rho = sub(q, dq, ca.DM(par))
+    e, de = qd - q, dqd - dq
+    u = ca.mtimes(Ah, ddqd - ca.mtimes(ca.DM(K1), e) - ca.mtimes(ca.DM(K2), de)) + rho
+    ddq = ca.solve(M, u - h)
+    f = ca.Function("rhs", [t, x], [ca.vertcat(dq, ddq)])
+    err = ca.Function("err", [t, x], [e, de, ddqd - ddq])
+    P = ref.period
+    if P:
+        T_end = 3.0 * P
+    else:
+        AK = np.block([[np.zeros((n, n)), np.eye(n)], [K1, K2]])
+        T_end = 300.0 / float(np.min(-np.linalg.eigvals(AK).real))  # the plant's softest direction is slower
+    x0 = np.array(ca.vertcat(*[ca.DM(v) for v in ca.Function("r0", [t], [qd, dqd])(0.0)])).ravel()
+    sol = solve_ivp(lambda tt, xx: np.array(f(tt, xx)).ravel(), (0.0, T_end), x0, method="DOP853", rtol=1e-12,
+                    atol=1e-13, dense_output=True)
+    if not sol.success:
+        return None
+
+    def at(ts):
+        X = sol.sol(ts)
+        out = err.map(ts.size)(ts[None, :], X)
+        return tuple(np.array(o).T for o in out)
+
+    # where the loop has settled: onto the period (x(t) = x(t + P)) or onto its rest point
+    grid = np.arange(0.0, T_end - (P or 0.0) + 1e-12, 0.01)
+    X = sol.sol(grid)
+    Xn = sol.sol(grid + P) if P else X[:, -1:]
+    gap = np.max(np.abs(X - Xn), axis=0)
+    scale = 1e-9 * max(1.0, float(np.max(np.abs(X))))
+    ok = np.flatnonzero(gap > scale)
+    t_b = float(grid[ok[-1] + 1]) if ok.size and ok[-1] + 1 < grid.size else (0.0 if not ok.size else None)
+    if t_b is None or (P and t_b > 1.5 * P) or (not P and t_b > 0.9 * T_end):
+        return None
+    t_b = max(t_b, 0.05)
+    settle = float(np.max(gap[grid >= t_b])) if np.any(grid >= t_b) else 0.0
+    kt = np.linspace(0.0, t_b, int(math.ceil(t_b / h_fast)) + 1)
+    if P:
+        kp = np.linspace(t_b, t_b + P, int(math.ceil(P / h_slow)) + 1)
+        ts = np.concatenate([kt, kp[1:]])
+    else:
+        ts = kt
+    E, dE, ddE = at(ts)
+    E[0], dE[0] = 0.0, 0.0  # a start on the reference, exactly
+    if P:  # the period's last knot is its first: e_s is periodic and C^2 at every wrap
+        k = kt.size - 1
+        E[-1], dE[-1], ddE[-1] = E[k], dE[k], ddE[k]
+    else:  # at rest after t_b
+        dE[-1], ddE[-1] = 0.0, 0.0
+    return Orbit(ts, E, dE, ddE, t_b, P, settle, time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------ the certificate
+
+
+class OrbitLoop:
+    """d and the LMI's data as functions of z = (t, alpha, t0, t1, knots (6n), xi, xi', par), enclosed on slabs."""
+
+    def __init__(self, design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure):
+        if ref.sym is None:
+            raise ValueError("the orbit certificate needs a closed-form reference")
+        parts = self.parts = law_parts(design, name, unc)
+        n = self.n = parts.n
+        K1, K2 = parts.K[:, :n], parts.K[:, n:]
+        self.par_box = parts.par_box
+        self.par_nominal = 0.5 * (parts.par_box[0] + parts.par_box[1])
+        self.point = design.lin.point
+        self.ref = ref
+        pt = self.point
+        q, dq, par = parts.q, parts.dq, parts.par
+        P = int(par.shape[0])
+        dd = ca.SX.sym("dd", n)
+        fw = ca.Function("w", [q, dq, dd, par], [ca.mtimes(parts.M - parts.Ahat, dd) + parts.h - parts.rho])
+        fM = ca.Function("M", [q, par], [parts.M])
+        fA = ca.Function("Ahat", [q], [parts.Ahat])
+        fMd = ca.Function("Mdot", [q, dq, par], [ca.reshape(ca.mtimes(ca.jacobian(ca.vec(parts.M), q), dq), n, n)])
+        nz = 4 + 8 * n + P
+        self.nz = nz
+        z = ca.SX.sym("z", nz)
+        t, a, k0, k1 = z[0], z[1], z[2], z[3]
+        kn = [z[4 + i * n:4 + (i + 1) * n] for i in range(6)]  # p0, v0, a0, p1, v1, a1
+        xi, dxi, pz = z[4 + 6 * n:4 + 7 * n], z[4 + 7 * n:4 + 8 * n], z[4 + 8 * n:]
+        r_q, r_dq, r_dd = ref.sym.f(t)
+        qd = pt.q_l + a * (r_q - pt.q_l)
+        dqd = pt.dq_l + a * (r_dq - pt.dq_l)
+        ddqd = pt.ddq_l + a * (r_dd - pt.ddq_l)
+        hh = k1 - k0
+        sv = (t - k0) / hh
+        # the quintic Hermite piece in monomial form, its coefficients exact combinations of the knots'
+        # values (so e_s(1) = p1, e_s'(1) = v1, e_s''(1) = a1 in real arithmetic), evaluated by Horner:
+        # the coefficients are of the size of the change over the piece, so the interval stays narrow
+        p0, v0, a0, p1, v1, a1 = kn
+        dp, hv0, hv1, h2a0, h2a1 = p1 - p0, hh * v0, hh * v1, hh * hh * a0, hh * hh * a1
+        c = [p0, hv0, 0.5 * h2a0,
+             10 * dp - 6 * hv0 - 4 * hv1 - 1.5 * h2a0 + 0.5 * h2a1,
+             -15 * dp + 8 * hv0 + 7 * hv1 + 1.5 * h2a0 - h2a1,
+             6 * dp - 3 * hv0 - 3 * hv1 - 0.5 * h2a0 + 0.5 * h2a1]
+        es = c[0] + sv * (c[1] + sv * (c[2] + sv * (c[3] + sv * (c[4] + sv * c[5]))))
+        des = (c[1] + sv * (2 * c[2] + sv * (3 * c[3] + sv * (4 * c[4] + sv * 5 * c[5])))) / hh
+        ddes = (2 * c[2] + sv * (6 * c[3] + sv * (12 * c[4] + sv * 20 * c[5]))) / (hh * hh)
+        qq, dqq = qd - es - xi, dqd - des - dxi
+        Aq = fA(qq)
+        KP, KD = -ca.mtimes(Aq, ca.DM(K1)), -ca.mtimes(Aq, ca.DM(K2))
+        Mq = fM(qq, pz)
+        d_full = fw(qq, dqq, ddqd, pz) - ca.mtimes(Mq, ddes) - ca.mtimes(KD, des) - ca.mtimes(KP, es)
+        # the part of d linear in the tube, taken at the orbit (xi = xi' = 0), moves to the left: the LMI's
+        # stiffness and damping become K_P - Lq, K_D - Lv, and what is left of d is second order in the tube
+        zero = ca.DM.zeros(n)
+        lin = ca.Function("lin", [z], [ca.jacobian(d_full, xi), ca.jacobian(d_full, dxi)])
+        z0 = ca.vertcat(z[:4 + 6 * n], zero, zero, pz)
+        Lq, Lv = lin(z0)
+        d = d_full - ca.mtimes(Lq, xi) - ca.mtimes(Lv, dxi)
+        KP, KD = KP - Lq, KD - Lv
+        data = ca.vertcat(ca.vec(Mq), ca.vec(fMd(qq, dqq, pz)), ca.vec(KP), ca.vec(KD))
+        self.ndata = int(data.shape[0])
+        self.f_d = CentredForm(ca.Function("d", [z], [d]))
+        self.iv_data = IntervalFunction(ca.Function("data_jac", [z], [ca.vertcat(data, ca.vec(ca.densify(
+            ca.jacobian(data, z))))]))
+        self.num_d = ca.Function("d_num", [z], [d])
+        self.num_data = ca.Function("data_num", [z], [data])
+        zs = z[:4 + 6 * n]
+        self.f_es = CentredForm(ca.Function("e_s", [zs], [ca.vertcat(es, des)]))
+
+    def boxes(self, orbit: Orbit, tl, th, piece, alpha: float, T: np.ndarray):
+        """Input boxes for slabs [tl, th] inside knot pieces ``piece`` (index of the piece's first knot)."""
+        S = tl.size
+        kd = [orbit.e, orbit.de, orbit.dde]
+        k0, k1 = piece, piece + 1
+        rows = [tl[None], np.full((1, S), alpha), orbit.t[k0][None], orbit.t[k1][None]]
+        rows += [x[k0].T for x in kd] + [x[k1].T for x in kd]
+        mid_lo = np.vstack(rows)
+        mid_hi = np.vstack([th[None]] + rows[1:])
+        lo = np.vstack([mid_lo, np.repeat(-T[:, None], S, axis=1), np.repeat(self.par_box[0][:, None], S, axis=1)])
+        hi = np.vstack([mid_hi, np.repeat(T[:, None], S, axis=1), np.repeat(self.par_box[1][:, None], S, axis=1)])
+        return lo, hi
+
+
+@dataclass
+class OrbitResult:
+    ok: bool
+    reason: str
+    tracking_bound: np.ndarray | None = None  # (n,) |e_j| <= max |e_s,j| + xi_bar_j
+    velocity_bound: np.ndarray | None = None
+    es_max: np.ndarray | None = None  # (2n,) max |e_s|, |e_s'| (enclosed)
+    xi_bound: np.ndarray | None = None
+    d_upper: np.ndarray | None = None
+    d_lower: np.ndarray | None = None
+    lam: float | None = None
+    slabs: int = 0
+    iterations: list = field(default_factory=list)
+    orbit: Orbit | None = None
+    seconds: float = 0.0
+
+
+def _slabs_of(orbit: Orbit):
+    """One slab per knot piece: (tl, th, piece index)."""
+    K = orbit.t.size
+    idx = np.arange(K - 1)
+    return orbit.t[:-1].copy(), orbit.t[1:].copy(), idx
+
+
+def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, alpha: float = 1.0,
+                  budget: float = 60.0, x0_box=None, max_iter: int = 8, inflate: float = 0.3, seed: int = 0) -> OrbitResult:
+    """The orbit certificate (module docstring) of ``name`` on ``design`` along ``ref`` scaled by ``alpha``.
+
+    One slab per knot piece: d on it is the orbit's defect plus the tube's second-order effect.
+    """
+    t_start = time.perf_counter()
+    n = design.robot.n
+    if ref.sym is None:
+        return OrbitResult(False, "the reference is known only on samples (the orbit certificate needs its closed form)")
+    try:
+        import cvxpy  # noqa: F401
+    except ImportError:
+        return OrbitResult(False, "the orbit certificate needs cvxpy (pip install cvxpy)")
+    loop = OrbitLoop(design, name, unc, ref)
+    orbit = compute_orbit(loop.parts, ref, loop.point, alpha, loop.par_nominal)
+    if orbit is None:
+        span = "1.5 periods" if ref.period else "the integration window"
+        return OrbitResult(False, f"the computed loop did not settle (onto the reference's period, or at rest) within {span}",
+                           seconds=time.perf_counter() - t_start)
+    tl, th, piece = _slabs_of(orbit)
+    x0 = np.zeros(2 * n) if x0_box is None else np.asarray(x0_box, dtype=float)
+    rng = np.random.default_rng(seed)
+
+    def enclose_d(T):
+        lo, hi = loop.boxes(orbit, tl, th, piece, alpha, T)
+        dl, dh = loop.f_d.enclose(lo, hi)[:2]
+        m = np.maximum(np.abs(dl), np.abs(dh))
+        m[~np.isfinite(m)] = np.inf
+        return lo, hi, m
+
+    T = np.concatenate([np.full(n, 1e-6), np.full(n, 1e-5)]) + x0 * (1.0 + inflate)
+    its: list[dict] = []
+    lam_best = None
+    samples_extra: list[np.ndarray] = []
+    AK = np.block([[np.zeros((n, n)), np.eye(n)], [loop.parts.K[:, :n], loop.parts.K[:, n:]]])
+    rate = float(np.min(-np.linalg.eigvals(AK).real))
+    why = f"no self-consistent tube after {max_iter} iterations"
+    for _k in range(max_iter):
+        if time.perf_counter() - t_start > budget:
+            why = f"time budget ({budget:g} s) spent"
+            break
+        t_it = time.perf_counter()
+        lo, hi, m = enclose_d(T)
+        dbar = iv.up(m.max(axis=1))
+        enc = enclose_data(loop.iv_data, loop.ndata, lo, hi)
+        if not (np.all(np.isfinite(dbar)) and enc.finite):
+            why = "the error dynamics about the computed orbit could not be enclosed over the tube"
+            break
+        dbar = np.maximum(dbar, 1e-300)
+        # sampled data: slab centres at random corners of the tube, and the enclosures' centres
+        pick = np.linspace(0, tl.size - 1, min(tl.size, 24)).astype(int)
+        pts = 0.5 * (lo[:, pick] + hi[:, pick])
+        pts[4 + 6 * n:4 + 8 * n] = np.sign(rng.standard_normal((2 * n, pick.size))) * T[:, None]
+        vals = np.array(loop.num_data.map(pick.size)(pts))
+        samples = [vals[:, i] for i in range(pick.size)] + [enc.dc[:, i] for i in pick[::2]] + samples_extra
+        weights = 1.0 / np.maximum(T, 1e-12) ** 2
+        weights = weights / weights.max()
+        # the LMI is homogeneous in (S, g, s, mu): solve for d / kappa (a well-scaled program) and scale
+        # back, V = V' / kappa^2, gamma = kappa^2 gamma'
+        kappa = float(dbar.max())
+        cands = [lam_best] if lam_best else [rate * f for f in (0.03, 0.1, 0.3)]
+        best_s = None
+        for lam in cands:
+            s_ = solve_sdp(samples, dbar / kappa, lam, weights, n)
+            if s_ is not None and (best_s is None or weights @ s_[3] < weights @ best_s[1][3]):
+                best_s = (lam, s_)
+        if best_s is None:
+            why = ("no energy function was found for the inertias along the orbit (the semidefinite program is "
+                   "infeasible)")
+            its.append({"assumed": T.tolist(), "d_upper": dbar.tolist(), "lmi": "infeasible"})
+            break
+        lam, s_ = best_s
+        lam_best = lam
+        S, g, mu, gam_sdp, sc = s_
+        M0 = split_data(enc.dc[:, 0], n)[0]
+        Mr = split_data(enc.radius()[:, 0], n)[0]
+        Xa = np.abs(_X(M0, S, g, sc)) + np.block([[np.zeros((n, n)), abs(g) * Mr], [abs(g) * Mr, sc * Mr]])
+        V0 = float(iv.up(0.5 * x0 @ Xa @ x0 / kappa ** 2) * (1 + 1e-12))  # V(0) = 1/2 x0^T X x0, |x0| <= box
+        c = max(V0, 1.0)
+        provisional = np.sqrt(2.0 * np.maximum(gam_sdp, 0.0) * kappa ** 2 * c)
+        it = {"assumed": T.tolist(), "d_upper": dbar.tolist(), "lambda": lam, "V0": V0,
+              "provisional_bound": provisional.tolist()}
+        if _DEBUG:
+            print(f"orbit: iteration {_k}: enclosure and SDP {time.perf_counter() - t_it:.1f} s, provisional / assumed "
+                  f"{np.max(provisional / T):.3g}")
+        if not np.all(provisional < T):  # not closed even on the samples: grow the tube, verify nothing yet
+            its.append(it)
+            if np.any(provisional > 10.0):
+                why = "no self-consistent tube: the bound grows with the tube it assumes"
+                break
+            T = np.maximum(T, provisional) * (1.0 + inflate) + 1e-12
+            continue
+
+        def fun(v, s_=s_, lam=lam):
+            S_, g_, mu_, _gam, sc_ = s_
+            return lmi_matrix(*split_data(v, n), S_, g_, mu_, sc_, lam)
+
+        t_v = time.perf_counter()
+        worst = verify_negative(fun, enc)
+        bad = np.flatnonzero(worst >= 0.0)
+        if bad.size:  # the LMI fails between samples: those slabs become samples, and the step is redone
+            it["lmi"] = f"not verified on {bad.size} of {worst.size} slabs"
+            its.append(it)
+            samples_extra += [enc.dc[:, i] for i in bad[np.argsort(-worst[bad])][:8]]
+            if len(samples_extra) > 40:
+                why = ("no energy function was verified for the inertias along the orbit (the semidefinite program's "
+                       "solutions fail the verification between samples)")
+                break
+            continue
+        gam = verified_gammas(s_, enc, n) * kappa ** 2
+        if _DEBUG:
+            print(f"orbit: verification {time.perf_counter() - t_v:.1f} s")
+        if not np.all(np.isfinite(gam)):
+            why = "the energy function is not shown positive definite over the tube"
+            its.append(it)
+            break
+        new = iv.up(np.sqrt(2.0 * gam * c) * (1 + 1e-12))
+        it.update({"bound": new.tolist(), "lmi": "verified on every slab", "seconds": time.perf_counter() - t_start})
+        its.append(it)
+        if np.all(new < T):
+            zl = loop.boxes(orbit, tl, th, piece, alpha, T)
+            el, eh = loop.f_es.enclose(zl[0][:4 + 6 * n], zl[1][:4 + 6 * n])[:2]
+            es_max = iv.up(np.maximum(np.abs(el), np.abs(eh)).max(axis=1))
+            lower = np.max(np.abs(np.array(loop.num_d.map(tl.size)(0.5 * (lo + hi)))), axis=1)
+            tube = iv.up(es_max + new)
+            return OrbitResult(True, "", tube[:n], tube[n:], es_max, new, dbar, np.minimum(lower, dbar), lam,
+                               int(tl.size), its, orbit, time.perf_counter() - t_start)
+        T = np.maximum(T, new) * (1.0 + inflate) + 1e-12
+    return OrbitResult(False, why, lam=lam_best, slabs=int(tl.size), iterations=its, orbit=orbit,
+                       seconds=time.perf_counter() - t_start)

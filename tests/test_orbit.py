@@ -1,0 +1,150 @@
+"""The orbit certificate (control/orbit.py): its pieces against independent checks, and its bound against simulation."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from rfl_codegen import load_robot
+from rfl_codegen.control import orbit as om
+from rfl_codegen.control.certificate import certify_tracking
+from rfl_codegen.control.closed_loop import ReferenceEnclosure
+from rfl_codegen.control.design import make_design
+from rfl_codegen.control.laws import controller_function
+from rfl_codegen.model.uncertain import Uncertainty
+from rfl_codegen.sim.references import make_reference
+from rfl_codegen.sim.sensors import preset
+from rfl_codegen.sim.simulate import SimConfig, reference_grid, simulate
+
+
+def _sim_worst(robot, design, ctrl, spec, t_end):
+    cfg = SimConfig(t_end=t_end, sensors=preset("ideal"), saturate=False)
+    ref = make_reference(spec, reference_grid(cfg), robot.n, robot.name, q_l=design.lin.point.q_l)
+    cfg.q0, cfg.dq0 = ref.q_d[0].copy(), ref.dq_d[0].copy()
+    r = simulate(robot, controller_function(design, ctrl), ref, cfg)
+    return np.max(np.abs(r.e), axis=0)
+
+
+def test_hermite_pieces_join_with_two_continuous_derivatives():
+    """The piece's monomial coefficients reproduce both knots' value, slope and curvature (C^2 orbit)."""
+    pend = load_robot("pendulum1")
+    d = make_design(pend, "operating_point", [20.0], [100.0])
+    ref = ReferenceEnclosure("sine:0.3,2", d, 4.0)
+    loop = om.OrbitLoop(d, "taylor_pd", Uncertainty(), ref)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        t0, h = rng.uniform(0, 1), rng.uniform(1e-3, 1e-1)
+        kn = rng.standard_normal(6)
+        zs = lambda t, t0=t0, h=h, kn=kn: np.r_[t, 1.0, t0, t0 + h, kn]  # noqa: E731
+        for t, (p, v) in ((t0, (kn[0], kn[1])), (t0 + h, (kn[3], kn[4]))):
+            out = np.array(loop.f_es.numeric(zs(t))).ravel()
+            assert out[0] == pytest.approx(p, abs=1e-12) and out[1] == pytest.approx(v, rel=1e-9, abs=1e-9)
+
+
+def test_lmi_verification_is_sound_and_not_vacuous():
+    """verify_negative < 0 on a slab implies lambda_max < 0 at every sampled point of it; a matrix that is
+    positive somewhere on the slab is never passed."""
+    rng = np.random.default_rng(0)
+    nd, nz, m, S = 5, 3, 4, 40
+    Z = -np.diag(rng.uniform(1, 3, m))
+    L = rng.standard_normal((nd, m, m)) * 0.3
+    L = 0.5 * (L + L.transpose(0, 2, 1))
+    J = rng.standard_normal((nd, nz))  # data(z) = J z: affine, so the centred form is exact
+
+    def fun(v):
+        return Z + np.einsum("i,ijk->jk", v, L)
+
+    c = rng.standard_normal((nz, S)) * 0.5
+    r = rng.uniform(0.0, 0.6, (nz, S))
+    enc = om.DataEnclosure(J @ c, np.zeros((nd, S)), np.repeat(J[:, :, None], S, axis=2), np.zeros((nd, nz, S)), r)
+    ub = om.verify_negative(fun, enc)
+    passed = failed_somewhere = 0
+    for s in range(S):
+        pts = c[:, s, None] + r[:, s, None] * rng.uniform(-1, 1, (nz, 400))
+        top = max(np.linalg.eigvalsh(fun(J @ p))[-1] for p in pts.T)
+        assert ub[s] >= top - 1e-12, "the bound is below a sampled eigenvalue"
+        passed += ub[s] < 0
+        failed_somewhere += top > 0
+    assert passed > 0 and failed_somewhere > 0  # both outcomes occur, so the test can fail either way
+
+
+def test_lmi_matrix_is_the_derivative_of_the_energy():
+    """x^T L x for L = lmi_matrix equals V' + lam V - sum mu d^2 computed from the ODE directly."""
+    rng = np.random.default_rng(1)
+    n = 3
+    A = rng.standard_normal((n, n))
+    M = A @ A.T + n * np.eye(n)
+    Md = rng.standard_normal((n, n))
+    Md = Md + Md.T
+    KP, KD = rng.standard_normal((n, n)) + 5 * np.eye(n), rng.standard_normal((n, n)) + 4 * np.eye(n)
+    S = rng.standard_normal((n, n))
+    S = S @ S.T + np.eye(n)
+    g, s, lam = 0.7, 1.3, 2.0
+    mu = rng.uniform(0.5, 2, n)
+    Lm = om.lmi_matrix(M, Md, KP, KD, S, g, mu, s, lam)
+    for _ in range(5):
+        xi, dxi, d = rng.standard_normal(n), rng.standard_normal(n), rng.standard_normal(n)
+        ddxi = np.linalg.solve(M, d - KD @ dxi - KP @ xi)
+        V = 0.5 * s * dxi @ M @ dxi + 0.5 * xi @ S @ xi + g * xi @ M @ dxi
+        dV = (s * dxi @ M @ ddxi + 0.5 * s * dxi @ Md @ dxi + xi @ S @ dxi
+              + g * (dxi @ M @ dxi + xi @ Md @ dxi + xi @ M @ ddxi))
+        z = np.r_[xi, dxi, d]
+        assert z @ Lm @ z == pytest.approx(dV + lam * V - mu @ d ** 2, rel=1e-9, abs=1e-9)
+
+
+def test_pendulum_sine_orbit_certificate_holds_in_simulation():
+    """A large sine on the pendulum: the orbit certificate's bound holds in the nonlinear loop, and is tight."""
+    pend = load_robot("pendulum1")
+    d = make_design(pend, "operating_point", [20.0], [100.0])
+    spec = "sine:0.6,2"
+    res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure(spec, d, 6.0), budget=120)
+    assert res.ok, res.reason
+    worst = _sim_worst(pend, d, "taylor_pd", spec, 6.0)
+    assert np.all(worst <= res.tracking_bound + 1e-5)  # 1e-5: the simulation's 0.1 ms zero-order hold
+    assert np.all(res.tracking_bound <= 1.5 * worst)
+    assert np.all(res.es_max[:1] <= res.tracking_bound)
+
+
+def test_exo4_reference_36_is_certified_within_10x_of_the_simulated_error():
+    """Issue 12's acceptance: exo4, its bundled design and reference (36), on the corrected model."""
+    exo = load_robot("exo4")
+    d = make_design(exo)
+    tc = certify_tracking(d, "taylor_pd", "exo4", budget=30)
+    assert tc.certified, tc.reasons
+    assert tc.method == "orbit"
+    worst = _sim_worst(exo, d, "taylor_pd", "exo4", 12.0)
+    assert np.all(worst <= tc.tracking_bound + 1e-5)
+    assert np.all(tc.tracking_bound <= 10.0 * worst)
+    js = tc.as_dict()
+    assert js["method"] == "orbit" and js["remainder"]["quantity"].startswith("d = ")
+
+
+def test_orbit_needs_a_closed_form_reference():
+    pend = load_robot("pendulum1")
+    d = make_design(pend, "operating_point", [20.0], [100.0])
+    res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure("duffing", d, 2.0))
+    assert not res.ok and "closed form" in res.reason
+
+
+def test_orbit_data_is_exact_at_a_point():
+    """The LMI's data (M, M', K_P - Lq, K_D - Lv) at a point equals an independent evaluation of M and M'."""
+    exo = load_robot("exo4")
+    d = make_design(exo)
+    loop = om.OrbitLoop(d, "taylor_pd", Uncertainty(), ReferenceEnclosure("exo4", d, 6.0))
+    n = 4
+    rng = np.random.default_rng(2)
+    z = np.r_[1.205, 1.0, 1.2, 1.21, rng.standard_normal(6 * n) * 1e-3, rng.standard_normal(2 * n) * 1e-3]
+    data = np.array(loop.num_data(z)).ravel()
+    M, Md = om.split_data(data, n)[:2]
+    # q = q_d - e_s - xi at this t; M from the model, M' by a central difference along dq
+    es = np.array(loop.f_es.numeric(z[:4 + 6 * n])).ravel()
+    r = make_reference("exo4", np.array([1.205]), 4, "exo4", q_l=d.lin.point.q_l)
+    q = r.q_d[0] - es[:n] - z[4 + 6 * n:4 + 7 * n]
+    dq = r.dq_d[0] - es[n:] - z[4 + 7 * n:]
+    fM = exo.dynamics.f_M
+    assert np.allclose(M, np.array(fM(q)), atol=1e-12)
+    hstep = 1e-6
+    Mfd = (np.array(fM(q + hstep * dq)) - np.array(fM(q - hstep * dq))) / (2 * hstep)
+    assert np.allclose(Md, Mfd, rtol=1e-6, atol=1e-9)
+    assert isinstance(loop.num_d, ca.Function)
