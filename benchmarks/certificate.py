@@ -72,7 +72,11 @@ def main() -> int:
     t0 = time.perf_counter()
     tc = cm.certify_tracking(de, "taylor_pd", "exo4", budget=30)
     sec = time.perf_counter() - t0
-    print(f"| exo4 Taylor-PD, reference (36) | {tc.verdict}: {tc.reasons[0][:90]}... | | | {sec:.1f} |")
+    row(f"exo4 Taylor-PD, reference (36) [{tc.method} certificate]", tc,
+        sim_worst(exo, de, "taylor_pd", exo4_trajectory, 12.0), sec)
+    # small gain alone, for comparison: the largest amplitude of (36) it certifies
+    tc = cm.certify_tracking(de, "taylor_pd", "exo4", budget=30, orbit=False)
+    print(f"| exo4 Taylor-PD, reference (36), small gain only | {tc.verdict}: {tc.reasons[0][:90]}... | | | |")
     a = tc.amplitude or 0.0
     if a > 0:
         q_l = de.lin.point.q_l
@@ -90,7 +94,7 @@ def main() -> int:
 
         worst = sim_worst(exo, de, "taylor_pd", scaled, 12.0)
         ratio = tube[:4] / worst
-        print(f"| exo4 Taylor-PD, (36) scaled by {a:.3g} about O (the largest certified) | "
+        print(f"| exo4 Taylor-PD, (36) scaled by {a:.3g} about O (the largest small gain certifies) | "
               f"{', '.join(f'{x:.3g}' for x in tube[:4])} | {', '.join(f'{x:.3g}' for x in worst)} | "
               f"{', '.join(f'{x:.2f}' for x in ratio)} | {sec:.1f} |")
         assert ok and np.all(worst <= tube[:4] + ZOH), "UNSOUND"
@@ -102,7 +106,48 @@ def main() -> int:
     print(f"\n(simulated: RK4 and a zero-order-hold controller at 0.1 ms, which the continuous-time certificate "
           f"does not model; soundness is asserted with an allowance of {ZOH:g} rad for it)")
     sampled_rows(pend, dp, exo, de)
+    laws_rows(pend, dp, exo, de)
     return 0
+
+
+def laws_rows(pend, dp, exo, de) -> None:
+    """Taylor-PD and computed torque side by side under mass=0.2 (issue 13): certified bound and cost per law."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from rfl_codegen.codegen.bench import m4f_instructions
+    from rfl_codegen.codegen.emit import GenOptions, generate
+
+    laws = ("taylor_pd", "computed_torque")
+    unc = parse_uncertainty("mass=0.2")
+    m4f = shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")
+    print("\nBoth laws under --uncertainty mass=0.2 (continuous loop; cost of the float C; simulated worst over the "
+          "2^n vertex plants of the mass factors):\n")
+    print("| robot, reference | law | verdict | certified |e_j| bound [rad] | simulated worst | flops | M4F instr |")
+    print("|---|---|---|---|---|--:|--:|")
+    for robot, design, spec in ((pend, dp, "setpoint:0.5"), (exo, de, "setpoint")):
+        with tempfile.TemporaryDirectory(prefix="rfl-bench-") as tmp:
+            _, path = generate(design, Path(tmp) / "gen", GenOptions(precision="float", functions=laws))
+            man = __import__("json").loads((path / "manifest.json").read_text())
+            m4 = m4f_instructions(path, robot, Path(tmp) / "m4f", list(laws)) if m4f else {}
+        n = robot.n
+        corners = [np.array([(k >> j) & 1 for j in range(n)]) * 0.4 + 0.8 for k in range(2 ** n)]
+        for law in laws:
+            tc = cm.certify_tracking(design, law, spec, uncertainty=unc, budget=10)
+            if tc.certified:
+                worst = np.max([sim_worst(payload_robot(robot, list(c), 0.0), design, law,
+                                          lambda t, s=spec, n=n, nm=robot.name: make_reference(s, t, n, nm), 3.0)
+                                for c in corners], axis=0)
+                assert np.all(worst <= tc.tracking_bound + ZOH), "UNSOUND"
+                b, w = ", ".join(f"{x:.3g}" for x in tc.tracking_bound), ", ".join(f"{x:.3g}" for x in worst)
+                verdict = "certified"
+            else:
+                b = w = ""
+                verdict = f"not certified: {tc.reasons[0][:70]}..."
+            flops = man["functions"][law]["ops"]["flops"]
+            mi = f"{m4[law]:.0f}" if law in m4 else "n/a"
+            print(f"| {robot.name}, {spec} | {law} | {verdict} | {b} | {w} | {flops} | {mi} |")
 
 
 def sampled_worst(plant, design, ref, Ts, sensors, delay, t_end):
