@@ -269,13 +269,18 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
     md += ["## The tracking certificate (`rfl-codegen analyze exo4 --reference exo4`)", "",
            f"Verdict for Taylor-PD (eq. 8) on (36), exact model, continuous loop with exact state feedback: "
            f"**{tc.verdict}**.", ""]
-    md += [f"* {r}" for r in tc.reasons] + [""]
+    md += [f"* {r}" for r in tc.reasons] + ([""] if tc.reasons else [])
+    if tc.certified:
+        md += [f"Guaranteed |q_d - q| per joint for all time from a start on the reference: "
+               f"{', '.join(f'{x:.3g}' for x in tc.tracking_bound)} rad ({tc.method} certificate).", ""]
+        md += [f"* {nt}" for nt in tc.notes] + [""]
     md += ["The paper's section 4 assumes a constant bound xi_bar on the remainder; along (36) the remainder "
            "depends on the tracking error itself through N = M(q)^-1 A, whose eigenvalues range from 0.23 to 5.4 "
-           "along the reference, and no self-consistent bound exists for the full amplitude. docs/stability.md "
-           "explains the method, and `benchmarks/certificate.py` compares the certified bounds with simulation "
-           "(bound / simulated worst error 2.5-8.3 per joint at the certified amplitude; 1.01 on the pendulum "
-           "set-point).", ""]
+           "along the reference, so the small-gain argument (the designed loop driven by a bounded remainder) "
+           "closes only up to 0.125 of the amplitude. The orbit certificate proves the loop's own computed "
+           "trajectory instead, with an energy function in the true inertia. docs/stability.md explains both, and "
+           "`benchmarks/certificate.py` compares the certified bounds with simulation (1.04-1.07 per joint on "
+           "(36); 1.01 on the pendulum set-point).", ""]
     path = out / "report.md"
     from ..fsatomic import write_bytes  # atomic: a temporary file renamed over the report
 
