@@ -109,6 +109,24 @@ def _scaled(vec: np.ndarray, s) -> ca.SX:
     return ca.vertcat(*[s * float(x) if x != 0 else ca.SX(0) for x in vec])
 
 
+def joint_motion(jf: _JointFrame, dqi, ddqi, a_i: ca.SX, w_i: ca.SX, dw_i: ca.SX):
+    """Add joint i's own motion to the parent's (a, w, dw) already expressed in J_i (None: no such term)."""
+    z = jf.axis
+    if jf.revolute:
+        if dqi is not None:
+            wz = _scaled(z, dqi)
+            dw_i = dw_i + ca.cross(w_i, wz)
+            w_i = w_i + wz
+        if ddqi is not None:
+            dw_i = dw_i + _scaled(z, ddqi)
+    else:
+        if dqi is not None:
+            a_i = a_i + 2 * ca.cross(w_i, _scaled(z, dqi))
+        if ddqi is not None:
+            a_i = a_i + _scaled(z, ddqi)
+    return a_i, w_i, dw_i
+
+
 def _products(w: ca.SX) -> dict[tuple[int, int], ca.SX]:
     """The six products w_a w_b (a <= b), shared by U = [dw]x + [w]x^2 and w x (I w)."""
     return {(a, b): w[a] * w[b] for a in range(3) for b in range(a, 3)}
@@ -180,22 +198,8 @@ def rnea(chain: Chain, q, dq, ddq, gravity: bool = True) -> ca.SX:
         p = _origin(jf, q[i])
         # origin of J_i, seen from J_{i-1}: a + dw x p + w x (w x p) = a + U p
         a_par = a + ca.mtimes(U, p) if (p is not None and U is not None) else a
-        a_i = _rot_T(jf, q[i], a_par)
-        w_i = _rot_T(jf, q[i], w)
-        dw_i = _rot_T(jf, q[i], dw)
-        z = jf.axis
-        if jf.revolute:
-            if dq is not None:
-                wz = _scaled(z, dq[i])
-                dw_i = dw_i + ca.cross(w_i, wz)
-                w_i = w_i + wz
-            if ddq is not None:
-                dw_i = dw_i + _scaled(z, ddq[i])
-        else:
-            if dq is not None:
-                a_i = a_i + 2 * ca.cross(w_i, _scaled(z, dq[i]))
-            if ddq is not None:
-                a_i = a_i + _scaled(z, ddq[i])
+        a_i, w_i, dw_i = joint_motion(jf, None if dq is None else dq[i], None if ddq is None else ddq[i],
+                                      *(_rot_T(jf, q[i], x) for x in (a_par, w, dw)))
         P = _products(w_i)
         U = _U(dw_i, P)
         c = _const(jf.com)

@@ -42,7 +42,19 @@ import casadi as ca
 import numpy as np
 
 from .chain import Chain
-from .dynamics import _U, _const, _gyro_coefficients, _JointFrame, _origin, _products, _rot, _rot_T, _scaled, joint_frames, rnea
+from .dynamics import (
+    _U,
+    _const,
+    _gyro_coefficients,
+    _JointFrame,
+    _origin,
+    _products,
+    _rot,
+    _rot_T,
+    joint_frames,
+    joint_motion,
+    rnea,
+)
 
 #: parameter order of one link in the regressor (J symmetric: one entry per pair)
 NAMES = ("m", "mx", "my", "mz", "xx", "xy", "xz", "yy", "yz", "zz")
@@ -298,24 +310,10 @@ def _rnea(gravity, frames, links, q, dq, ddq, with_gravity: bool, still: frozens
         p = _origin(jf, q[i])
         a_par = a + ca.mtimes(U, p) if (p is not None and U is not None) else a
         if i in still:
-            a_i, w_i, dw_i = (ca.mtimes(_const(jf.R_F.T), x) for x in (a_par, w, dw))
+            parent = (ca.mtimes(_const(jf.R_F.T), x) for x in (a_par, w, dw))
         else:
-            a_i = _rot_T(jf, q[i], a_par)
-            w_i = _rot_T(jf, q[i], w)
-            dw_i = _rot_T(jf, q[i], dw)
-        z = jf.axis
-        if jf.revolute:
-            if dq is not None:
-                wz = _scaled(z, dq[i])
-                dw_i = dw_i + ca.cross(w_i, wz)
-                w_i = w_i + wz
-            if ddq is not None:
-                dw_i = dw_i + _scaled(z, ddq[i])
-        else:
-            if dq is not None:
-                a_i = a_i + 2 * ca.cross(w_i, _scaled(z, dq[i]))
-            if ddq is not None:
-                a_i = a_i + _scaled(z, ddq[i])
+            parent = (_rot_T(jf, q[i], x) for x in (a_par, w, dw))
+        a_i, w_i, dw_i = joint_motion(jf, None if dq is None else dq[i], None if ddq is None else ddq[i], *parent)
         P = _products(w_i)
         U = _U(dw_i, P)
         m, h, J = links[i]
