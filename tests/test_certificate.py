@@ -224,13 +224,13 @@ def test_soundness_on_random_robots_tracking_a_sine(seed):
 def test_exo4_reference_36_not_certified_with_reason_and_amplitude_that_holds():
     robot = load_robot("exo4")
     d = make_design(robot)
-    tc = certify_tracking(d, "taylor_pd", "exo4", budget=8)
+    tc = certify_tracking(d, "taylor_pd", "exo4", budget=8, orbit=False)  # small gain alone (test_orbit.py: with it)
     assert tc.verdict == "not certified"
     assert any("loop gain" in r for r in tc.reasons), tc.reasons
     a = tc.amplitude
     assert a is not None and 0 < a < 1
     # the certified amplitude: certified, and the simulated loop stays inside its bound
-    tca = certify_tracking(d, "taylor_pd", "exo4", budget=8, find_amplitude=False)
+    tca = certify_tracking(d, "taylor_pd", "exo4", budget=8, find_amplitude=False, orbit=False)
     assert not tca.certified
     from rfl_codegen.control import certificate as cm
 

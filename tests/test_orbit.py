@@ -110,7 +110,7 @@ def test_exo4_reference_36_is_certified_within_10x_of_the_simulated_error():
     """Issue 12's acceptance: exo4, its bundled design and reference (36), on the corrected model."""
     exo = load_robot("exo4")
     d = make_design(exo)
-    tc = certify_tracking(d, "taylor_pd", "exo4", budget=30)
+    tc = certify_tracking(d, "taylor_pd", "exo4", budget=60)  # a safety cap: about 45 s here
     assert tc.certified, tc.reasons
     assert tc.method == "orbit"
     worst = _sim_worst(exo, d, "taylor_pd", "exo4", 12.0)
@@ -148,3 +148,21 @@ def test_orbit_data_is_exact_at_a_point():
     Mfd = (np.array(fM(q + hstep * dq)) - np.array(fM(q - hstep * dq))) / (2 * hstep)
     assert np.allclose(Md, Mfd, rtol=1e-6, atol=1e-9)
     assert isinstance(loop.num_d, ca.Function)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_orbit_soundness_on_random_robots_tracking_a_large_sine(seed):
+    """Random 2-link chains on a sine large enough that the inertia varies: certified means the simulated
+    nonlinear loop stays inside, and the bound is within 1.5x of it."""
+    from rfl_codegen.model.random import random_spec
+    from rfl_codegen.model.robot import Robot
+
+    rng = np.random.default_rng(300 + seed)
+    robot = Robot(random_spec(2, seed=seed))
+    d = make_design(robot, np.zeros(2), omega=rng.uniform(10.0, 20.0, 2))
+    spec = f"sine:{rng.uniform(0.3, 0.6):.4f},{rng.uniform(1.5, 3.0):.3f}"
+    res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure(spec, d, 6.0), budget=120)
+    assert res.ok, res.reason
+    worst = _sim_worst(robot, d, "taylor_pd", spec, 6.0)
+    assert np.all(worst <= res.tracking_bound + 1e-5)
+    assert np.all(res.tracking_bound <= 1.5 * worst + 1e-4)

@@ -278,7 +278,8 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     region : Region, optional
         Half-widths around O (q, dq, ddq) that the certified region must lie in.
     budget : float
-        Seconds for the fixed-point iteration (the amplitude search gets as much again).
+        Seconds for the fixed-point iteration (the amplitude search gets as much again, the orbit
+        certificate four times as much; each is a safety cap, the iterations end on their own criteria).
     find_amplitude : bool
         On failure, bisect for the largest certifiable reference amplitude.
     t_end : float
@@ -336,7 +337,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     orb = None
     if not ok and ref.rigorous and orbit:
         # the small-gain argument does not close: prove the loop's own computed orbit instead (control/orbit.py)
-        orb = certify_orbit(design, controller, unc, ref, 1.0, budget=2 * budget,
+        orb = certify_orbit(design, controller, unc, ref, 1.0, budget=4 * budget,
                             x0_box=None if transient is None else x0)
         if orb.ok:
             ok, tube = True, np.concatenate([orb.tracking_bound, orb.velocity_bound])

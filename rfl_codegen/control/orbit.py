@@ -415,11 +415,15 @@ class OrbitResult:
     seconds: float = 0.0
 
 
-def _slabs_of(orbit: Orbit):
-    """One slab per knot piece: (tl, th, piece index)."""
+def _slabs_of(orbit: Orbit, sub: int = 1):
+    """``sub`` slabs per knot piece: (tl, th, piece index)."""
     K = orbit.t.size
-    idx = np.arange(K - 1)
-    return orbit.t[:-1].copy(), orbit.t[1:].copy(), idx
+    idx = np.repeat(np.arange(K - 1), sub)
+    f = np.tile(np.arange(sub), K - 1)
+    t0, h = orbit.t[idx], orbit.t[idx + 1] - orbit.t[idx]
+    tl = t0 + h * f / sub
+    th = np.where(f == sub - 1, orbit.t[idx + 1], t0 + h * (f + 1) / sub)
+    return tl, th, idx
 
 
 def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, alpha: float = 1.0,
@@ -442,8 +446,19 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
         span = "1.5 periods" if ref.period else "the integration window"
         return OrbitResult(False, f"the computed loop did not settle (onto the reference's period, or at rest) within {span}",
                            seconds=time.perf_counter() - t_start)
-    tl, th, piece = _slabs_of(orbit)
     x0 = np.zeros(2 * n) if x0_box is None else np.asarray(x0_box, dtype=float)
+    res = None
+    for sub in (1, 4, 16):  # finer slabs when the tube does not close: d's enclosure shrinks with them
+        res = _iterate(loop, orbit, _slabs_of(orbit, sub), alpha, x0, budget, t_start, max_iter, inflate, seed)
+        if res.ok or "self-consistent" not in res.reason or time.perf_counter() - t_start > budget:
+            break
+    return res
+
+
+def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, max_iter, inflate, seed) -> OrbitResult:
+    """The tube's fixed-point iteration of :func:`certify_orbit` on the given slabs."""
+    n = loop.n
+    tl, th, piece = slabs
     rng = np.random.default_rng(seed)
 
     def enclose_d(T):
@@ -460,6 +475,7 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
     AK = np.block([[np.zeros((n, n)), np.eye(n)], [loop.parts.K[:, :n], loop.parts.K[:, n:]]])
     rate = float(np.min(-np.linalg.eigvals(AK).real))
     why = f"no self-consistent tube after {max_iter} iterations"
+    ratios: list[float] = []
     for _k in range(max_iter):
         if time.perf_counter() - t_start > budget:
             why = f"time budget ({budget:g} s) spent"
@@ -510,7 +526,10 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
                   f"{np.max(provisional / T):.3g}")
         if not np.all(provisional < T):  # not closed even on the samples: grow the tube, verify nothing yet
             its.append(it)
-            if np.any(provisional > 10.0):
+            ratio = float(np.max(provisional / T))
+            grows = len(ratios) >= 2 and ratio >= ratios[-1] > 1.0  # the step stopped shrinking the excess
+            ratios.append(ratio)
+            if np.any(provisional > 10.0) or grows:
                 why = "no self-consistent tube: the bound grows with the tube it assumes"
                 break
             T = np.maximum(T, provisional) * (1.0 + inflate) + 1e-12
