@@ -40,7 +40,7 @@ def _gen_options(args) -> GenOptions:
     return GenOptions(precision=args.precision, functions=funcs, controllers=ctrls,
                       runtime_params=args.runtime_params, param_form=args.param_form, saturate=args.saturate,
                       cse=not args.no_cse,
-                      footprint=args.footprint, prefix=args.prefix)
+                      footprint=args.footprint, prefix=args.prefix, fp_contract=args.fp_contract)
 
 
 def cmd_generate(args):
@@ -181,6 +181,9 @@ def register(add) -> None:
                    help="with --runtime-params, the Taylor-PD parameters: direct (Kp, Kd, A, B, D, B0, ...) or "
                         "factored (A, B, D, B0, Lambda1, Lambda2, ...; gains from Lambdas); default direct")
     p.add_argument("--saturate", action="store_true", help="clamp tau to the spec's torque limits")
+    p.add_argument("--fp-contract", action="store_true",
+                   help="let the compiler fuse a * b + c (-ffp-contract=fast in the build files and in every "
+                        "cross-check build; default off: ISO C rounding, as the Python reference)")
     p.add_argument("--no-plant", action="store_true",
                    help="alias kept from before --functions: no plant function, which is now the default")
     p.add_argument("--certified-region", metavar="FILE",

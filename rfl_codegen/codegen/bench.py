@@ -6,7 +6,7 @@ import re
 from pathlib import Path
 
 from ..model.robot import Robot
-from .build import load_manifest, require, run, sources
+from .build import contract_flags, load_manifest, require, run, sources
 from .crosscheck import sample_states
 from .firmware import _fmt_row, build_firmware, run_qemu
 from .templates import template_env
@@ -40,7 +40,8 @@ def build_host_bench(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, f
     src.write_text(template_env().get_template("c/bench.c.jinja2").render(repeats=repeats,
                                                                            **_context(man, robot, functions)))
     exe = build_dir / "bench"
-    run([require("gcc"), "-O2", "-std=c99", "-I", str(pkg_dir), str(src), *map(str, sources(pkg_dir, man)),
+    run([require("gcc"), "-O2", "-std=c99", *contract_flags(man), "-I", str(pkg_dir), str(src),
+         *map(str, sources(pkg_dir, man)),
          "-o", str(exe), "-lm"])
     return exe
 

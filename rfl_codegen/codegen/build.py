@@ -20,6 +20,11 @@ DOUBLE_MATH = ("sin", "cos", "tan", "sincos", "asin", "acos", "atan", "atan2", "
                "__aeabi_dsub", "__aeabi_f2d", "__aeabi_d2f")
 
 
+def contract_flags(manifest: dict) -> list[str]:
+    """The compiler flags of the package's ``fp_contract`` option: every build of it uses these."""
+    return ["-ffp-contract=fast"] if manifest.get("options", {}).get("fp_contract") else ["-ffp-contract=off"]
+
+
 def which(tool: str) -> str | None:
     return shutil.which(tool)
 
@@ -74,7 +79,7 @@ def compile_shared(pkg_dir: str | Path, build_dir: str | Path, extra: list[str] 
     man = load_manifest(pkg_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     out = build_dir / f"lib{man['robot']['prefix']}{tag}.so"
-    cmd = [require(cc), *STRICT_FLAGS, "-O2", "-fPIC", "-shared", *(extra or []), "-I", str(pkg_dir),
+    cmd = [require(cc), *STRICT_FLAGS, *contract_flags(man), "-O2", "-fPIC", "-shared", *(extra or []), "-I", str(pkg_dir),
            *map(str, sources(pkg_dir, man)), "-o", str(out), "-lm"]
     run(cmd)
     return out

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import BuildError
 from ..model.robot import Robot
-from .build import CORTEX_M4_FLAGS, STRICT_FLAGS, load_manifest, require, run, sources
+from .build import CORTEX_M4_FLAGS, STRICT_FLAGS, contract_flags, load_manifest, require, run, sources
 from .cformat import c_literal
 from .crosscheck import CheckRow, check_states, compare, expected_region, reference_outputs
 from .stack import load_call_graph, stack_of
@@ -88,7 +88,8 @@ def run_sanitized(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, samp
     build_dir.mkdir(parents=True, exist_ok=True)
     main_c.write_text(render_vectors_main(pkg_dir, man, X))
     exe = build_dir / "vectors_asan"
-    run([require("gcc"), *STRICT_FLAGS, "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+    run([require("gcc"), *STRICT_FLAGS, *contract_flags(man), "-O1", "-g", "-fsanitize=address,undefined",
+         "-fno-sanitize-recover=all",
          "-fno-omit-frame-pointer", "-I", str(pkg_dir), str(main_c), *map(str, sources(pkg_dir, man)), "-o", str(exe),
          "-lm"])
     r = run([str(exe)], timeout=600)
@@ -112,7 +113,8 @@ def build_firmware(pkg_dir: str | Path, build_dir: str | Path, main_source: str,
     (build_dir / f"{name}_main.c").write_text(main_source)
     elf = build_dir / f"{name}.elf"
     cc = require(ARM_CC)
-    run([cc, *CORTEX_M4_FLAGS, opt, "-std=c99", "-ffunction-sections", "-fdata-sections", "-I", str(pkg_dir),
+    run([cc, *CORTEX_M4_FLAGS, opt, "-std=c99", *contract_flags(man), "-ffunction-sections", "-fdata-sections",
+         "-I", str(pkg_dir),
          str(build_dir / "startup.c"), str(build_dir / f"{name}_main.c"), *map(str, sources(pkg_dir, man)),
          "-nostartfiles", "--specs=rdimon.specs", "-T", str(ld), "-Wl,--gc-sections", "-o", str(elf), "-lm"])
     return elf
@@ -224,7 +226,8 @@ def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
         objs = []
         for src in (f"{prefix}.c", f"{prefix}_casadi.c"):
             obj = d / (src[:-2] + ".o")
-            run([cc, *CORTEX_M4_FLAGS, "-O2", "-std=c99", "-ffunction-sections", "-fdata-sections", "-fstack-usage",
+            run([cc, *CORTEX_M4_FLAGS, "-O2", "-std=c99", *contract_flags(manifest), "-ffunction-sections",
+                 "-fdata-sections", "-fstack-usage",
                  "-fcallgraph-info=su", "-I", str(d), "-c", str(d / src), "-o", str(obj)])
             objs.append(obj)
         version = run([cc, "-dumpversion"]).stdout.strip()
@@ -256,7 +259,7 @@ def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
         }
     return {
         "compiler": f"arm-none-eabi-gcc {version}",
-        "flags": " ".join(CORTEX_M4_FLAGS + ["-O2"]),
+        "flags": " ".join(CORTEX_M4_FLAGS + ["-O2", *contract_flags(manifest)]),
         "objects": sizes,
         "static_work_bytes": manifest["work"]["bytes"],
         "functions": per_fn,

@@ -57,6 +57,12 @@ class GenOptions:
     certified_region : dict or None
         The certified box of one controller (:func:`~rfl_codegen.codegen.region.read_certified_region`):
         header macros and the status bit ``OUT_OF_REGION`` of that controller's entry point.
+    fp_contract : bool
+        Let the C compiler contract a * b + c into fused multiply-adds (``-ffp-contract=fast`` in the
+        package's build files and in every build the cross-check makes of it; the C is the same).
+        Off by default: ISO C, one rounding per operation, as the Python reference.  Fewer
+        Cortex-M4F instructions with it (docs/performance.md); the cross-check then covers that
+        rounding on the target it runs on.
     """
 
     precision: str = "double"
@@ -70,6 +76,7 @@ class GenOptions:
     footprint: bool = False
     prefix: str | None = None
     certified_region: dict | None = None
+    fp_contract: bool = False
 
     def selected(self, available: tuple[str, ...]) -> tuple[str, ...]:
         """The functions to emit, in emission order (controllers in the registry's order, then the plant
@@ -169,6 +176,7 @@ class GenOptions:
             **({"prefix": self.prefix} if self.prefix is not None else {}),
             **({"certified_region": {k: v for k, v in self.certified_region.items() if k not in ("gains", "path")}}
                if self.certified_region is not None else {}),
+            **({"fp_contract": True} if self.fp_contract else {}),
         }
 
     @classmethod
@@ -178,7 +186,7 @@ class GenOptions:
         A manifest from before ``functions`` (``controllers`` and ``plant``, whose default was True)
         reads as the same selection."""
         kw = {k: d[k] for k in ("precision", "runtime_params", "param_form", "saturate", "cse",
-                                "footprint", "prefix", "certified_region") if k in d}
+                                "footprint", "prefix", "certified_region", "fp_contract") if k in d}
         if d.get("functions") is not None:
             kw["functions"] = tuple(d["functions"])
         else:
