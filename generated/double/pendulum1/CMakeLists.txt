@@ -5,6 +5,9 @@ project(rfl_pendulum1 C)
 add_library(rfl_pendulum1 STATIC rfl_pendulum1.c rfl_pendulum1_casadi.c)
 target_include_directories(rfl_pendulum1 PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 set_property(TARGET rfl_pendulum1 PROPERTY C_STANDARD 99)
+# ISO C99, not gnu99: GCC contracts a * b + c into fused multiply-adds in GNU modes, and the
+# cross-check proved this package without that contraction
+set_property(TARGET rfl_pendulum1 PROPERTY C_EXTENSIONS OFF)
 find_library(M_LIBRARY m)
 if(M_LIBRARY)
   target_link_libraries(rfl_pendulum1 PUBLIC ${M_LIBRARY})
