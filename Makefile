@@ -40,6 +40,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/certificate.py
 	$(PY) benchmarks/exo4_readings.py
 	$(PY) benchmarks/speed.py
+	$(PY) benchmarks/speed.py --robots puma560,exo4 --fp-contract
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check rfl_codegen tests benchmarks

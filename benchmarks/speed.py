@@ -41,6 +41,7 @@ def main():
     ap.add_argument("--robots", help="comma-separated labels (default: all)")
     ap.add_argument("--precision", default="float", choices=("float", "double"))
     ap.add_argument("--no-m4f", action="store_true", help="skip the emulated Cortex-M4F")
+    ap.add_argument("--fp-contract", action="store_true", help="generate with --fp-contract (fused multiply-adds)")
     args = ap.parse_args()
     want = set(args.robots.split(",")) if args.robots else None
     m4f = not args.no_m4f and shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")
@@ -52,9 +53,15 @@ def main():
                 continue
             d = Path(tmp) / label
             pkg, path = generate(make_design(robot, **kw), d / "gen",
-                                 GenOptions(precision=args.precision, controllers=CTRL, plant=False))
+                                 GenOptions(precision=args.precision, controllers=CTRL, plant=False,
+                                            fp_contract=args.fp_contract))
             exe = build_host_bench(path, robot, d / "host", list(CTRL))
             m4 = m4f_instructions(path, robot, d / "m4f", list(CTRL)) if m4f else {}
+            if m4f and args.fp_contract:  # the fused build is the one the cross-check proves
+                from rfl_codegen.codegen.firmware import crosscheck_firmware
+
+                bad = [r for r in crosscheck_firmware(path, robot, d / "xc", samples=50) if not r.ok]
+                assert not bad, bad
             res = {}
             for c in CTRL:
                 med, q1, q3 = host_ns_per_call(exe, c)
@@ -69,7 +76,9 @@ def main():
                              f"{F_CPU / mi / 1e3:.0f}" if m4f else "n/a", f"{ratio:.2f}" if c == "computed_torque" else ""])
             ratios.append((label, robot.n, ratio))
             print(f"  measured {label}", file=sys.stderr)
-    print(f"Emitted C ({args.precision}), Taylor-PD (eq. 8, factored) against computed torque (eq. 35, customised RNEA):")
+    fma = ", --fp-contract (fused multiply-adds, cross-checked)" if args.fp_contract else ""
+    print(f"Emitted C ({args.precision}{fma}), Taylor-PD (eq. 8, factored) against computed torque (eq. 35, "
+          "customised RNEA):")
     print(table(["robot", "n", "controller", "flops", "host ns/call [IQR]", "host instr (callgrind)",
                  "M4F instr", "M4F cycles >=", "max kHz @168MHz", "CT/TPD (M4F instr)"], rows))
     what = "Cortex-M4F" if m4f else "host (callgrind)"
