@@ -13,12 +13,11 @@ from rfl_codegen.control import interval_ops as iv
 from rfl_codegen.control.interval import (
     CentredForm,
     IntervalFunction,
-    MaxAbsBound,
     UnsupportedOperationError,
-    bound_max_abs,
     flatten,
     interval_eval,
 )
+from rfl_codegen.control.interval_bb import MaxAbsBound, bound_max_abs
 from rfl_codegen.control.linearize import linearize
 from rfl_codegen.model.random import random_spec
 from rfl_codegen.model.robot import Robot
