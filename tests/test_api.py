@@ -62,7 +62,9 @@ def test_reprs_are_short(exo):
     robot, lin, gains = exo
     design = rfl.make_design(robot)
     run = rfl.simulate(design, "taylor_pd", "sine", 0.05)
-    for obj in (robot, robot.spec, lin, lin.point, gains, design, run):
+    cert = rfl.certify(gains, xi_bar=0.5)
+    assert repr(cert).startswith("Certificate(n=4, gamma1=") and f"{cert.mu_ultimate:.4g}" in repr(cert)
+    for obj in (robot, robot.spec, lin, lin.point, gains, design, run, cert):
         text = repr(obj)
         assert len(text) < 200 and "\n" not in text and "array(" not in text, text
     assert repr(gains).startswith("Gains('exo4', model='taylor'")

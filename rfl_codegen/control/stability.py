@@ -239,6 +239,14 @@ class Certificate:
     mu2_l1: float | None
     notes: list[str] = field(default_factory=list)
 
+    def __repr__(self) -> str:
+        def f(x):
+            return "n/a" if x is None or not np.isfinite(x) else f"{x:.4g}"
+
+        return (f"Certificate(n={self.n}, gamma1={f(self.gamma1)}, riccati={'yes' if self.riccati.exists else 'no'}, "
+                f"rho={f(self.rho)}, xi_bar={f(self.xi_bar)}, mu_ultimate={f(self.mu_ultimate)}, "
+                f"mu2_l1={f(self.mu2_l1)})")
+
     # ---- time-domain bounds
     def bound19(self, t, x0_norm):
         """Theorem 1, (19): xi = 0."""
