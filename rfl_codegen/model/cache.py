@@ -24,7 +24,7 @@ from pathlib import Path
 
 from .._version import __version__
 from ..errors import SpecError
-from .spec import RobotSpec
+from .spec import RobotSpec, read_source
 
 CACHE_FORMAT = 1  # bump when the lowering in model/urdf.py changes what it produces
 
@@ -95,14 +95,7 @@ def load_urdf_spec_cached(path: str | Path, base: str | None = None, tip: str | 
     stores the result.  Only successful loads are stored.
     """
     source = str(path)
-    try:
-        data = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise SpecError(source, "", "file not found") from None
-    except IsADirectoryError:
-        raise SpecError(source, "", "is a directory, not a URDF file") from None
-    except OSError as exc:
-        raise SpecError(source, "", f"cannot read: {exc.strerror}") from None
+    data = read_source(path, source, "URDF")
     key = urdf_key(data, base, tip)
     entry = _entry_path(key)
     from .urdf_lowered import spec_from_lowered

@@ -8,7 +8,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import SpecError
-from .spec import RobotSpec, spec_from_dict
+from .spec import RobotSpec, read_source, spec_from_dict
 
 
 def bundled_robots() -> list[str]:
@@ -79,15 +79,7 @@ def _read(name_or_path: str | Path) -> tuple[bytes, str]:
             res = resources.files("rfl_codegen") / "robots" / f"{s}.toml"
             return res.read_bytes(), f"{s}.toml"
         raise SpecError(s, "", f"no such bundled robot and not a path (bundled: {', '.join(bundled_robots())})")
-    path = Path(s)
-    try:
-        return path.read_bytes(), s
-    except FileNotFoundError:
-        raise SpecError(s, "", "file not found") from None
-    except IsADirectoryError:
-        raise SpecError(s, "", "is a directory, not a spec file") from None
-    except OSError as exc:
-        raise SpecError(s, "", f"cannot read: {exc.strerror}") from None
+    return read_source(s, s, "spec"), s
 
 
 __all__ = ["bundled_robots", "load_spec"]

@@ -163,6 +163,20 @@ class _Ctx:
         return (lo, hi)
 
 
+def read_source(path, source: str, kind: str) -> bytes:
+    """The bytes of a spec or URDF file, or one SpecError naming ``source`` (``kind``: "spec", "URDF")."""
+    from pathlib import Path
+
+    try:
+        return Path(path).read_bytes()
+    except FileNotFoundError:
+        raise SpecError(source, "", "file not found") from None
+    except IsADirectoryError:
+        raise SpecError(source, "", f"is a directory, not a {kind} file") from None
+    except OSError as exc:
+        raise SpecError(source, "", f"cannot read: {exc.strerror}") from None
+
+
 def _join(path: str, key: str) -> str:
     return f"{path}.{key}" if path else key
 
@@ -355,4 +369,4 @@ def _fmt(v) -> str:
 
 
 __all__ = ["JOINT_TYPES", "KINEMATICS", "SCHEMA_VERSION", "DesignSpec", "JointSpec", "Kinematics", "Limits", "RobotSpec",
-           "spec_from_dict"]
+           "read_source", "spec_from_dict"]
