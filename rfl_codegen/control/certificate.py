@@ -368,39 +368,35 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         reasons.append(f"largest certified amplitude of the reference's deviation from O: {amplitude:.3g} "
                        f"(bisection, {steps} steps; the reference scaled about O by this factor is certified{cond})"
                        if amplitude > 0 else "no amplitude of the reference could be certified")
-    if orb is not None and orb.ok:
+    if orb is not None and orb.ok:  # the orbit certificate holds: its remainder is d (N m), not eta
         o = orb.orbit
-        d_up = orb.d_upper
-        return TrackingCertificate(
-            verdict=verdict, reasons=reasons, robot=robot.name, controller=controller, reference=ref.name,
-            reference_enclosure=ref.kind, uncertainty=unc, tracking_bound=tube[:n], velocity_bound=tube[n:],
-            region=region_out, eta_upper=d_up, eta_lower=orb.d_lower, eta_norm_upper=None,
-            torque_upper=b.torque_upper, L1=H, L1_estimate=H_est, decay=decay_rate(AK), iterations=its,
-            amplitude=amplitude, seconds=time.perf_counter() - t_start, notes=notes + [
-                f"orbit certificate: |e_j| <= max |e_s,j| + xi_j with max |e_s| = {_fmt(orb.es_max[:n])} rad (the "
-                f"computed orbit, enclosed) and xi <= {_fmt(orb.xi_bound[:n])} rad (energy function, lambda = "
-                f"{orb.lam:.3g} 1/s, verified on {orb.slabs} slabs); orbit settled after {o.t_b:.3g} s to "
-                f"{o.settle:.1e}"], joint_names=list(robot.joint_names), method="orbit",
+        rem = dict(
+            eta_upper=orb.d_upper, eta_lower=orb.d_lower, eta_norm_upper=None, method="orbit", remainder_label="d",
             remainder_method=("interval enclosure of d, the defect of the computed orbit plus the tube's "
-                              "second-order effect, on one slab per knot piece (outward rounding, centred form); "
-                              "lower = largest |d| at the slab centres on the orbit"),
-            remainder_label="d",
+                              f"second-order effect, on {orb.slabs} slabs of its knot pieces (outward rounding, "
+                              "centred form); lower = largest |d| at the slab centres on the orbit"),
             remainder_quantity=("d = w(q, dq, ddq_d) - M e_s'' - K_D e_s' - K_P e_s less its part linear in the "
                                 "tube (the orbit certificate's remainder), per joint, N m"))
-    eta_up = b.eta_upper if ok else None
-    method = ("interval enclosure of eta = (N - I) v + M^-1 (rho - h) (N = M^-1 A_hat, ddq eliminated exactly) "
-              "on time slabs of the reference, outward rounding, centred forms and an interval linear solve; "
-              "slabs bisected where the bound exceeds 1.1x the sampled value; lower = largest |eta| at sampled "
-              "points")
+        notes = notes + [
+            f"orbit certificate: |e_j| <= max |e_s,j| + xi_j with max |e_s| = {_fmt(orb.es_max[:n])} rad (the "
+            f"computed orbit, enclosed) and xi <= {_fmt(orb.xi_bound[:n])} rad (energy function, lambda = "
+            f"{orb.lam:.3g} 1/s, verified on {orb.slabs} slabs); orbit settled after {o.t_b:.3g} s to {o.settle:.1e}"]
+    else:
+        eta_up = b.eta_upper if ok else None
+        rem = dict(
+            eta_upper=eta_up, eta_lower=b.eta_lower if ok else None,
+            eta_norm_upper=float(np.linalg.norm(eta_up)) if ok else None,
+            remainder_method=("interval enclosure of eta = (N - I) v + M^-1 (rho - h) (N = M^-1 A_hat, ddq "
+                              "eliminated exactly) on time slabs of the reference, outward rounding, centred forms and "
+                              "an interval linear solve; slabs bisected where the bound exceeds 1.1x the sampled value; "
+                              "lower = largest |eta| at sampled points"))
     return TrackingCertificate(
         verdict=verdict, reasons=reasons, robot=robot.name, controller=controller, reference=ref.name,
         reference_enclosure=ref.kind, uncertainty=unc,
         tracking_bound=tube[:n] if ok else None, velocity_bound=tube[n:] if ok else None,
-        region=region_out, eta_upper=eta_up, eta_lower=b.eta_lower if ok else None,
-        eta_norm_upper=float(np.linalg.norm(eta_up)) if ok else None, torque_upper=b.torque_upper if ok else None,
+        region=region_out, torque_upper=b.torque_upper if ok else None,
         L1=H, L1_estimate=H_est, decay=decay_rate(AK), iterations=its, amplitude=amplitude,
-        seconds=time.perf_counter() - t_start, remainder_method=method, notes=notes,
-        joint_names=list(robot.joint_names),
+        seconds=time.perf_counter() - t_start, notes=notes, joint_names=list(robot.joint_names), **rem,
     )
 
 

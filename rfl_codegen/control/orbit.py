@@ -274,7 +274,7 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
     else:
         AK = np.block([[np.zeros((n, n)), np.eye(n)], [K1, K2]])
         T_end = 300.0 / float(np.min(-np.linalg.eigvals(AK).real))  # the plant's softest direction is slower
-    x0 = np.array(ca.vertcat(*[ca.DM(v) for v in ca.Function("r0", [t], [qd, dqd])(0.0)])).ravel()
+    x0 = np.array(ca.Function("r0", [t], [ca.vertcat(qd, dqd)])(0.0)).ravel()
     sol = solve_ivp(lambda tt, xx: np.array(f(tt, xx)).ravel(), (0.0, T_end), x0, method="DOP853", rtol=1e-12,
                     atol=1e-13, dense_output=True)
     if not sol.success:
@@ -562,8 +562,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, m
         it.update({"bound": new.tolist(), "lmi": "verified on every slab", "seconds": time.perf_counter() - t_start})
         its.append(it)
         if np.all(new < T):
-            zl = loop.boxes(orbit, tl, th, piece, alpha, T)
-            el, eh = loop.f_es.enclose(zl[0][:4 + 6 * n], zl[1][:4 + 6 * n])[:2]
+            el, eh = loop.f_es.enclose(lo[:4 + 6 * n], hi[:4 + 6 * n])[:2]
             es_max = iv.up(np.maximum(np.abs(el), np.abs(eh)).max(axis=1))
             lower = np.max(np.abs(np.array(loop.num_d.map(tl.size)(0.5 * (lo + hi)))), axis=1)
             tube = iv.up(es_max + new)

@@ -195,7 +195,7 @@ def tracking_payload(tc, sampled, cert, gains) -> dict:
         "tracking_bound": d.pop("tracking_bound"),
         "velocity_bound": d.pop("velocity_bound"),
         "region": d.pop("region"),
-        "method": d.pop("method", "small gain"),
+        "method": d.pop("method"),
         "remainder": rem,
         "tracking": d,
     }
@@ -231,7 +231,7 @@ def tracking_text(tc, sampled, cert, gains) -> str:
     lines.append("")
     if tc.certified:
         names = tc.joint_names
-        lab = getattr(tc, "remainder_label", "eta")
+        lab = tc.remainder_label
         lines.append(table(["joint", "|e| bound [rad]", "|de| bound [rad/s]", f"|{lab}| upper", f"|{lab}| sampled",
                             "|tau| upper [N m]"],
                            [[names[j], fmt_num(tc.tracking_bound[j], 4), fmt_num(tc.velocity_bound[j], 4),
@@ -253,7 +253,7 @@ def tracking_text(tc, sampled, cert, gains) -> str:
                          f"{dec['spectral_radius']:.8g}, {dec['fraction_of_slowest']:.0%} of its rate "
                          f"{fmt_num(-dec['slowest_pole'], 4)} 1/s)")
     else:
-        if getattr(tc, "method", "small gain") == "orbit":
+        if tc.method == "orbit":
             lines.append(f"method: the orbit certificate (docs/stability.md); remainder {tc.remainder_quantity}: "
                          f"{tc.remainder_method}")
         else:
