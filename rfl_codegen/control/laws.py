@@ -155,6 +155,17 @@ def law_form(design: Design, name: str, runtime_params: bool = False, param_form
     return "factored" if factorable(design, name) else "direct"
 
 
+def _model_terms(tau, P, spec, q, dq):
+    """tau + B (q - q_l) + D (dq - dq_l) + B0, with the terms the variant's model uses (eq. 6)."""
+    if spec.uses("B"):
+        tau = tau + ca.mtimes(P["B"], q - P["q_l"])
+    if spec.uses("D"):
+        tau = tau + ca.mtimes(P["D"], dq - P["dq_l"])
+    if spec.uses("B0"):
+        tau = tau + P["B0"]
+    return tau
+
+
 def controller_function(design: Design, name: str, runtime_params: bool = False, fname: str | None = None,
                         cse: bool = True, param_form: str = "direct", law: str | None = None) -> ca.Function:
     """The CasADi Function of controller ``name`` (see the module table).
@@ -194,25 +205,14 @@ def controller_function(design: Design, name: str, runtime_params: bool = False,
         tau = rnea_cheapest(robot.chain, q, dq, v) + robot.dynamics.friction_of(dq)
     elif law == "factored":
         v = ddq_d - P["ddq_l"] + ca.mtimes(P["lambda1"], de) + ca.mtimes(P["lambda2"], e)
-        tau = ca.mtimes(P["A"], v)
-        if spec.uses("B"):
-            tau = tau + ca.mtimes(P["B"], q - P["q_l"])
-        if spec.uses("D"):
-            tau = tau + ca.mtimes(P["D"], dq - P["dq_l"])
-        if spec.uses("B0"):
-            tau = tau + P["B0"]
+        tau = _model_terms(ca.mtimes(P["A"], v), P, spec, q, dq)
     else:
         if "Kp" not in P:  # the factored parameter set, evaluated as eq. (8)
             B = P["B"] if spec.uses("B") else ca.DM.zeros(n, n)
             D = P["D"] if spec.uses("D") else ca.DM.zeros(n, n)
             P = {**P, "Kp": ca.mtimes(P["A"], P["lambda2"]) - B, "Kd": ca.mtimes(P["A"], P["lambda1"]) - D}
-        tau = ca.mtimes(P["Kp"], e) + ca.mtimes(P["Kd"], de) + ca.mtimes(P["A"], ddq_d - P["ddq_l"])
-        if spec.uses("B"):
-            tau = tau + ca.mtimes(P["B"], q_d - P["q_l"])
-        if spec.uses("D"):
-            tau = tau + ca.mtimes(P["D"], dq_d - P["dq_l"])
-        if spec.uses("B0"):
-            tau = tau + P["B0"]
+        tau = _model_terms(ca.mtimes(P["Kp"], e) + ca.mtimes(P["Kd"], de) + ca.mtimes(P["A"], ddq_d - P["ddq_l"]),
+                           P, spec, q_d, dq_d)
     opts = {"cse": True} if cse else {}
     # dense outputs: the C API writes every element, structural zeros included
     return ca.Function(fname or name, ins, [ca.densify(tau)], names, ["tau"], opts)
