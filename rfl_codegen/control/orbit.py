@@ -58,8 +58,6 @@ from .closed_loop import ReferenceEnclosure, law_parts
 from .design import Design
 from .interval import CentredForm, IntervalFunction
 
-_DEBUG = False
-
 __all__ = ["OrbitLoop", "OrbitResult", "certify_orbit"]
 
 
@@ -480,7 +478,6 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, m
         if time.perf_counter() - t_start > budget:
             why = f"time budget ({budget:g} s) spent"
             break
-        t_it = time.perf_counter()
         lo, hi, m = enclose_d(T)
         dbar = iv.up(m.max(axis=1))
         enc = enclose_data(loop.iv_data, loop.ndata, lo, hi)
@@ -521,9 +518,6 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, m
         provisional = np.sqrt(2.0 * np.maximum(gam_sdp, 0.0) * kappa ** 2 * c)
         it = {"assumed": T.tolist(), "d_upper": dbar.tolist(), "lambda": lam, "V0": V0,
               "provisional_bound": provisional.tolist()}
-        if _DEBUG:
-            print(f"orbit: iteration {_k}: enclosure and SDP {time.perf_counter() - t_it:.1f} s, provisional / assumed "
-                  f"{np.max(provisional / T):.3g}")
         if not np.all(provisional < T):  # not closed even on the samples: grow the tube, verify nothing yet
             its.append(it)
             ratio = float(np.max(provisional / T))
@@ -539,7 +533,6 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, m
             S_, g_, mu_, _gam, sc_ = s_
             return lmi_matrix(*split_data(v, n), S_, g_, mu_, sc_, lam)
 
-        t_v = time.perf_counter()
         worst = verify_negative(fun, enc)
         bad = np.flatnonzero(worst >= 0.0)
         if bad.size:  # the LMI fails between samples: those slabs become samples, and the step is redone
@@ -552,8 +545,6 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, m
                 break
             continue
         gam = verified_gammas(s_, enc, n) * kappa ** 2
-        if _DEBUG:
-            print(f"orbit: verification {time.perf_counter() - t_v:.1f} s")
         if not np.all(np.isfinite(gam)):
             why = "the energy function is not shown positive definite over the tube"
             its.append(it)
