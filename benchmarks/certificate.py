@@ -29,8 +29,9 @@ from rfl_codegen.sim.simulate import SimConfig, reference_grid, simulate
 ZOH = 1e-5
 
 
-def sim_worst(plant, design, ctrl, ref_fn, t_end):
-    cfg = SimConfig(t_end=t_end, sensors=preset("ideal"), saturate=False)
+def sim_worst(plant, design, ctrl, ref_fn, t_end, Ts=None, sensors="ideal", delay=0):
+    """Worst |e_j| of simulate started on the reference (by default exact state feedback at 0.1 ms)."""
+    cfg = SimConfig(t_end=t_end, Ts=Ts, sensors=preset(sensors), delay=delay, saturate=False)
     ref = ref_fn(reference_grid(cfg))
     cfg.q0, cfg.dq0 = ref.q_d[0].copy(), ref.dq_d[0].copy()
     r = simulate(plant, controller_function(design, ctrl), ref, cfg)
@@ -150,15 +151,6 @@ def laws_rows(pend, dp, exo, de) -> None:
             print(f"| {robot.name}, {spec} | {law} | {verdict} | {b} | {w} | {flops} | {mi} |")
 
 
-def sampled_worst(plant, design, ref, Ts, sensors, delay, t_end):
-    """Worst |e_j| of simulate with the sampled-data loop the certificate is for (no allowance: same loop)."""
-    cfg = SimConfig(t_end=t_end, Ts=Ts, sensors=preset(sensors), delay=delay, saturate=False)
-    r = ref(reference_grid(cfg))
-    cfg.q0, cfg.dq0 = r.q_d[0].copy(), r.dq_d[0].copy()
-    res = simulate(plant, controller_function(design, "taylor_pd"), r, cfg)
-    return np.max(np.abs(res.e), axis=0)
-
-
 def sampled_rows(pend, dp, exo, de) -> None:
     """The sampled-data certificate (rfl_codegen.control.sampled, ``analyze --ts --sensors [--delay]``) against
     simulate with the same sensor chain, period and delay."""
@@ -182,7 +174,8 @@ def sampled_rows(pend, dp, exo, de) -> None:
         t0 = time.perf_counter()
         c = certify_sampled(dp, 1e-3, "pendulum", delay, reference="setpoint:1.2", budget=20)
         sec = time.perf_counter() - t0
-        worst = sampled_worst(pend, dp, lambda t: make_reference("setpoint:1.2", t, 1), 1e-3, "pendulum", delay, 3.0)
+        worst = sim_worst(pend, dp, "taylor_pd", lambda t: make_reference("setpoint:1.2", t, 1), 3.0, 1e-3, "pendulum",
+                          delay)
         line(f"pendulum1, set-point 1.2 rad, pendulum chain (encoder, 50 rad/s filters), Ts 1 ms"
              f"{', delay' if delay else ''}", c, worst, sec)
     t0 = time.perf_counter()
@@ -207,7 +200,7 @@ def sampled_rows(pend, dp, exo, de) -> None:
             ca_ = certify_sampled(de, 1e-4, "exo4", delay, reference="exo4", amplitude=a, find_amplitude=False,
                                   budget=30)
             sec = time.perf_counter() - t0
-            worst = sampled_worst(exo, de, scaled, 1e-4, "exo4", delay, 12.0)
+            worst = sim_worst(exo, de, "taylor_pd", scaled, 12.0, 1e-4, "exo4", delay)
             line(f"exo4, (36) scaled by {a:.3g} about O, exo4 chain (derivative 300 rad/s, low-pass 500 rad/s), "
                  f"Ts 0.1 ms{', delay' if delay else ''}", ca_, worst, sec)
 
