@@ -9,17 +9,27 @@ The design options (``--at``, ``--model``, ``--lambda1``, ``--lambda2``,
 from __future__ import annotations
 
 import argparse
+import re
 import warnings
 
 import numpy as np
 
 from ..errors import RflError
 
+NEGATIVE_VALUE = re.compile(r"^-\.?\d[\d.eE+\-,;:]*$")
+"""A command-line word that is a negative number or a list starting with one (``-0.5,-1.57,0``)."""
+
 
 class Parser(argparse.ArgumentParser):
     """argparse with the project's error format: one line, status 2 (one JSON object under ``--json``)."""
 
     json_errors = False  # set by cli.main when the command line has --json
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # a value that starts with a minus and a digit is a value, not an option: argparse's own test
+        # covers one number (-0.5) but not a list (--at -0.5,-1.57,1.57 or --lambda1 -1e-3,2)
+        self._negative_number_matcher = NEGATIVE_VALUE
 
     def error(self, message):
         if Parser.json_errors:
