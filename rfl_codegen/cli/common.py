@@ -167,6 +167,35 @@ def gains_from_args(args, robot):
         return design_gains(lin, l1, l2, omega=om)
 
 
+REFERENCE_HELP = ("setpoint[:v1,...] (bare: pi/4 on every joint) | sine[:AMP[,PERIOD]] (any n: q_l + AMP "
+                  "sin(2 pi t/PERIOD), default 0.1 rad, 4 s) | duffing (n = 1) | exo4 (n = 4) | csv:PATH; "
+                  "default: a set-point at the operating point (as every command)")
+
+
+def reference_from_args(args, design) -> str:
+    """``--reference`` as given, or the default every command shares (simulate, analyze, sweep): a set-point
+    at the design's operating point, regulation where the controller was designed, written out in full."""
+    if getattr(args, "reference", None):
+        return args.reference
+    return "setpoint:" + ",".join(repr(float(x)) for x in np.asarray(design.q_l, dtype=float).reshape(-1))
+
+
+def reference_label(spec: str, args=None) -> str:
+    """``spec`` for text output: a set-point's values at 4 digits, and "(the operating point)" when it was the
+    default (``args.reference`` not given)."""
+    if spec == "setpoint":
+        spec = "setpoint (pi/4 on every joint)"
+    elif spec.startswith("setpoint:"):
+        try:
+            vals = [float(x) for x in spec.split(":", 1)[1].split(",")]
+            spec = "setpoint:" + ",".join(f"{v:.4g}" for v in vals)
+        except ValueError:
+            pass
+    if args is not None and not getattr(args, "reference", None):
+        spec += " (the operating point)"
+    return spec
+
+
 JSON_SCHEMA = 1
 """Version of the ``--json`` output, the top-level ``"schema"`` of every JSON object the CLI prints.
 
@@ -203,6 +232,6 @@ def show_progress(args) -> bool | None:
     return getattr(args, "progress", None)
 
 
-__all__ = ["JSON_SCHEMA", "Parser", "add_design_opts", "design_from_args", "emit", "emit_error", "floats",
-           "gains_from_args", "json_opt", "lambda_options", "load_robot_arg", "parse_at", "progress_opt", "robot_arg",
-           "show_progress", "with_schema"]
+__all__ = ["JSON_SCHEMA", "REFERENCE_HELP", "Parser", "add_design_opts", "design_from_args", "emit", "emit_error",
+           "floats", "gains_from_args", "json_opt", "lambda_options", "load_robot_arg", "parse_at", "progress_opt",
+           "reference_from_args", "reference_label", "robot_arg", "show_progress", "with_schema"]

@@ -10,6 +10,7 @@ from ..codegen.options import PRECISIONS
 from ..control.registry import CONTROLLERS, described
 from ..errors import RflError
 from .common import (
+    REFERENCE_HELP,
     add_design_opts,
     design_from_args,
     emit,
@@ -17,6 +18,8 @@ from .common import (
     json_opt,
     load_robot_arg,
     progress_opt,
+    reference_from_args,
+    reference_label,
     robot_arg,
     show_progress,
 )
@@ -39,12 +42,12 @@ def check_sim_args(args) -> None:
     from ..fsatomic import writable_file
 
     for what, x, opt in (("--t-end", args.t_end, False), ("--dt", args.dt, False), ("--ts", args.ts, True),
-                         ("--mismatch", args.mismatch, False), ("--k", args.k, False),
+                         ("--mismatch", args.mismatch, True), ("--k", args.k, False),
                          ("--window", args.window, True)):
         _positive(x, what, opt)
     if args.q0 and not all(np.isfinite(floats(args.q0, "--q0"))):
         raise RflError(f"--q0: values must be finite, got {args.q0!r}")
-    kind, _, rest = args.reference.partition(":")
+    kind, _, rest = (args.reference or "").partition(":")
     if kind != "csv" and rest and not all(np.isfinite(floats(rest, "--reference"))):
         raise RflError(f"--reference: values must be finite, got {args.reference!r}")
     if args.plot:
@@ -55,17 +58,25 @@ def check_sim_args(args) -> None:
 
 def cmd_simulate(args):
     from ..control.laws import controller_function
+    from ..sim.compiled import nominal_params, plant_robot
     from ..sim.metrics import mean_abs, mse
+    from ..sim.plant import describe_plant, parse_plant
     from ..sim.references import make_reference
     from ..sim.sensors import preset
-    from ..sim.simulate import SimConfig, external_law, reference_grid, scaled_robot, simulate
+    from ..sim.simulate import SimConfig, external_law, reference_grid, simulate
 
     check_sim_args(args)
     robot = load_robot_arg(args)
     if args.controller not in CONTROLLERS:
         raise RflError(f"--controller: unknown {args.controller!r} (use: {', '.join(CONTROLLERS)})")
+    if args.plant is not None and args.mismatch is not None:
+        raise RflError("give either --plant or --mismatch (the same as --plant mass=F), not both")
+    p = parse_plant(args.plant, robot.n) if args.plant is not None else nominal_params(robot.n)
+    if args.mismatch is not None:
+        p[: robot.n] = args.mismatch
     design = design_from_args(args, robot)
-    plant = scaled_robot(robot, args.mismatch) if args.mismatch != 1.0 else robot
+    plant = plant_robot(robot, p)
+    plant_desc = describe_plant(p, robot.n)
     q0 = floats(args.q0, "--q0") if args.q0 else None
     if q0 is not None and len(q0) != robot.n:
         raise RflError(f"--q0: {robot.name} has {robot.n} joints, got {len(q0)} values")
@@ -76,7 +87,9 @@ def cmd_simulate(args):
         raise RflError("--series-dt: must be >= 0")
     cfg.steps()  # the configuration's errors before any work
     cfg.progress = show_progress(args)
-    ref = make_reference(args.reference, reference_grid(cfg), robot.n, robot.name, q_l=design.q_l)
+    reference = reference_from_args(args, design)
+    ref = make_reference(reference, reference_grid(cfg), robot.n, robot.name, q_l=design.q_l)
+    ref_text = reference_label(reference, args)
     mode = "python"
     with tempfile.TemporaryDirectory(prefix="rfl-sim-") as tmp:
         if args.sil or args.sil_api:
@@ -98,9 +111,12 @@ def cmd_simulate(args):
     m = mse(res.e, res.t, k=args.k, last=args.window)
     u = mean_abs(res.tau, res.t, last=args.window)
     payload = {
-        "robot": robot.name, "controller": args.controller, "reference": ref.name, "mode": mode,
+        "robot": robot.name, "controller": args.controller,
+        "reference": reference if reference.startswith("setpoint") else ref.name, "mode": mode,
         "precision": args.precision if mode != "python" else "double", "t_end": args.t_end, "dt": args.dt,
-        "Ts": cfg.Ts or cfg.dt, "sensors": args.sensors, "delay": cfg.delay, "mismatch_mass_scale": args.mismatch,
+        "Ts": cfg.Ts or cfg.dt, "sensors": args.sensors, "delay": cfg.delay,
+        "mismatch_mass_scale": float(p[0]) if np.all(p[: robot.n] == p[0]) else None,
+        "plant": {"mass": p[: robot.n], "payload": float(p[robot.n]), "viscous": p[robot.n + 1:]},
         "window_s": args.window, "k": args.k, "mse": m, "mean_abs_tau": u,
         "max_abs_e": np.max(np.abs(res.e), axis=0), "saturated_fraction": float(np.mean(np.any(res.tau != res.tau_cmd, axis=1))),
         "wall_time_s": res.wall_time,
@@ -112,9 +128,9 @@ def cmd_simulate(args):
         payload["series_dt"], payload["series"] = _series(res, args.series_dt)
     win = f"last {args.window:g} s" if args.window else "whole run"
     text = "\n".join([
-        f"{robot.name}: {args.controller} tracking {ref.name} for {args.t_end:g} s ({mode}, dt {args.dt:g} s, "
+        f"{robot.name}: {args.controller} tracking {ref_text} for {args.t_end:g} s ({mode}, dt {args.dt:g} s, "
         f"Ts {cfg.Ts or cfg.dt:g} s, sensors {args.sensors}{', one-period delay' if cfg.delay else ''}, "
-        f"plant mass x{args.mismatch:g})",
+        f"{plant_desc})",
         f"MSE (k = {args.k:g}, {win}):   " + "  ".join(f"{x:.4g}" for x in m),
         f"mean |tau| [N m] ({win}): " + "  ".join(f"{x:.4g}" for x in u),
         "max |e| [rad]:             " + "  ".join(f"{x:.4g}" for x in payload["max_abs_e"]),
@@ -124,8 +140,8 @@ def cmd_simulate(args):
         from ..report.plots import plot_runs
         from ..report.reproduce import Run
 
-        plot_runs(args.plot, [Run(args.controller, res)], f"{robot.name}: {args.controller} tracking {ref.name} "
-                  f"({mode}, sensors {args.sensors}, plant mass x{args.mismatch:g})", robot=plant)
+        plot_runs(args.plot, [Run(args.controller, res)], f"{robot.name}: {args.controller} tracking {ref_text} "
+                  f"({mode}, sensors {args.sensors}, {plant_desc})", robot=plant)
         text += f"\nplot: {args.plot}"
     if args.csv:
         _write_csv(args.csv, res, robot.joint_names)
@@ -181,9 +197,7 @@ def register(add) -> None:
     p = add("simulate", cmd_simulate, "Closed-loop simulation of the nonlinear robot (RK4, sensors, ZOH, saturation).")
     robot_arg(p)
     p.add_argument("--controller", default="taylor_pd", help=f"one of {described()} (default taylor_pd)")
-    p.add_argument("--reference", default="setpoint",
-                   help="setpoint[:v1,...] | sine[:AMP[,PERIOD]] (any n: q_l + AMP sin(2 pi t/PERIOD), default "
-                        "0.1 rad, 4 s) | duffing (n = 1) | exo4 (n = 4) | csv:PATH")
+    p.add_argument("--reference", default=None, help=REFERENCE_HELP)
     p.add_argument("--t-end", type=float, default=10.0, help="seconds (default 10)")
     p.add_argument("--dt", type=float, default=1e-4, help="RK4 step, seconds (default 1e-4, the paper's)")
     p.add_argument("--ts", type=float, default=None, help="controller period, a multiple of --dt (default --dt)")
@@ -191,7 +205,12 @@ def register(add) -> None:
     p.add_argument("--delay", action="store_true",
                    help="the rig's one-sample computation delay: the torque computed from the measurement at t_k "
                         "is applied on [t_k+1, t_k+2) (the first period applies the one from t_0)")
-    p.add_argument("--mismatch", type=float, default=1.0, help="plant masses and inertias scaled by this factor")
+    p.add_argument("--plant", help="the simulated plant, a point of the box analyze and sweep --uncertainty "
+                                   "describe: mass=S (or S1,...,Sn: link i's mass, first and second moments "
+                                   "x S_i), payload=KG (a point mass at the tip), viscous=C (or C1,...,Cn: extra "
+                                   "N m s/rad per joint); e.g. the sweep's worst sample, which it prints "
+                                   "(default: the model itself)")
+    p.add_argument("--mismatch", type=float, default=None, help="the same as --plant mass=MISMATCH")
     p.add_argument("--no-saturate", action="store_true", help="ignore the spec's torque limits")
     p.add_argument("--q0", help="initial joint positions (default: the reference at t = 0)")
     add_design_opts(p, model=False)
