@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import hashlib
-import tomllib
 from importlib import resources
 from pathlib import Path
 
+from .. import validate
 from ..errors import SpecError
-from .spec import RobotSpec, read_source, spec_from_dict
+from .spec import RobotSpec, spec_from_dict
 
 
 def bundled_robots() -> list[str]:
@@ -53,12 +53,12 @@ def _load(name_or_path, base, tip, allow_design: bool) -> RobotSpec:
         return load_urdf_spec_cached(name_or_path, base=base, tip=tip)
     text, source = _read(name_or_path)
     sha = hashlib.sha256(text).hexdigest()
-    try:
-        doc = tomllib.loads(text.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise SpecError(source, "", f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(source, "", f"malformed TOML: {exc}") from None
+
+    def fail(reason):
+        return SpecError(source, "", reason)
+
+    # UTF-8, TOML syntax, nesting depth and field lengths: the shared checks (rfl_codegen.validate)
+    doc = validate.parse_toml(validate.decode(text, source, err=fail), source, err=fail)
     from .designfile import is_design_doc, spec_from_design_doc
 
     if is_design_doc(doc):
@@ -79,7 +79,7 @@ def _read(name_or_path: str | Path) -> tuple[bytes, str]:
             res = resources.files("rfl_codegen") / "robots" / f"{s}.toml"
             return res.read_bytes(), f"{s}.toml"
         raise SpecError(s, "", f"no such bundled robot and not a path (bundled: {', '.join(bundled_robots())})")
-    return read_source(s, s, "spec"), s
+    return validate.read_bytes(s, s, err=lambda reason: SpecError(s, "", reason)), s
 
 
 __all__ = ["bundled_robots", "load_spec"]
