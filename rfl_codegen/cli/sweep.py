@@ -8,7 +8,18 @@ from pathlib import Path
 
 from ..control.registry import CONTROLLERS
 from ..errors import RflError
-from .common import add_design_opts, design_from_args, emit, json_opt, load_robot_arg, progress_opt, robot_arg, show_progress
+from .common import (
+    REFERENCE_HELP,
+    add_design_opts,
+    design_from_args,
+    emit,
+    json_opt,
+    load_robot_arg,
+    progress_opt,
+    reference_from_args,
+    robot_arg,
+    show_progress,
+)
 
 
 def _check_out(path: str) -> Path:
@@ -62,7 +73,8 @@ def cmd_sweep(args):
     design = design_from_args(args, robot)
     client = sw.connect(args.scheduler) if args.scheduler else None
     try:
-        spec, P, ctx = sw.prepare(design, ctrls, unc, args.samples, args.seed, reference=args.reference,
+        spec, P, ctx = sw.prepare(design, ctrls, unc, args.samples, args.seed,
+                                  reference=reference_from_args(args, design),
                                   sensors=args.sensors, t_end=args.t_end, dt=args.dt, Ts=args.ts, window=args.window,
                                   saturate=not args.no_saturate, method=args.sampling)
         res = sw.run_sweep(spec, P, ctx, out, workers=args.workers, client=client, progress_bar=show_progress(args))
@@ -71,16 +83,49 @@ def cmd_sweep(args):
             client.close()
     certs = None if args.no_certificate else sw.certificate_bounds(design, spec, budget=args.cert_budget)
     summ = sw.summary(res, certs)
+    worst = _worst_runs(args, res, summ)
     from ..report.format import dumps
 
     (out / "summary.json").write_text(dumps({"schema": sw.SCHEMA, "sweep": spec.as_dict(), "summary": summ}) + "\n")
     fig = sw.plot(res, summ, out / "errors.png")
-    text = sw.summary_text(res, summ) + f"\nresults: {out / 'runs.csv'}; figure: {fig}"
+    text = sw.summary_text(res, summ) + "".join(f"\nworst run of {c}, reproduced: {cmd}" for c, cmd in worst.items())
+    text += f"\nresults: {out / 'runs.csv'}; figure: {fig}"
     payload = {"robot": spec.robot, "joints": spec.joints, "sweep": spec.as_dict(), "summary": summ,
                "runs_csv": str(out / "runs.csv"), "figure": str(fig), "runs": len(res.rows), "ran": res.ran,
                "wall_time_s": res.wall_time, "cpu_time_s": res.cpu_time, "where": res.where}
     emit(args, payload, text)
     return 0
+
+
+def _worst_runs(args, res, summ) -> dict[str, str]:
+    """Per controller: the ``simulate`` command line that runs its worst sample again (the same plant, to the
+    last digit, with the campaign's reference, sensors, timing and design); also ``summ[c]["worst_plant"]``."""
+    import shlex
+
+    from ..sim.plant import plant_text
+
+    sp = res.spec
+    n = len(sp.joints)
+    cols = res.columns
+    par = slice(cols.index(f"s_{sp.joints[0]}"), cols.index(f"c_{sp.joints[-1]}") + 1)
+    common = [args.robot]
+    for opt in ("base", "tip", "at", "lambda1", "lambda2", "omega"):
+        if getattr(args, opt, None) is not None:
+            common += [f"--{opt}", getattr(args, opt)]
+    common += ["--reference", sp.reference, "--sensors", sp.sensors, "--t-end", f"{sp.t_end!r}", "--dt", f"{sp.dt!r}"]
+    if args.ts is not None:
+        common += ["--ts", f"{args.ts!r}"]
+    if sp.window is not None:
+        common += ["--window", f"{sp.window!r}"]
+    if not sp.saturate:
+        common.append("--no-saturate")
+    out = {}
+    for c, d in summ.items():
+        row = next(r for r in res.rows if r[1] == c and r[0] == d["worst_sample"])
+        d["worst_plant"] = plant_text(row[par], n)
+        words = ["rfl-codegen", "simulate", *common, "--controller", c, "--plant", d["worst_plant"]]
+        out[c] = " ".join(shlex.quote(str(w)) for w in words)
+    return out
 
 
 def register(add) -> None:
@@ -102,8 +147,7 @@ def register(add) -> None:
     p.add_argument("--sampling", default="sobol", choices=("sobol", "lhs"),
                    help="scrambled Sobol (default) or Latin hypercube")
     p.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0): same seed, same results")
-    p.add_argument("--reference", default="setpoint",
-                   help="as for simulate: setpoint[:v1,...] | sine[:AMP[,PERIOD]] | duffing | exo4 | csv:PATH")
+    p.add_argument("--reference", default=None, help=REFERENCE_HELP)
     p.add_argument("--sensors", default="ideal", help="ideal | pendulum | exo4 (as for simulate)")
     p.add_argument("--t-end", type=float, default=10.0, help="seconds per run (default 10)")
     p.add_argument("--dt", type=float, default=1e-4, help="RK4 step, seconds (default 1e-4)")
