@@ -3,7 +3,7 @@
 Each case is certified by `certify_tracking` (what `rfl-codegen analyze` runs) and then simulated
 (nonlinear plant, RK4 at 0.1 ms, exact state feedback, start on the reference, no saturation): the
 simulated worst error must lie inside the bound, and the ratio says how tight the bound is.
-The sampled-data rows (:mod:`rfl_codegen.control.sampled`) are simulated with the same sensor chain, period
+The sampled-data rows (:mod:`rfl_codegen.certify.sampled`) are simulated with the same sensor chain, period
 and delay, so they are asserted with no allowance.
 Run: ``python benchmarks/certificate.py`` (about 2 minutes, then under a minute for the sampled-data rows).
 """
@@ -16,7 +16,11 @@ import time
 import numpy as np
 
 from rfl_codegen import load_robot
-from rfl_codegen.control import certificate as cm
+from rfl_codegen.certify import closed_loop as cl_
+from rfl_codegen.certify import linear_bounds as lb_
+from rfl_codegen.certify import small_gain as sg_
+from rfl_codegen.certify import tracking as cm
+from rfl_codegen.certify.tube import Budget
 from rfl_codegen.control.design import make_design
 from rfl_codegen.control.laws import controller_function
 from rfl_codegen.model.uncertain import Uncertainty, parse_uncertainty, payload_robot
@@ -81,12 +85,13 @@ def main() -> int:
     a = tc.amplitude or 0.0
     if a > 0:
         q_l = de.lin.point.q_l
-        ref = cm.ReferenceEnclosure("exo4", de, 10.0)
-        loop = cm.ClosedLoop(de, "taylor_pd", Uncertainty())
+        ref = cl_.ReferenceEnclosure("exo4", de, 10.0)
+        loop = cl_.ClosedLoop(de, "taylor_pd", Uncertainty())
         E = np.vstack([np.zeros((4, 4)), np.eye(4)])
-        H, _ = cm.l1_gain_matrix(cm.intended_AK(de, "taylor_pd"), E)
+        H, _ = lb_.l1_gain_matrix(cl_.intended_AK(de, "taylor_pd"), E)
         t0 = time.perf_counter()
-        ok, tube, _, _, _ = cm._fixed_point(loop, ref, H, a, budget=30)
+        r = sg_.small_gain(loop, ref, H, a, Budget(30))
+        ok, tube = r.ok, r.tube
         sec = time.perf_counter() - t0
 
         def scaled(t):
@@ -152,9 +157,9 @@ def laws_rows(pend, dp, exo, de) -> None:
 
 
 def sampled_rows(pend, dp, exo, de) -> None:
-    """The sampled-data certificate (rfl_codegen.control.sampled, ``analyze --ts --sensors [--delay]``) against
+    """The sampled-data certificate (rfl_codegen.certify.sampled, ``analyze --ts --sensors [--delay]``) against
     simulate with the same sensor chain, period and delay."""
-    from rfl_codegen.control.sampled import certify_sampled
+    from rfl_codegen.certify.sampled import certify_sampled
 
     print("\nSampled-data loop (analyze --ts TS --sensors NAME [--delay]; simulated with the same chain, period and "
           "delay, started on the reference):\n")

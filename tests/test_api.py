@@ -36,7 +36,7 @@ def test_import_is_light():
 
 def test_every_module_has_all():
     # modules owned by the certificate and analysis work are listed where they lack one
-    pending = {"control/stability.py", "control/interval_ops.py", "control/remainder.py", "robots/__init__.py",
+    pending = {"control/stability.py", "certify/interval/ops.py", "control/remainder.py", "robots/__init__.py",
                "codegen/check.py", "codegen/build.py", "__main__.py", "cli/model.py", "report/reproduce.py"}
     missing = []
     for p in sorted((ROOT / "rfl_codegen").rglob("*.py")):

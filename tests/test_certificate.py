@@ -8,10 +8,12 @@ import pytest
 import scipy.linalg as sla
 
 from rfl_codegen import load_robot
+from rfl_codegen.certify.closed_loop import ClosedLoop
+from rfl_codegen.certify.interval.linalg import isolve
+from rfl_codegen.certify.linear_bounds import decay_rate, l1_gain_matrix
+from rfl_codegen.certify.tracking import certify_tracking
 from rfl_codegen.cli import main
-from rfl_codegen.control.certificate import ClosedLoop, certify_tracking, decay_rate, l1_gain_matrix
 from rfl_codegen.control.design import make_design
-from rfl_codegen.control.interval_linalg import isolve
 from rfl_codegen.control.laws import controller_function
 from rfl_codegen.model.random import random_spec
 from rfl_codegen.model.robot import Robot
@@ -89,7 +91,7 @@ def test_isolve_param_uses_the_psd_structure():
     """M = sum_j theta_j M_j with PSD parts: 20% per-part spread on an ill-conditioned M stays regular."""
     import casadi as ca
 
-    from rfl_codegen.control.interval_linalg import isolve_param
+    from rfl_codegen.certify.interval.linalg import isolve_param
     from rfl_codegen.model.uncertain import UncertainDynamics
 
     rng = np.random.default_rng(11)
@@ -159,7 +161,7 @@ def test_pendulum_setpoint_certified_tight_and_sound():
 
 def test_start_off_the_reference_adds_a_transient_that_holds():
     """--e0: the bound covers the free response from |e(0)| <= e0 and still holds in simulation."""
-    from rfl_codegen.control.certificate import sup_transition
+    from rfl_codegen.certify.linear_bounds import sup_transition
 
     p = load_robot("pendulum1")
     d = make_design(p, "operating_point", [20.0], [100.0])
@@ -232,13 +234,16 @@ def test_exo4_reference_36_not_certified_with_reason_and_amplitude_that_holds():
     # the certified amplitude: certified, and the simulated loop stays inside its bound
     tca = certify_tracking(d, "taylor_pd", "exo4", budget=8, find_amplitude=False, orbit=False)
     assert not tca.certified
-    from rfl_codegen.control import certificate as cm
+    from rfl_codegen.certify import closed_loop as cl_
+    from rfl_codegen.certify import small_gain as sg_
+    from rfl_codegen.certify.tube import Budget
 
-    ref = cm.ReferenceEnclosure("exo4", d, 10.0)
-    loop = cm.ClosedLoop(d, "taylor_pd", Uncertainty())
+    ref = cl_.ReferenceEnclosure("exo4", d, 10.0)
+    loop = cl_.ClosedLoop(d, "taylor_pd", Uncertainty())
     E = np.vstack([np.zeros((4, 4)), np.eye(4)])
-    H, _ = l1_gain_matrix(cm.intended_AK(d, "taylor_pd"), E)
-    ok, tube, b, its, why = cm._fixed_point(loop, ref, H, a, budget=8)
+    H, _ = l1_gain_matrix(cl_.intended_AK(d, "taylor_pd"), E)
+    r = sg_.small_gain(loop, ref, H, a, Budget(8))
+    ok, tube, why = r.ok, r.tube, r.reason
     assert ok, why
     q_l = d.lin.point.q_l
 

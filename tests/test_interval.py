@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 import rfl_codegen as rfl
-from rfl_codegen.control import interval_ops as iv
-from rfl_codegen.control.interval import (
+from rfl_codegen.certify.interval import ops as iv
+from rfl_codegen.certify.interval.function import (
     CentredForm,
     IntervalFunction,
     UnsupportedOperationError,
     flatten,
     interval_eval,
 )
-from rfl_codegen.control.interval_bb import MaxAbsBound, bound_max_abs
+from rfl_codegen.certify.interval.bb import MaxAbsBound, bound_max_abs
 from rfl_codegen.control.linearize import linearize
 from rfl_codegen.model.random import random_spec
 from rfl_codegen.model.robot import Robot

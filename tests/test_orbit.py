@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from rfl_codegen import load_robot
-from rfl_codegen.control import orbit as om
-from rfl_codegen.control.certificate import certify_tracking
-from rfl_codegen.control.closed_loop import ReferenceEnclosure
+from rfl_codegen.certify import orbit as om
+from rfl_codegen.certify.closed_loop import ReferenceEnclosure
+from rfl_codegen.certify.tracking import certify_tracking
 from rfl_codegen.control.design import make_design
 from rfl_codegen.control.laws import controller_function
 from rfl_codegen.model.uncertain import Uncertainty

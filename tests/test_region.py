@@ -13,7 +13,7 @@ from rfl_codegen import load_robot
 from rfl_codegen.codegen.build import CLibrary, compile_shared, load_manifest
 from rfl_codegen.codegen.check import check_package
 from rfl_codegen.codegen.crosscheck import check_states, crosscheck_library, expected_region
-from rfl_codegen.codegen.region import OUT_OF_REGION, bounds, face_states, region_status
+from rfl_codegen.certify.region import OUT_OF_REGION, CertifiedRegion, bounds, face_states, region_status
 
 from .conftest import need_tool
 
@@ -54,11 +54,13 @@ def test_header_has_the_box_and_the_status(packages, analysis):
     for m in ("REGION_Q_HI", "REGION_DQ_LO", "REGION_DQ_HI", "TUBE_DE"):
         assert f"#define RFL_PENDULUM1_{m} {{" in h
     man = load_manifest(packages["float"])
-    reg = man["options"]["certified_region"]
-    assert reg["controller"] == "taylor_pd" and len(reg["sha256"]) == 64 and reg["robot"] == "pendulum1"
+    reg = CertifiedRegion.from_recorded(man["options"]["certified_region"])
+    assert reg.controller == "taylor_pd" and len(reg.sha256) == 64 and reg.robot == "pendulum1"
+    assert reg.to_json() == doc["certified_region"]  # the record analyze wrote, unchanged
     # float: rounded inward, so a state the C calls inside is inside the analysis' box
     b = bounds(reg, "float")
-    assert b["q_lo"][0] >= reg["q_lo"][0] and b["q_hi"][0] <= reg["q_hi"][0] and b["tube_e"][0] <= reg["tube_e"][0]
+    assert b["q_lo"][0] >= reg.q_lo[0] and b["q_hi"][0] <= reg.q_hi[0] and b["tube_e"][0] <= reg.tube_e[0]
+    assert b["q_lo"][0] > reg.q_lo[0] or np.float32(reg.q_lo[0]) == reg.q_lo[0]
     # only the certified controller tests the region
     src = (packages["double"] / "rfl_pendulum1.c").read_text()
     assert src.count("rfl_pendulum1_outside_region(q, dq, q_d, dq_d)") == 1
@@ -83,7 +85,7 @@ def test_status_equals_the_python_predicate(packages, tmp_path, prec):
                    for i in range(len(want))])
     assert np.array_equal(st, want)
     # faces: for each one, states inside and outside it
-    reg = man["options"]["certified_region"]
+    reg = CertifiedRegion.from_recorded(man["options"]["certified_region"])
     F = face_states(reg, prec, 1, seed=0)
     fs = region_status(reg, prec, F["q"], F["dq"], F["q_d"], F["dq_d"])
     faces = fs[: 40].reshape(8, 5)  # q lo/hi, dq lo/hi, e +/-, de +/-: one ulp in, on, out, ...
@@ -108,7 +110,7 @@ def test_check_rebuilds_and_sees_a_changed_file(packages, analysis, tmp_path):
     r = _cli("generate", "pendulum1", "--out", tmp_path / "g", "--certified-region", moved)
     assert r.returncode == 0, r.stderr
     assert check_package(tmp_path / "g" / "pendulum1")[0] == []
-    doc["tracking_bound"] = [0.5 * doc["tracking_bound"][0]]
+    doc["certified_region"]["tube_e"] = [0.5 * doc["certified_region"]["tube_e"][0]]
     moved.write_text(json.dumps(doc))
     problems, _ = check_package(tmp_path / "g" / "pendulum1")
     assert any("certified region" in p and "changed" in p for p in problems), problems
@@ -125,9 +127,9 @@ def _edited(analysis, tmp_path, **change):
 
 def test_refusals_are_one_line(analysis, tmp_path):
     doc = json.loads(analysis.read_text())
-    two = {k: {"lo": v["lo"] * 2, "hi": v["hi"] * 2} for k, v in doc["region"].items()}
     cases = [
-        (["pendulum1", "--certified-region", _edited(analysis, tmp_path, verdict="not certified")], "not certified"),
+        (["pendulum1", "--certified-region", _edited(analysis, tmp_path, verdict="not certified")],
+         "the certificate did not certify"),
         (["exo4", "--certified-region", analysis], "certifies robot 'pendulum1', not 'exo4'"),
         (["pendulum1", "--functions", "computed_torque", "--certified-region", analysis],
          "certifies controller 'taylor_pd', which the package does not emit"),
@@ -137,11 +139,78 @@ def test_refusals_are_one_line(analysis, tmp_path):
     for args, needle in cases:
         r = _cli("generate", args[0], "--out", tmp_path / "out", *args[1:])
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
-    p = _edited(analysis, tmp_path, region=two, tracking_bound=doc["tracking_bound"] * 2,
-                velocity_bound=doc["velocity_bound"] * 2)
+    p = _edited(analysis, tmp_path, certified_region={**doc["certified_region"], "n": 2})
     r = _cli("generate", "pendulum1", "--out", tmp_path / "out", "--certified-region", p)
-    assert r.returncode == 2 and "has 2 joints; pendulum1 has 1" in r.stderr, r.stderr
+    assert r.returncode == 2 and "q_lo has 1 values, not 2" in r.stderr, r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def _region_cases(doc):
+    """Edited region records, each of which must be refused (issue 21, item 1), with the message expected."""
+    rec = doc["certified_region"]
+    des = rec["design"]
+    no_gains = {k: v for k, v in des.items() if k not in ("Kp", "Kd")}
+    return [
+        ({**rec, "design": {k: v for k, v in des.items() if k != "Kp"}}, "Kp with Kd"),
+        ({**rec, "design": {**no_gains, "lambda1": [[21.0]]}}, "certifies other gains (lambda1 differs)"),
+        ({**rec, "design": {**des, "Kp": [[15.0]]}}, "certifies other gains (Kp differs)"),
+        ({**rec, "design": {**des, "operating_point": {**des["operating_point"], "q_l": [0.1]}}},
+         "another operating point"),
+        ({**rec, "robot_sha256": "0" * 64}, "another version of the robot's spec"),
+        ({**rec, "q_hi": [10.0]}, "leaves its position limits"),
+        ({**rec, "tube_e": ["0.1"]}, "tube_e must be a list of numbers"),
+        ({**rec, "q_lo": [float("nan")]}, "non-finite"),
+        ({**rec, "q_lo": [1e300]}, "lower bound is above its upper bound"),
+        ({**rec, "schema": "other"}, "schema must be"),
+        ({k: v for k, v in rec.items() if k != "design"}, "design must name the operating point"),
+    ]
+
+
+def test_a_region_names_its_design_completely(analysis, tmp_path):
+    """Every field of the region record is checked (issue 21, item 1): a record edited to another design,
+    a partial one, or one with bad values is refused with one line and exit 2; nothing is written."""
+    doc = json.loads(analysis.read_text())
+    assert doc["certified_region"]["starts"]["kind"] == "reference"
+    for i, (rec, needle) in enumerate(_region_cases(doc)):
+        p = tmp_path / f"r{i}.json"
+        p.write_text(json.dumps(rec))  # a bare region record is read as well as an analyze output
+        r = _cli("generate", "pendulum1", "--out", tmp_path / "out", "--certified-region", p)
+        assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (needle, r.stderr)
+    assert not (tmp_path / "out").exists()
+    p = tmp_path / "bare.json"
+    p.write_text(json.dumps(doc["certified_region"]))
+    r = _cli("generate", "pendulum1", "--out", tmp_path / "ok", "--certified-region", p)
+    assert r.returncode == 0, r.stderr
+
+
+def test_computed_torque_region_is_checked_against_its_lambdas(tmp_path):
+    """A computed-torque certificate carries Lambda1, Lambda2: with other Lambdas the package refuses it
+    (before issue 21 nothing was compared for computed torque)."""
+    r = _cli("analyze", "pendulum1", "--controller", "computed_torque", "--reference", "setpoint", "--json")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["verdict"] == "certified", doc["reasons"]
+    des = doc["certified_region"]["design"]
+    assert "lambda1" in des and "Kp" not in des
+    p = tmp_path / "ct.json"
+    p.write_text(r.stdout)
+    r = _cli("generate", "pendulum1", "--out", tmp_path / "a", "--functions", "computed_torque", "--certified-region", p)
+    assert r.returncode == 0, r.stderr
+    r = _cli("generate", "pendulum1", "--out", tmp_path / "b", "--functions", "computed_torque", "--omega", "7",
+             "--certified-region", p)
+    assert r.returncode == 2 and "certifies other gains (lambda1 differs)" in r.stderr, r.stderr
+
+
+def test_region_record_round_trips_from_python(analysis):
+    from rfl_codegen.certify import certify_tracking
+    from rfl_codegen.control.design import make_design
+
+    d = make_design(load_robot("pendulum1"))
+    tc = certify_tracking(d, "taylor_pd", "setpoint", budget=60)
+    reg = tc.certified_region()
+    assert isinstance(reg, CertifiedRegion) and CertifiedRegion.from_json(reg.to_json()) == reg
+    reg.check_design(d, ("taylor_pd",))
+    assert np.allclose(reg.tube_e, tc.tracking_bound) and reg.starts["kind"] == "reference"
 
 
 def test_cortex_m4_status_where_the_reference_says_outside(packages, tmp_path):
@@ -168,8 +237,8 @@ def test_saturated_and_out_of_region_is_both_bits(analysis, tmp_path):
     man = load_manifest(pkg)
     lib = CLibrary(compile_shared(pkg, tmp_path / "b"), man)
     assert all(r.ok for r in crosscheck_library(lib, load_robot("pendulum1"), samples=200, seed=1))
-    reg = man["options"]["certified_region"]
-    q = reg["q_lo"][0] + 0.5 * (reg["q_hi"][0] - reg["q_lo"][0])
+    reg = CertifiedRegion.from_recorded(man["options"]["certified_region"])
+    q = reg.q_lo[0] + 0.5 * (reg.q_hi[0] - reg.q_lo[0])
     st_in = lib.call("taylor_pd", [q], [0.0], [q], [0.0], [0.0])[0]
     st_both = lib.call("taylor_pd", [q], [0.0], [q + 3.0], [0.0], [5000.0])[0]  # far off: clamped (120) and outside
     assert (st_in, st_both) == (0, 1 | OUT_OF_REGION)

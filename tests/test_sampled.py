@@ -1,5 +1,5 @@
 """The sampled-data loop: simulate's computation delay, and the sampled-data tracking certificate
-(rfl_codegen.control.sampled) against scipy and against simulate."""
+(rfl_codegen.certify.sampled) against scipy and against simulate."""
 
 from __future__ import annotations
 
@@ -12,10 +12,11 @@ import scipy.linalg as sla
 from scipy.signal import cont2discrete
 
 from rfl_codegen import load_robot
+from rfl_codegen.certify import sampled as S
+from rfl_codegen.certify.closed_loop import intended_AK
+from rfl_codegen.certify.linear_bounds import l1_gain_matrix
+from rfl_codegen.certify.tracking import certify_tracking
 from rfl_codegen.cli import main
-from rfl_codegen.control import sampled as S
-from rfl_codegen.control.certificate import certify_tracking, l1_gain_matrix
-from rfl_codegen.control.closed_loop import intended_AK
 from rfl_codegen.control.design import make_design
 from rfl_codegen.control.laws import controller_function
 from rfl_codegen.model.robot import Robot

@@ -24,8 +24,14 @@ def _default_reference(design) -> str:
     return "setpoint:" + ",".join(repr(float(x)) for x in design.lin.point.q_l)
 
 
+def _starts(args, e0, de0) -> str | None:
+    if args.starts is not None and (e0 is not None or de0 is not None):
+        raise RflError("--starts: a start off the reference is given by --e0/--de0; give one or the other")
+    return args.starts
+
+
 def cmd_analyze(args):
-    from ..control.certificate import certify_tracking
+    from ..certify import certify_tracking
     from ..control.registry import controller
     from ..control.remainder import make_region, parse_region, remainder_bound
     from ..control.stability import certify
@@ -57,7 +63,7 @@ def cmd_analyze(args):
     # one step for the certificate; the amplitude search, when it fails, adds up to 7 more
     with progress.ambient(1, "analyze", "step", show_progress(args)):
         tc = certify_tracking(design, ctrl, reference, uncertainty=unc, region=user_region, budget=args.budget,
-                              e0=e0, de0=de0)
+                              e0=e0, de0=de0, starts=_starts(args, e0, de0))
     # the sampled search of the remainder eps_f over the box the certificate covers (or the user's box)
     p = design.lin.point
     if tc.region is not None:
@@ -81,10 +87,10 @@ def cmd_analyze(args):
 
 
 def _analyze_sampled(args, design, ctrl, reference, unc, user_region, e0, de0):
-    """``analyze --ts``: the certificate of the sampled-data loop (rfl_codegen.control.sampled)."""
+    """``analyze --ts``: the certificate of the sampled-data loop (rfl_codegen.certify.sampled)."""
     from .. import progress
+    from ..certify import certify_sampled
     from ..control.registry import controller
-    from ..control.sampled import certify_sampled
     from ..report.text import tracking_payload, tracking_text
     from ..sim.sensors import preset
 
@@ -130,8 +136,12 @@ def register(add) -> None:
                    help="with --ts: the sensor chain, ideal | pendulum | exo4 (as simulate --sensors; default ideal)")
     p.add_argument("--delay", action="store_true",
                    help="with --ts: the rig's one-sample computation delay (as simulate --delay)")
-    p.add_argument("--budget", type=float, default=30.0, help="seconds for the bound's iteration (default 30; the "
-                                                              "amplitude search on failure takes as much again)")
+    p.add_argument("--budget", type=float, default=120.0,
+                   help="wall-time seconds for the whole certificate, every argument and the amplitude search "
+                        "included (default 120); when it runs out first the verdict is 'budget spent'")
+    p.add_argument("--starts", choices=("reference", "reference_t0"), default=None,
+                   help="the start set to prove: reference (default: on the reference at any time, every phase of "
+                        "a periodic reference) or reference_t0 (on the reference at its t = 0 only, the paper's run)")
     p.add_argument("--samples", type=int, default=4096, help="Sobol samples of the sampled remainder search")
     p.add_argument("--T", type=float, default=None, help="Gramian window of (28), seconds")
     progress_opt(p)

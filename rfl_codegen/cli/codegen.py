@@ -55,8 +55,8 @@ def cmd_generate(args):
         import dataclasses
         import os
 
+        from ..certify.region import read_certified_region
         from ..codegen.emit import c_identifier
-        from ..codegen.region import read_certified_region
 
         pkg_dir = Path(args.out) / c_identifier(robot.name)
         rel = Path(os.path.relpath(Path(args.certified_region).resolve(), pkg_dir.resolve())).as_posix()

@@ -81,13 +81,13 @@ def check_package(pkg_dir: str | Path, spec_path: str | None = None) -> tuple[li
                         f"{robot.spec.sha256[:12]})")
     opts = options_of(man)
     region = opts.certified_region
-    if region and isinstance(region.get("file"), str):
-        rf = pkg_dir / region["file"]
+    if region is not None and isinstance(region.file, str):
+        rf = pkg_dir / region.file
         if not rf.is_file():
-            notes.append(f"certified region {region['file']} (relative to the package) not found: the box is "
+            notes.append(f"certified region {region.file} (relative to the package) not found: the box is "
                          "checked against the manifest only")
-        elif hashlib.sha256(rf.read_bytes()).hexdigest() != region.get("sha256"):
-            problems.append(f"certified region {region['file']} changed (sha256 {str(region.get('sha256'))[:12]} -> "
+        elif hashlib.sha256(rf.read_bytes()).hexdigest() != region.sha256:
+            problems.append(f"certified region {region.file} changed (sha256 {str(region.sha256)[:12]} -> "
                             f"{hashlib.sha256(rf.read_bytes()).hexdigest()[:12]}): regenerate with it")
     try:
         design = design_from_manifest(robot, man)

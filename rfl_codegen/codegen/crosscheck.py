@@ -24,12 +24,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..certify.region import OUT_OF_REGION, CertifiedRegion, face_states, region_status
 from ..control.laws import ParamLayout, controller_function, law_form, plant_functions
 from ..control.registry import REGISTRY
 from ..model.robot import Robot
 from .build import CLibrary
 from .manifest import design_from_manifest, options_of
-from .region import OUT_OF_REGION, face_states, region_status
 
 DOUBLE_RTOL = 1e-12
 FLOAT_RTOL = 5e-5
@@ -64,11 +64,11 @@ def sample_states(robot: Robot, count: int, seed: int = 0) -> dict[str, np.ndarr
 
 def check_states(robot: Robot, man: dict, count: int, seed: int = 0) -> dict[str, np.ndarray]:
     """:func:`sample_states`, and with a certified region the states at its faces
-    (:func:`~rfl_codegen.codegen.region.face_states`) after them."""
+    (:func:`~rfl_codegen.certify.region.face_states`) after them."""
     X = sample_states(robot, count, seed)
     region = man["options"].get("certified_region")
     if region:
-        F = face_states(region, man["options"]["precision"], robot.n, seed)
+        F = face_states(CertifiedRegion.from_recorded(region), man["options"]["precision"], robot.n, seed)
         m = len(F["q"])
         extra = sample_states(robot, m, seed + 1)
         extra.update(F)
@@ -79,9 +79,10 @@ def check_states(robot: Robot, man: dict, count: int, seed: int = 0) -> dict[str
 def expected_region(man: dict, name: str, X: dict) -> np.ndarray | None:
     """The OUT_OF_REGION bit the C should return per sample for function ``name`` (None: not tested)."""
     region = man["options"].get("certified_region")
-    if not region or region["controller"] != name:
+    if not region or region.get("controller") != name:
         return None
-    return region_status(region, man["options"]["precision"], X["q"], X["dq"], X["q_d"], X["dq_d"])
+    return region_status(CertifiedRegion.from_recorded(region), man["options"]["precision"], X["q"], X["dq"],
+                         X["q_d"], X["dq_d"])
 
 
 def reference_functions(robot: Robot, manifest: dict) -> dict:

@@ -21,18 +21,18 @@ import numpy as np
 
 from .. import fsatomic
 from .._version import __version__
+from ..certify.region import bounds as region_bounds
 from ..control.design import Design
 from ..control.laws import ParamLayout, controller_function, law_form, plant_functions
 from ..control.registry import REGISTRY
 from ..errors import GenerationError
-from .cformat import c_comment, c_identifier, c_literal, float_c, require_finite_code
+from .casadi_c import casadi_code
+from .cformat import c_comment, c_identifier, c_literal
 from .constants import constant_macros
 from .firmware import measure_footprint
 from .manifest import is_bundled, manifest_bytes, source_ref
 from .opcount import count_ops
 from .options import PLANT_FUNCTIONS, CompileCostWarning, GenOptions, compile_cost, compile_warning
-from .region import bounds as region_bounds
-from .region import check_region
 from .templates import template_env
 
 PLANT = PLANT_FUNCTIONS
@@ -149,7 +149,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     opts = opts.resolved(design.controllers)
     region = opts.certified_region
     if region is not None:
-        check_region(region, robot, opts.controller_names, design)
+        region.check_design(design, opts.controller_names)
     real = opts.precision
     cid = c_identifier(robot.name)
     prefix = opts.prefix or f"rfl_{cid}"  # a C identifier (GenOptions.validate)
@@ -190,7 +190,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
                 details.append("B0 = { " + ", ".join(f"{x:.6g}" for x in g.lin.B0) + " }")
         if opts.saturate:
             details.append("tau is clamped to the spec's torque limits (status SATURATED when it was).")
-        in_region = region is not None and region["controller"] == name
+        in_region = region is not None and region.controller == name
         if in_region:
             details.append(f"Status bit {macro}_OUT_OF_REGION when (q, dq) leaves {macro}_REGION_* or q_d - q, dq_d - dq "
                            f"leave {macro}_TUBE_*; tau is computed all the same.")
@@ -214,20 +214,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
             entries.append({**_fn_entry(name, f, f"{cg_prefix}_{name}", prefix, f"{name}: {pdoc[name][0]}",
                                         pdoc[name][1]), "region": False})
 
-    cg = ca.CodeGenerator(cg_prefix, {"with_export": False, "casadi_int": "int", "casadi_real": real,
-                                      "with_header": False, "avoid_stack": False})
-    for f in funcs.values():
-        cg.add(f)
-    code = cg.dump()
-    # our API wrappers always pass every argument and result pointer: drop CasADi's null
-    # checks, which cost a branch per access and make GCC duplicate the whole algorithm
-    code = re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", r"arg[\1][\2]", code)
-    code = re.sub(r"if \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)", r"\2", code)
-    # casadi_real/casadi_int are defined once, by our template
-    code = re.sub(r"^#ifndef casadi_(real|int)\n#define casadi_\1 \w+\n#endif\n\n?", "", code, flags=re.M)
-    code = require_finite_code(code)
-    if real == "float":
-        code = float_c(code)
+    code = casadi_code(funcs, cg_prefix, real)
 
     sz_w = max([1] + [f.sz_w() for f in funcs.values()])
     sz_iw = max([1] + [f.sz_iw() for f in funcs.values()])
@@ -245,7 +232,7 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     ctx = dict(
         banner=banner, prefix=prefix, macro=macro, cg_prefix=cg_prefix, real=real, precision=real, n=n,
         casadi_version=ca.__version__, functions=entries, code=code, sz_w=sz_w, sz_iw=sz_iw,
-        saturate=opts.saturate, fp_contract=opts.fp_contract, robot_comment=c_comment(robot.name),
+        saturate=opts.saturate, fp_contract=opts.fp_contract, zero="0.0f" if real == "float" else "0.0", robot_comment=c_comment(robot.name),
         need_chk=any(a["size"] > 16 for e in entries for a in e["inputs"] + e["outputs"]),
         joint_comment=c_comment(", ".join(robot.joint_names)),
         q_l_text=", ".join(f"{x:.6g}" for x in design.q_l), at_name=c_comment(design.at_name or ""),
@@ -260,8 +247,8 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     if region is not None:
         b = region_bounds(region, real)
         ctx["region"] = {
-            "controller": region["controller"], "file": c_comment(os.path.basename(region["file"])),
-            "sha256": region["sha256"],
+            "controller": region.controller, "file": c_comment(os.path.basename(region.file or "(from Python)")),
+            "sha256": region.sha256 or "-",
             **{k: ", ".join(c_literal(v, real) for v in b[k]) for k in b},
         }
     if opts.runtime_params:

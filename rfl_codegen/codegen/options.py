@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from ..errors import GenerationError
 from ..model.robot import Robot
+
+if TYPE_CHECKING:
+    from ..certify.region import CertifiedRegion
 
 PRECISIONS = ("double", "float")
 PLANT_FUNCTIONS = ("inverse_dynamics", "forward_dynamics", "mass_matrix", "coriolis_torque", "gravity_torque")
@@ -54,8 +58,9 @@ class GenOptions:
         Measure Cortex-M4F flash/RAM/stack after rendering (needs arm-none-eabi-gcc).
     prefix : str or None
         The C symbol prefix (a C identifier; macros are it upper-cased); None: ``rfl_<robot>``.
-    certified_region : dict or None
-        The certified box of one controller (:func:`~rfl_codegen.codegen.region.read_certified_region`):
+    certified_region : CertifiedRegion or None
+        The certified box of one controller (:class:`~rfl_codegen.certify.region.CertifiedRegion`, e.g.
+        ``cert.certified_region()`` or :func:`~rfl_codegen.certify.region.read_certified_region`):
         header macros and the status bit ``OUT_OF_REGION`` of that controller's entry point.
     fp_contract : bool
         Let the C compiler contract a * b + c into fused multiply-adds (``-ffp-contract=fast`` in the
@@ -75,7 +80,7 @@ class GenOptions:
     cse: bool = True
     footprint: bool = False
     prefix: str | None = None
-    certified_region: dict | None = None
+    certified_region: CertifiedRegion | None = None
     fp_contract: bool = False
 
     def selected(self, available: tuple[str, ...]) -> tuple[str, ...]:
@@ -174,8 +179,7 @@ class GenOptions:
             "cse": self.cse,
             "footprint": self.footprint,
             **({"prefix": self.prefix} if self.prefix is not None else {}),
-            **({"certified_region": {k: v for k, v in self.certified_region.items() if k not in ("gains", "path")}}
-               if self.certified_region is not None else {}),
+            **({"certified_region": self.certified_region.recorded()} if self.certified_region is not None else {}),
             **({"fp_contract": True} if self.fp_contract else {}),
         }
 
@@ -186,7 +190,11 @@ class GenOptions:
         A manifest from before ``functions`` (``controllers`` and ``plant``, whose default was True)
         reads as the same selection."""
         kw = {k: d[k] for k in ("precision", "runtime_params", "param_form", "saturate", "cse",
-                                "footprint", "prefix", "certified_region", "fp_contract") if k in d}
+                                "footprint", "prefix", "fp_contract") if k in d}
+        if isinstance(d.get("certified_region"), dict):
+            from ..certify.region import CertifiedRegion
+
+            kw["certified_region"] = CertifiedRegion.from_recorded(d["certified_region"])
         if d.get("functions") is not None:
             kw["functions"] = tuple(d["functions"])
         else:

@@ -261,7 +261,7 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
 
     # ------------------------------------------------- the certificate
     from .. import progress
-    from ..control.certificate import certify_tracking
+    from ..certify import certify_tracking
 
     with progress.ambient(1, "certificate", flag=False):  # its own steps stay off the report's bar
         tc = certify_tracking(de, "taylor_pd", "exo4", budget=30)

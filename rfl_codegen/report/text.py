@@ -195,6 +195,9 @@ def tracking_payload(tc, sampled, cert, gains) -> dict:
         "tracking_bound": d.pop("tracking_bound"),
         "velocity_bound": d.pop("velocity_bound"),
         "region": d.pop("region"),
+        "starts": d.pop("starts"),
+        "certified_region": (tc.certified_region().to_json() if tc.certified and getattr(tc, "design_identity", None)
+                             else None),
         "method": d.pop("method"),
         "remainder": rem,
         "tracking": d,
@@ -225,7 +228,8 @@ def tracking_text(tc, sampled, cert, gains) -> str:
     if tc.certified:
         lines.append(f"certified: |q_d - q| <= {_vec(tc.tracking_bound)} rad per joint for all t ({what})")
     else:
-        lines.append(f"not certified ({what})")
+        lines.append(f"{tc.verdict} ({what})")
+    lines.append(f"  starts: the bounds are proved for {tc.starts.describe()}")
     for r in tc.reasons:
         lines.append(f"  reason: {r}")
     lines.append("")

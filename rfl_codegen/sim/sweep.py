@@ -411,7 +411,7 @@ def run_sweep(spec: SweepSpec, P: np.ndarray, ctx: Context, out_dir: str | Path,
 def certificate_bounds(design, spec: SweepSpec, budget: float = 30.0) -> dict[str, dict]:
     """Per controller: the tracking certificate for the sweep's mass and payload box and reference
     (``certify_tracking``), as ``{"verdict", "bound" (per joint or None), "reasons", "notes"}``."""
-    from ..control.certificate import certify_tracking
+    from ..certify import certify_tracking
     from ..errors import RflError
 
     unc = SweepUncertainty(**spec.uncertainty)

@@ -12,15 +12,15 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..control.design import Design
+from ..control.laws import controller_function
+from ..control.registry import controller as controller_spec
+from ..control.stability import closed_loop_matrix
 from ..model.uncertain import UncertainDynamics, Uncertainty
 from ..sim.references import make_reference, symbolic_reference
-from . import interval_ops as iv
-from .design import Design
-from .interval import CentredForm, IntervalFunction
-from .interval_linalg import imatmul, isolve, isolve_param
-from .laws import controller_function
-from .registry import controller as controller_spec
-from .stability import closed_loop_matrix
+from .interval import ops as iv
+from .interval.function import CentredForm, IntervalFunction
+from .interval.linalg import imatmul, isolve, isolve_param
 
 __all__ = ["ClosedLoop", "LawParts", "ReferenceEnclosure", "intended_AK", "law_parts"]
 

@@ -52,11 +52,12 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..control.design import Design
 from ..model.uncertain import Uncertainty
-from . import interval_ops as iv
 from .closed_loop import ReferenceEnclosure, law_parts
-from .design import Design
-from .interval import CentredForm, IntervalFunction
+from .interval import ops as iv
+from .interval.function import CentredForm, IntervalFunction
+from .tube import Budget, BudgetSpent, Outcome
 
 __all__ = ["OrbitLoop", "OrbitResult", "certify_orbit"]
 
@@ -159,11 +160,14 @@ def verify_negative(fun, enc: DataEnclosure):
     return top + rn + 1e-10 * (np.sqrt((C * C).sum(axis=(1, 2))) + np.sqrt((R * R).sum(axis=(1, 2))))
 
 
-def solve_sdp(samples, dbar, lam, weights, n, margin=0.3):
+def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=()):
     """(S, g, mu, gamma, s) minimising weights . gamma on sampled data, or None.
 
     The LMI is imposed with lam (1 + margin), mu / (1 + margin) and dbar (1 + margin), which leaves
-    room for the verification's perturbation between samples.
+    room for the verification's perturbation between samples.  ``starts``: pairs (x0, M) of start states
+    (in the program's scaled units) and the inertia there, each constrained to V(x0) = 1/2 x0^T X(M) x0
+    <= 1 / (1 + margin), so that the level set V <= 1 holds the starts (every phase of a periodic
+    reference); V(t0) is then verified rigorously over the slabs (``_start_level``), never taken from here.
     """
     import cvxpy as cp
 
@@ -191,6 +195,10 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3):
             u[j] = 1.0
             cons.append(cp.bmat([[Xs, cp.Constant(u)], [cp.Constant(u.T), cp.reshape(gam[j], (1, 1), order="F")]]) >> 0)
     cons.append(mu @ ((np.asarray(dbar) * (1.0 + margin)) ** 2) <= lam)
+    for x0, M in starts:
+        e, de = x0[:n], x0[n:]
+        v0 = 0.5 * (e @ S @ e + 2.0 * g * float(e @ M @ de) + s * float(de @ M @ de))
+        cons.append(v0 <= 1.0 / (1.0 + margin))
     prob = cp.Problem(cp.Minimize(weights @ gam), cons)
     try:
         prob.solve(solver="CLARABEL")
@@ -245,8 +253,12 @@ class Orbit:
 
 
 def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fast: float = 1e-3,
-                  h_slow: float = 1e-2) -> Orbit | None:
-    """Integrate the nominal loop from a start on the reference until periodic (or at rest); None if it does not settle."""
+                  h_slow: float = 1e-2, budget: Budget | None = None) -> Orbit | None:
+    """Integrate the nominal loop from a start on the reference until periodic (or at rest); None if it does not settle.
+
+    The integration checks ``budget`` every 2000 right-hand-side evaluations (:class:`~.tube.BudgetSpent`):
+    a loop with Coulomb friction makes DOP853 at 1e-12 crawl across the sign(dq) switches.
+    """
     from scipy.integrate import solve_ivp
 
     t0 = time.perf_counter()
@@ -273,8 +285,15 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         AK = np.block([[np.zeros((n, n)), np.eye(n)], [K1, K2]])
         T_end = 300.0 / float(np.min(-np.linalg.eigvals(AK).real))  # the plant's softest direction is slower
     x0 = np.array(ca.Function("r0", [t], [ca.vertcat(qd, dqd)])(0.0)).ravel()
-    sol = solve_ivp(lambda tt, xx: np.array(f(tt, xx)).ravel(), (0.0, T_end), x0, method="DOP853", rtol=1e-12,
-                    atol=1e-13, dense_output=True)
+    calls = [0]
+
+    def rhs(tt, xx):
+        calls[0] += 1
+        if budget is not None and calls[0] % 2000 == 0:
+            budget.check()
+        return np.array(f(tt, xx)).ravel()
+
+    sol = solve_ivp(rhs, (0.0, T_end), x0, method="DOP853", rtol=1e-12, atol=1e-13, dense_output=True)
     if not sol.success:
         return None
 
@@ -381,6 +400,7 @@ class OrbitLoop:
         self.num_data = ca.Function("data_num", [z], [data])
         zs = z[:4 + 6 * n]
         self.f_es = CentredForm(ca.Function("e_s", [zs], [ca.vertcat(es, des)]))
+        self.num_es = ca.Function("e_s_num", [zs], [ca.vertcat(es, des)])
 
     def boxes(self, orbit: Orbit, tl, th, piece, alpha: float, T: np.ndarray):
         """Input boxes for slabs [tl, th] inside knot pieces ``piece`` (index of the piece's first knot)."""
@@ -398,7 +418,7 @@ class OrbitLoop:
 
 @dataclass
 class OrbitResult:
-    ok: bool
+    outcome: Outcome
     reason: str
     tracking_bound: np.ndarray | None = None  # (n,) |e_j| <= max |e_s,j| + xi_bar_j
     velocity_bound: np.ndarray | None = None
@@ -411,6 +431,14 @@ class OrbitResult:
     iterations: list = field(default_factory=list)
     orbit: Orbit | None = None
     seconds: float = 0.0
+    tube_grew: bool = False  # the tube did not close because the bound grew with it (finer slabs may help)
+    level: float | None = None  # the verified level c of V <= max(V(t0), c) (scaled units)
+    V0: float | None = None  # the bound on V at the start (scaled units)
+    starts: str = "reference_t0"  # which starts the bound covers (certify.result.Starts.kind)
+
+    @property
+    def ok(self) -> bool:
+        return self.outcome is Outcome.CLOSED
 
 
 def _slabs_of(orbit: Orbit, sub: int = 1):
@@ -424,39 +452,95 @@ def _slabs_of(orbit: Orbit, sub: int = 1):
     return tl, th, idx
 
 
+def periodic_part(orbit: Orbit) -> Orbit:
+    """The computed orbit's periodic part alone: its knots over [t_b, t_b + P] (the last repeats the first)."""
+    k = int(np.searchsorted(orbit.t, orbit.t_b - 1e-12))
+    return Orbit(orbit.t[k:], orbit.e[k:], orbit.de[k:], orbit.dde[k:], orbit.t_b, orbit.period, orbit.settle,
+                 orbit.seconds)
+
+
 def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, alpha: float = 1.0,
-                  budget: float = 60.0, x0_box=None, max_iter: int = 8, inflate: float = 0.3, seed: int = 0) -> OrbitResult:
+                  budget: Budget | float = 60.0, x0_box=None, starts: str = "reference", max_iter: int = 8,
+                  inflate: float = 0.3, seed: int = 0) -> OrbitResult:
     """The orbit certificate (module docstring) of ``name`` on ``design`` along ``ref`` scaled by ``alpha``.
 
-    One slab per knot piece: d on it is the orbit's defect plus the tube's second-order effect.
+    ``starts`` is the start set the bound must cover (:class:`~.result.Starts`):
+
+    - ``"reference_t0"``: a start on the reference at its t = 0; e_s is the computed orbit from there
+      (transient and periodic part), xi(0) = 0;
+    - ``"reference"``: a start on the reference at *any* time.  A constant reference has one such start up
+      to a time shift (as ``reference_t0``).  For a periodic one, e_s is the orbit's periodic part on its own,
+      for all time, and a start at time tau (any phase) has x(tau) = 0, so xi(tau) = -e_s(tau): V(tau) is
+      bounded on every slab from the enclosure of e_s there, and the bound covers the worst phase;
+    - ``"box"``: a start at t = 0 with |xi(0)| = |x(0)| <= ``x0_box``.
     """
+    if not isinstance(budget, Budget):
+        budget = Budget(float(budget))
     t_start = time.perf_counter()
-    n = design.robot.n
     if ref.sym is None:
-        return OrbitResult(False, "the reference is known only on samples (the orbit certificate needs its closed form)")
+        return OrbitResult(Outcome.NOT_APPLICABLE,
+                           "the reference is known only on samples (the orbit certificate needs its closed form)")
     try:
         import cvxpy  # noqa: F401
     except ImportError:
-        return OrbitResult(False, "the orbit certificate needs cvxpy (pip install cvxpy)")
+        return OrbitResult(Outcome.NOT_APPLICABLE, "the orbit certificate needs cvxpy (pip install cvxpy)")
+    if starts == "box" and x0_box is None:
+        raise ValueError("certify_orbit: starts='box' needs x0_box")
     loop = OrbitLoop(design, name, unc, ref)
-    orbit = compute_orbit(loop.parts, ref, loop.point, alpha, loop.par_nominal)
+    try:
+        orbit = compute_orbit(loop.parts, ref, loop.point, alpha, loop.par_nominal, budget=budget)
+    except BudgetSpent:
+        coul = any(j.coulomb > 0 for j in design.robot.spec.joints)
+        why = " (the plant has Coulomb friction: the integration crawls across the sign(dq) switches)" if coul else ""
+        return OrbitResult(Outcome.BUDGET, f"{budget.describe()} while computing the orbit{why}",
+                           seconds=time.perf_counter() - t_start, starts=starts)
     if orbit is None:
         span = "1.5 periods" if ref.period else "the integration window"
-        return OrbitResult(False, f"the computed loop did not settle (onto the reference's period, or at rest) within {span}",
-                           seconds=time.perf_counter() - t_start)
-    x0 = np.zeros(2 * n) if x0_box is None else np.asarray(x0_box, dtype=float)
+        return OrbitResult(Outcome.OPEN,
+                           f"the computed loop did not settle (onto the reference's period, or at rest) within {span}",
+                           seconds=time.perf_counter() - t_start, starts=starts)
+    phases = starts == "reference" and bool(ref.period)
+    if phases:
+        orbit = periodic_part(orbit)
+    x0 = np.asarray(x0_box, dtype=float) if starts == "box" else None
     res = None
     for sub in (1, 4, 16):  # finer slabs when the tube does not close: d's enclosure shrinks with them
-        res = _iterate(loop, orbit, _slabs_of(orbit, sub), alpha, x0, budget, t_start, max_iter, inflate, seed)
-        if res.ok or "self-consistent" not in res.reason or time.perf_counter() - t_start > budget:
+        res = _iterate(loop, orbit, _slabs_of(orbit, sub), alpha, x0, phases, budget, max_iter, inflate, seed)
+        if res.outcome is not Outcome.OPEN or not res.tube_grew:
             break
+    res.starts = starts  # a constant reference: every start time is the t = 0 one shifted (time invariance)
+    res.seconds = time.perf_counter() - t_start
     return res
 
 
-def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, max_iter, inflate, seed) -> OrbitResult:
-    """The tube's fixed-point iteration of :func:`certify_orbit` on the given slabs."""
+def _start_level(x0: np.ndarray, enc: DataEnclosure, S, g, sc, n: int, kappa: float) -> float:
+    """An upper bound on V at the start, 1/2 x0^T X(M) x0 / kappa^2, with |x0| <= ``x0`` (2n, slabs) per slab and
+    M(q) over each slab's data enclosure (the start state lies in the slab's box)."""
+    nn = n * n
+    M0 = enc.dc[:nn].reshape(n, n, -1, order="F").transpose(2, 0, 1)
+    Mr = enc.radius()[:nn].reshape(n, n, -1, order="F").transpose(2, 0, 1)
+    cols = np.flatnonzero(np.any(x0 > 0.0, axis=0))
+    if cols.size == 0:
+        return 0.0
+    M0, Mr, xs = M0[cols], Mr[cols], x0[:, cols].T  # (C, n, n), (C, 2n)
+    Z = np.zeros_like(M0)
+    Xa = np.abs(np.block([[np.broadcast_to(S, M0.shape), g * M0], [g * M0, sc * M0]]))
+    Xa = Xa + np.block([[Z, abs(g) * Mr], [abs(g) * Mr, sc * Mr]])
+    v = 0.5 * np.einsum("ci,cij,cj->c", xs, Xa, xs) / kappa ** 2
+    return float(iv.up(v.max() * (1 + 1e-12)))
+
+
+def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budget: Budget, max_iter, inflate,
+             seed) -> OrbitResult:
+    """The tube's fixed-point iteration of :func:`certify_orbit` on the given slabs.
+
+    The start: ``x0`` (2n,) bounds |xi(0)| on the first slab (a start off the reference at t = 0), or with
+    ``phases`` every slab may hold the start, with |xi| <= the enclosure of |e_s|, |e_s'| there; else xi(0) = 0.
+    """
+    t_start = time.perf_counter()
     n = loop.n
     tl, th, piece = slabs
+    S_n = tl.size
     rng = np.random.default_rng(seed)
 
     def enclose_d(T):
@@ -466,23 +550,36 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, m
         m[~np.isfinite(m)] = np.inf
         return lo, hi, m
 
-    T = np.concatenate([np.full(n, 1e-6), np.full(n, 1e-5)]) + x0 * (1.0 + inflate)
+    lo0, hi0 = loop.boxes(orbit, tl, th, piece, alpha, np.zeros(2 * n))
+    el, eh = loop.f_es.enclose(lo0[:4 + 6 * n], hi0[:4 + 6 * n])[:2]
+    es_abs = iv.up(np.maximum(np.abs(el), np.abs(eh)))  # (2n, S): |e_s|, |e_s'| on each slab, enclosed
+    es_max = es_abs.max(axis=1)
+    if phases:
+        x0s = es_abs
+    else:
+        x0s = np.zeros((2 * n, S_n))
+        if x0 is not None:
+            x0s[:, 0] = x0
+    x0max = x0s.max(axis=1)
+    T = np.concatenate([np.full(n, 1e-6), np.full(n, 1e-5)]) + x0max * (1.0 + inflate)
     its: list[dict] = []
     lam_best = None
     samples_extra: list[np.ndarray] = []
     AK = np.block([[np.zeros((n, n)), np.eye(n)], [loop.parts.K[:, :n], loop.parts.K[:, n:]]])
     rate = float(np.min(-np.linalg.eigvals(AK).real))
     why = f"no self-consistent tube after {max_iter} iterations"
+    grew = True
+    outcome = Outcome.OPEN
     ratios: list[float] = []
     for _k in range(max_iter):
-        if time.perf_counter() - t_start > budget:
-            why = f"time budget ({budget:g} s) spent"
+        if budget.spent:
+            why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
             break
         lo, hi, m = enclose_d(T)
         dbar = iv.up(m.max(axis=1))
         enc = enclose_data(loop.iv_data, loop.ndata, lo, hi)
         if not (np.all(np.isfinite(dbar)) and enc.finite):
-            why = "the error dynamics about the computed orbit could not be enclosed over the tube"
+            why, grew = "the error dynamics about the computed orbit could not be enclosed over the tube", False
             break
         dbar = np.maximum(dbar, 1e-300)
         # sampled data: slab centres at random corners of the tube, and the enclosures' centres
@@ -496,27 +593,36 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, m
         # the LMI is homogeneous in (S, g, s, mu): solve for d / kappa (a well-scaled program) and scale
         # back, V = V' / kappa^2, gamma = kappa^2 gamma'
         kappa = float(dbar.max())
+        dsc = iv.up(dbar / kappa)
         cands = [lam_best] if lam_best else [rate * f for f in (0.03, 0.1, 0.3)]
         best_s = None
+        starts = []
+        if phases:  # the starts at every phase: xi(tau) = -e_s(tau) at the slab centres, in the level-1 set
+            spick = np.unique(np.concatenate([pick, np.argmax(es_abs, axis=1)]))
+            es_c = np.array(loop.num_es.map(spick.size)(0.5 * (lo[:4 + 6 * n, spick] + hi[:4 + 6 * n, spick])))
+            starts = [(es_c[:, i] / kappa, split_data(enc.dc[:, spick[i]], n)[0]) for i in range(spick.size)]
+        if budget.spent:
+            why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
+            break
         for lam in cands:
-            s_ = solve_sdp(samples, dbar / kappa, lam, weights, n)
+            s_ = solve_sdp(samples, dsc, lam, weights, n, starts=starts)
             if s_ is not None and (best_s is None or weights @ s_[3] < weights @ best_s[1][3]):
                 best_s = (lam, s_)
         if best_s is None:
-            why = ("no energy function was found for the inertias along the orbit (the semidefinite program is "
-                   "infeasible)")
+            why, grew = ("no energy function was found for the inertias along the orbit (the semidefinite program is "
+                         "infeasible)"), False
             its.append({"assumed": T.tolist(), "d_upper": dbar.tolist(), "lmi": "infeasible"})
             break
         lam, s_ = best_s
         lam_best = lam
         S, g, mu, gam_sdp, sc = s_
-        M0 = split_data(enc.dc[:, 0], n)[0]
-        Mr = split_data(enc.radius()[:, 0], n)[0]
-        Xa = np.abs(_X(M0, S, g, sc)) + np.block([[np.zeros((n, n)), abs(g) * Mr], [abs(g) * Mr, sc * Mr]])
-        V0 = float(iv.up(0.5 * x0 @ Xa @ x0 / kappa ** 2) * (1 + 1e-12))  # V(0) = 1/2 x0^T X x0, |x0| <= box
-        c = max(V0, 1.0)
+        # the level: V' + lam V <= sum_k mu_k d_k^2 <= sum_k mu_k dbar_k^2 = lam c, so V <= max(V(t0), c), with c
+        # computed here in outward rounding (never the solver's claim that the sum is <= lam)
+        level = float(iv.up(iv.up(np.sum(iv.up(mu * iv.up(dsc * dsc)))) / lam) * (1 + 1e-12))
+        V0 = _start_level(x0s, enc, S, g, sc, n, kappa)
+        c = max(V0, level)
         provisional = np.sqrt(2.0 * np.maximum(gam_sdp, 0.0) * kappa ** 2 * c)
-        it = {"assumed": T.tolist(), "d_upper": dbar.tolist(), "lambda": lam, "V0": V0,
+        it = {"assumed": T.tolist(), "d_upper": dbar.tolist(), "lambda": lam, "V0": V0, "level": level,
               "provisional_bound": provisional.tolist()}
         if not np.all(provisional < T):  # not closed even on the samples: grow the tube, verify nothing yet
             its.append(it)
@@ -540,25 +646,23 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, budget, t_start, m
             its.append(it)
             samples_extra += [enc.dc[:, i] for i in bad[np.argsort(-worst[bad])][:8]]
             if len(samples_extra) > 40:
-                why = ("no energy function was verified for the inertias along the orbit (the semidefinite program's "
-                       "solutions fail the verification between samples)")
+                why, grew = ("no energy function was verified for the inertias along the orbit (the semidefinite "
+                             "program's solutions fail the verification between samples)"), False
                 break
             continue
         gam = verified_gammas(s_, enc, n) * kappa ** 2
         if not np.all(np.isfinite(gam)):
-            why = "the energy function is not shown positive definite over the tube"
+            why, grew = "the energy function is not shown positive definite over the tube", False
             its.append(it)
             break
         new = iv.up(np.sqrt(2.0 * gam * c) * (1 + 1e-12))
         it.update({"bound": new.tolist(), "lmi": "verified on every slab", "seconds": time.perf_counter() - t_start})
         its.append(it)
         if np.all(new < T):
-            el, eh = loop.f_es.enclose(lo[:4 + 6 * n], hi[:4 + 6 * n])[:2]
-            es_max = iv.up(np.maximum(np.abs(el), np.abs(eh)).max(axis=1))
             lower = np.max(np.abs(np.array(loop.num_d.map(tl.size)(0.5 * (lo + hi)))), axis=1)
             tube = iv.up(es_max + new)
-            return OrbitResult(True, "", tube[:n], tube[n:], es_max, new, dbar, np.minimum(lower, dbar), lam,
-                               int(tl.size), its, orbit, time.perf_counter() - t_start)
+            return OrbitResult(Outcome.CLOSED, "", tube[:n], tube[n:], es_max, new, dbar, np.minimum(lower, dbar), lam,
+                               int(tl.size), its, orbit, time.perf_counter() - t_start, level=level, V0=V0)
         T = np.maximum(T, new) * (1.0 + inflate) + 1e-12
-    return OrbitResult(False, why, lam=lam_best, slabs=int(tl.size), iterations=its, orbit=orbit,
-                       seconds=time.perf_counter() - t_start)
+    return OrbitResult(outcome, why, lam=lam_best, slabs=int(tl.size), iterations=its, orbit=orbit,
+                       seconds=time.perf_counter() - t_start, tube_grew=grew)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import interval_ops as iv
+from . import ops as iv
 
 __all__ = ["imatmul", "isolve", "isolve_param"]
 

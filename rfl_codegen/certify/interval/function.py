@@ -36,7 +36,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from . import interval_ops as iv
+from . import ops as iv
 
 __all__ = [
     "UnsupportedOperationError",

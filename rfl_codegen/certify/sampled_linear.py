@@ -19,7 +19,7 @@ import scipy.linalg as sla
 
 from ..errors import DesignError
 from ..sim.sensors import SensorConfig, initial_sensor_state, sensor_function
-from . import interval_ops as iv
+from .interval import ops as iv
 
 __all__ = ["SUM_MARGIN", "DiscreteLoop", "decay", "discrete_loop", "l1_discrete", "reference_mismatch_bound",
            "sensor_matrices", "start_offset_gain", "zoh_double_integrator"]

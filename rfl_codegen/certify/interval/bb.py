@@ -17,8 +17,8 @@ import numpy as np
 import scipy.optimize
 from scipy.stats import qmc
 
-from . import interval_ops as iv
-from .interval import CentredForm
+from . import ops as iv
+from .function import CentredForm
 
 __all__ = ["MaxAbsBound", "bound_max_abs"]
 

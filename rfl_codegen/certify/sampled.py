@@ -44,20 +44,19 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 
 import numpy as np
 
 from .. import progress
+from ..control.design import Design
+from ..control.registry import controller as controller_spec
 from ..errors import DesignError
 from ..model.uncertain import Uncertainty
 from ..sim.sensors import SensorConfig, preset
-from . import interval_ops as iv
-from .certificate import TrackingCertificate, _region_and_limits
 from .closed_loop import ClosedLoop, ReferenceEnclosure, intended_AK
-from .design import Design
-from .interval_linalg import imatmul, isolve, isolve_param
-from .registry import controller as controller_spec
+from .interval import ops as iv
+from .interval.linalg import imatmul, isolve, isolve_param
+from .result import Starts, TrackingCertificate, Verdict
 from .sampled_linear import (
     SUM_MARGIN,
     DiscreteLoop,
@@ -69,6 +68,8 @@ from .sampled_linear import (
     start_offset_gain,
     zoh_double_integrator,
 )
+from .tracking import design_identity
+from .tube import Budget, bisect_amplitude, region_and_limits
 
 # the linear pieces live in .sampled_linear and are re-exported here
 __all__ = ["SUM_MARGIN", "DiscreteLoop", "SampledCertificate", "certify_sampled", "decay", "discrete_loop", "l1_discrete",
@@ -189,6 +190,23 @@ class SampledCertificate(TrackingCertificate):
 
 
 @dataclass
+class _Tubes:
+    """The closed tubes of the sampled-data argument: the error (all t), the measured error and the measurement's
+    error (at the samples), the acceleration error, the command, and the enclosures they came from."""
+
+    T: np.ndarray
+    Tm: np.ndarray
+    Tmu: np.ndarray
+    Tdd: np.ndarray
+    abar: np.ndarray
+    eta: np.ndarray
+    tau: np.ndarray
+    w: np.ndarray
+    lower: np.ndarray
+    r: np.ndarray | None = None
+
+
+@dataclass
 class _Exo:
     """What the inputs of the discrete loop are bounded by, for one reference amplitude."""
 
@@ -249,6 +267,7 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
     the same meaning; the bounds hold for all t (between the samples too) from a start on the reference.
     """
     t_start = time.perf_counter()
+    bud = Budget(float(budget))
     robot = design.robot
     n = robot.n
     unc = uncertainty or Uncertainty()
@@ -284,7 +303,8 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
     reasons: list[str] = []
     base = dict(robot=robot.name, controller=controller, reference=ref.name, reference_enclosure=ref.kind,
                 uncertainty=unc, notes=notes, joint_names=list(robot.joint_names), loop=loop_info,
-                remainder_method=_METHOD)
+                remainder_method=_METHOD, starts=Starts("reference"),
+                design_identity=design_identity(design, controller))
     if not sr < 1.0:
         reasons.append(f"the sampled-data linear loop (ZOH at Ts = {Ts:g} s, sensors {sname!r}"
                        f"{', one-period delay' if delay else ''}) is unstable: the spectral radius of its "
@@ -311,10 +331,10 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
         Tdd = iv.up(ex.dddq + abar)
         tubes = [x * (1 + inflate) + 1e-12 for x in (T, Tm, Tmu, Tdd)]
         its = []
-        t0 = time.perf_counter()
         for k in range(max_iter):
-            if time.perf_counter() - t0 > budget_s:
-                return False, None, its, f"time budget ({budget_s:g} s) spent after {k} iterations", ex
+            if bud.spent:
+                spent_at.append(k)
+                return False, None, its, f"{bud.describe()} after {k} iterations", ex
             T, Tm, Tmu, Tdd = tubes
             el, eh, ul, uh = rem.enclose(ex.ref_t, ex.ref_j, T, Tm, Tmu, Tdd, ex.dq_sup, ex.ddq_sup)
             eta = np.maximum(np.abs(el), np.abs(eh)).max(axis=1)
@@ -336,8 +356,8 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
                         "eta_upper": [float(x) for x in eta]})
             if all(np.all(a < b) for a, b in zip(new, tubes)):
                 lower = rem.sample(ex.ref_t, ex.ref_j, T, Tm, Tmu, Tdd, ex.dq_sup, ex.ddq_sup)
-                return True, SimpleNamespace(T=Tn, Tm=Tmn, Tmu=Tmun, Tdd=Tddn, abar=abar, eta=eta, tau=tau, w=w,
-                                             lower=lower), its, "", ex
+                return True, _Tubes(T=Tn, Tm=Tmn, Tmu=Tmun, Tdd=Tddn, abar=abar, eta=eta, tau=tau, w=w,
+                                    lower=lower), its, "", ex
             if np.any(Tn > 1e3) or not np.all(np.isfinite(Tn)):
                 break
             tubes = [np.maximum(b, a * (1 + inflate) + 1e-12) for a, b in zip(new, tubes)]
@@ -353,32 +373,26 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
             # the acceleration error |e''| <= |ddq_d(t) - ddq_d(t_j)| + |a| + |eta|, handed to the region as
             # the part beyond |K1| T_e + |K2| T_de that _region_and_limits adds
             extra = np.maximum(0.0, res.Tdd - (np.abs(K[:, :n]) @ res.T[:n] + np.abs(K[:, n:]) @ res.T[n:]))
-            reg, lim = _region_and_limits(design, ref, res.T, SimpleNamespace(eta_upper=iv.up(extra),
-                                                                              torque_upper=res.tau),
-                                          cl, region, alpha * amplitude)
+            reg, lim = region_and_limits(design, ref, res.T, K, iv.up(extra), res.tau, region, alpha * amplitude)
             res.r = ex.r
         return ok, res, its, why, reg, lim
 
+    spent_at: list[int] = []
     ok, res, its, why, region_out, lim = attempt(1.0, budget)
     progress.advance(1)
     reasons += lim if ok else [why]
-    verdict = "certified" if ok and not reasons else "not certified"
+    verdict = (Verdict.CERTIFIED if ok and not reasons else Verdict.BUDGET_SPENT if spent_at and not ok
+               else Verdict.NOT_CERTIFIED)
     found = amplitude if verdict == "certified" else None
     if (verdict != "certified" and find_amplitude and (ref.period is not None or not ref.rigorous)
             and not (ok and not lim)):
-        lo_a, hi_a, steps_a = 0.0, 1.0, 0
-        t_amp = time.perf_counter()
-        while steps_a < 7 and time.perf_counter() - t_amp < 3 * budget:  # the same bisection as certify_tracking
-            mid = 0.5 * (lo_a + hi_a)
-            ok_m, _, _, _, _, lim_m = attempt(mid, budget)
-            lo_a, hi_a = (mid, hi_a) if ok_m and not lim_m else (lo_a, mid)
-            steps_a += 1
-            progress.advance(1)
-        found = lo_a * amplitude
-        cond = "" if ref.rigorous else ", conditional on the sampled range of the reference"
-        reasons.append(f"largest certified amplitude of the reference's deviation from O: {found:.3g} "
-                       f"(bisection, {steps_a} steps; the reference scaled about O by this factor is certified{cond})"
-                       if found > 0 else "no amplitude of the reference could be certified")
+        def certifies(alpha):
+            ok_m, _, _, _, _, lim_m = attempt(alpha, bud.left())
+            return ok_m and not lim_m
+
+        search = bisect_amplitude(certifies, bud, progress_step=lambda: progress.advance(1))
+        found = search.amplitude * amplitude
+        reasons.append(search.reason(ref.rigorous, amplitude))
     return SampledCertificate(
         verdict=verdict, reasons=reasons, tracking_bound=res.T[:n] if ok else None,
         velocity_bound=res.T[n:] if ok else None, region=region_out, eta_upper=res.eta if ok else None,

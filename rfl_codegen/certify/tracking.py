@@ -1,0 +1,257 @@
+"""``certify_tracking``: run the arguments within one budget and keep the tightest bound that holds.
+
+The error x = [e; de], e = q_d - q, of the robot under a controller obeys
+
+    x' = A_K x + [0; -eta],     eta = K1 e + K2 de - ddq_d + ddq,
+
+where [K1, K2] is the lower block row of the intended linear closed loop A_K (eq. 11; for Taylor-PD with
+gains from Lambdas, K1 = -Lambda2, K2 = -Lambda1) and ddq is what the plant does under the law.  Two
+arguments prove a bound on it (docs/stability.md):
+
+- :mod:`.small_gain`: the L1 gain of the designed loop against a rigorous enclosure of eta over a tube;
+- :mod:`.orbit`: a validated enclosure of the loop's own computed orbit, with an energy function in the
+  true inertia (much tighter where the plant's inertia scales the designed gains, as on exo4 along (36)).
+
+Both run within the budget; each bound that holds is a guarantee for the stated start set, the tightest is
+reported and the other kept under ``alternatives``.  The region the bound holds on is checked against the
+joint limits (:func:`~.tube.region_and_limits`).  On failure, the largest reference amplitude the small-gain
+argument certifies is bisected.  The verdict is ``certified``, ``not certified`` (an argument concluded it
+cannot close, or a limit is violated) or ``budget spent`` (no argument reached a conclusion in time).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .. import progress
+from ..control.design import Design
+from ..control.stability import is_hurwitz
+from ..errors import DesignError
+from ..model.uncertain import Uncertainty
+from .closed_loop import ClosedLoop, ReferenceEnclosure, intended_AK
+from .interval import ops as iv
+from .linear_bounds import decay_rate, l1_gain_matrix, sup_transition
+from .orbit import certify_orbit
+from .result import Starts, TrackingCertificate, Verdict
+from .small_gain import eta_bound, small_gain
+from .tube import ArgumentResult, Budget, Outcome, bisect_amplitude, region_and_limits
+
+__all__ = ["certify_tracking", "design_identity"]
+
+
+def design_identity(design: Design, controller: str) -> dict:
+    """What names a design completely, for a region file: robot and its source's sha256, controller, operating
+    point, gains (Taylor-PD) or Lambdas (computed torque)."""
+    g = design.gains.get(controller)
+    p = design.lin.point
+    out = {"robot": design.robot.name, "robot_sha256": design.robot.spec.sha256, "controller": controller,
+           "n": design.robot.n,
+           "operating_point": {"q_l": [float(x) for x in p.q_l], "dq_l": [float(x) for x in p.dq_l],
+                               "ddq_l": [float(x) for x in p.ddq_l]}}
+    if g is not None:
+        out["Kp"] = np.asarray(g.Kp, dtype=float).tolist()
+        out["Kd"] = np.asarray(g.Kd, dtype=float).tolist()
+    if design.lambda1 is not None:
+        out["lambda1"] = np.asarray(design.lambda1, dtype=float).tolist()
+        out["lambda2"] = np.asarray(design.lambda2, dtype=float).tolist()
+    return out
+
+
+def _start(v, n: int, what: str) -> np.ndarray:
+    if v is None:
+        return np.zeros(n)
+    a = np.abs(np.broadcast_to(np.asarray(v, dtype=float).reshape(-1), (n,)) if np.size(v) in (1, n) else
+               np.asarray(v, dtype=float))
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise DesignError(f"{what}: needs 1 or {n} finite values")
+    return a
+
+
+def _fmt(x) -> str:
+    return "[" + ", ".join(f"{v:.3g}" for v in np.asarray(x)) + "]"
+
+
+def certify_tracking(design: Design, controller: str = "taylor_pd", reference: str | None = None,
+                     uncertainty: Uncertainty | None = None, region=None, budget: float = 120.0,
+                     find_amplitude: bool = True, t_end: float = 20.0, e0=None, de0=None,
+                     orbit: bool = True, starts: str | None = None) -> TrackingCertificate:
+    """Certify that the robot under ``controller`` tracks ``reference`` within a guaranteed bound.
+
+    Parameters
+    ----------
+    design : Design
+    controller : str
+        ``taylor_pd`` or another Taylor-PD variant, or ``computed_torque``.
+    reference : str
+        A reference name as for ``simulate`` (``exo4``, ``setpoint[:...]``, ``sine:A,W``, ``duffing``,
+        ``csv:FILE``).  Closed-form references are enclosed rigorously over a period; sampled ones by the
+        hull of their samples, which makes the result conditional and the verdict "not certified".
+    uncertainty : Uncertainty, optional
+        Parameter box of the plant (per-link mass factors, tip payload, viscous friction).
+    region : Region, optional
+        Half-widths around O (q, dq, ddq) that the certified region must lie in (checked, not trusted).
+    budget : float
+        Wall-time allowance in seconds for the whole call, every argument and the amplitude search included;
+        when it runs out before an argument concludes, the verdict is ``budget spent``.
+    find_amplitude : bool
+        On failure, bisect for the largest certifiable reference amplitude (within what is left of the budget).
+    t_end : float
+        Horizon of a sampled reference.
+    e0, de0 : array_like, optional
+        A start off the reference at t = 0: |e(0)| <= e0, |de(0)| <= de0 per joint (rad, rad/s).
+    orbit : bool
+        Also try the orbit argument (:mod:`.orbit`) on a closed-form reference.
+    starts : str, optional
+        The start set to prove the bound for: ``reference`` (default: a start on the reference at any time,
+        i.e. every phase of a periodic reference), ``reference_t0`` (on the reference at its t = 0 only, the
+        paper's experiment) or ``box`` (implied by ``e0``/``de0``).
+
+    Returns
+    -------
+    TrackingCertificate
+        Its ``starts`` says which starts the bound covers.
+    """
+    bud = Budget(float(budget))
+    robot = design.robot
+    n = robot.n
+    unc = uncertainty or Uncertainty()
+    if reference is None:
+        raise DesignError("certify_tracking: give a reference (e.g. exo4, setpoint:0.5, duffing, csv:FILE)")
+    boxed = e0 is not None or de0 is not None
+    if starts is None:
+        starts = "box" if boxed else "reference"
+    if starts not in ("reference", "reference_t0", "box"):
+        raise DesignError(f"the start set: {starts!r} is not reference, reference_t0 or box")
+    if (starts == "box") != boxed:
+        raise DesignError("the start set: a start off the reference (box) is given by e0/de0, and only by them")
+    design.require(controller)
+    AK = intended_AK(design, controller)
+    if not is_hurwitz(AK):
+        raise DesignError(f"the closed loop A_K of {controller} is not Hurwitz: no certificate")
+    E = np.vstack([np.zeros((n, n)), np.eye(n)])
+    H, H_est = l1_gain_matrix(AK, E)
+    ref = ReferenceEnclosure(reference, design, t_end)
+    loop = ClosedLoop(design, controller, unc)
+    transient = None
+    x0 = None
+    if boxed:
+        x0 = np.concatenate([_start(e0, n, "the start's |e(0)|"), _start(de0, n, "the start's |de(0)|")])
+        transient = iv.up(sup_transition(AK) @ x0)
+        start = Starts("box", tuple(float(v) for v in x0[:n]), tuple(float(v) for v in x0[n:]))
+    else:
+        start = Starts(starts)
+    notes = ["continuous-time loop with exact state feedback (no sensor filters, delay or quantisation)",
+             f"the bounds hold for {start.describe()}"]
+    reasons: list[str] = []
+    if not ref.rigorous:
+        reasons.append(f"the reference {reference!r} is known only on samples: its range is estimated, so "
+                       "any bound here is conditional on that estimate")
+    secs: dict[str, float] = {}
+
+    def sg_attempt(alpha: float, b: Budget):
+        r = small_gain(loop, ref, H, alpha, b, transient=transient)
+        lim, reg = [], None
+        if r.ok:
+            reg, lim = region_and_limits(design, ref, r.tube, loop.K, r.detail.eta_upper, r.detail.torque_upper,
+                                         region, alpha)
+        return r, reg, lim
+
+    # 1. small gain: valid for a start on the reference at any time, and (with the transient) off it at t = 0
+    t0 = time.perf_counter()
+    sg, sg_reg, sg_lim = sg_attempt(1.0, bud.sub(0.35 if orbit and ref.rigorous else 1.0))
+    secs["small gain"] = time.perf_counter() - t0
+    progress.advance(1)
+    cands: list[tuple[ArgumentResult, dict, list, dict]] = []
+    if sg.ok:
+        b = sg.detail
+        cands.append((sg, sg_reg, sg_lim, dict(
+            eta_upper=b.eta_upper, eta_lower=b.eta_lower, eta_norm_upper=float(np.linalg.norm(b.eta_upper)),
+            torque_upper=b.torque_upper, method="small gain",
+            remainder_method=("interval enclosure of eta = (N - I) v + M^-1 (rho - h) (N = M^-1 A_hat, ddq "
+                              "eliminated exactly) on time slabs of the reference, outward rounding, centred forms "
+                              "and an interval linear solve; slabs bisected where the bound exceeds 1.1x the sampled "
+                              "value; lower = largest |eta| at sampled points"))))
+    # 2. the orbit argument, within what is left of the budget
+    orb = None
+    if orbit and ref.rigorous and not bud.spent:
+        t0 = time.perf_counter()
+        orb = certify_orbit(design, controller, unc, ref, 1.0, budget=bud, x0_box=x0, starts=starts)
+        if orb.ok:
+            tube = np.concatenate([orb.tracking_bound, orb.velocity_bound])
+            b = eta_bound(loop, ref, tube, 1.0, budget=min(bud.left(), 10.0))  # the torque over the region
+            reg, lim = region_and_limits(design, ref, tube, loop.K, b.eta_upper, b.torque_upper, region, 1.0)
+            o = orb.orbit
+            note = (f"orbit certificate: |e_j| <= max |e_s,j| + xi_j with max |e_s| = {_fmt(orb.es_max[:n])} rad (the "
+                    f"computed orbit{', its periodic part' if starts == 'reference' and ref.period else ''}, "
+                    f"enclosed) and xi <= {_fmt(orb.xi_bound[:n])} rad (energy function, lambda = {orb.lam:.3g} 1/s, "
+                    f"V <= max(V(t0) = {orb.V0:.3g}, {orb.level:.3g}) verified on {orb.slabs} slabs); orbit settled "
+                    f"after {o.t_b:.3g} s to {o.settle:.1e}")
+            cands.append((ArgumentResult("orbit", Outcome.CLOSED, tube=tube, iterations=orb.iterations), reg, lim, dict(
+                eta_upper=orb.d_upper, eta_lower=orb.d_lower, eta_norm_upper=None, method="orbit",
+                remainder_label="d", torque_upper=b.torque_upper, note=note,
+                remainder_method=("interval enclosure of d, the defect of the computed orbit plus the tube's "
+                                  f"second-order effect, on {orb.slabs} slabs of its knot pieces (outward rounding, "
+                                  "centred form); lower = largest |d| at the slab centres on the orbit"),
+                remainder_quantity=("d = w(q, dq, ddq_d) - M e_s'' - K_D e_s' - K_P e_s less its part linear in the "
+                                    "tube (the orbit certificate's remainder), per joint, N m"))))
+        secs["orbit"] = time.perf_counter() - t0
+    # the tightest bound that holds and respects the limits (or, failing that, the tightest that holds)
+    its = list(sg.iterations) + ([{"orbit": it} for it in orb.iterations] if orb is not None else [])
+    chosen = None
+    alternatives = []
+    if cands:
+        emin = np.min([c[0].tube[:n] for c in cands], axis=0)
+        score = [(bool(c[2]), float(np.sum(c[0].tube[:n] / np.maximum(emin, 1e-300)))) for c in cands]
+        order = sorted(range(len(cands)), key=lambda i: score[i])
+        chosen = cands[order[0]]
+        alternatives = [{"method": cands[i][3]["method"], "tracking_bound": cands[i][0].tube[:n].tolist(),
+                         "velocity_bound": cands[i][0].tube[n:].tolist(), "limit_reasons": list(cands[i][2])}
+                        for i in order[1:]]
+    if chosen is not None:
+        reasons += chosen[2]
+        verdict = Verdict.CERTIFIED if not reasons else Verdict.NOT_CERTIFIED
+    else:
+        outs = [sg] + ([orb] if orb is not None else [])
+        spent = [r for r in outs if r.outcome is Outcome.BUDGET]
+        if bud.spent and orbit and ref.rigorous and orb is None:
+            spent.append(sg)
+            reasons.append(f"the orbit argument: not tried ({bud.describe()})")
+        reasons.append(f"the small-gain argument: {sg.reason}")
+        if orb is not None:
+            reasons.append(f"the orbit argument: {orb.reason}")
+        verdict = Verdict.BUDGET_SPENT if spent else Verdict.NOT_CERTIFIED
+    amplitude = 1.0 if verdict is Verdict.CERTIFIED else None
+    only_sampled = chosen is not None and not chosen[2]  # the full reference failed only for being sampled
+    if (verdict is not Verdict.CERTIFIED and find_amplitude and (ref.period is not None or not ref.rigorous)
+            and not only_sampled):
+        t0 = time.perf_counter()
+
+        def certifies(alpha):
+            r, _, lim = sg_attempt(alpha, bud)
+            return r.ok and not lim
+
+        search = bisect_amplitude(certifies, bud, progress_step=lambda: progress.advance(1))
+        secs["amplitude search"] = time.perf_counter() - t0
+        amplitude = search.amplitude
+        reasons.append(search.reason(ref.rigorous) + " (the small-gain argument)")
+    if chosen is not None:
+        res, region_out, _, rem = chosen
+        tube = res.tube
+        note = rem.pop("note", None)
+        if note:
+            notes.append(note)
+    else:
+        tube, region_out, rem = None, None, dict(
+            eta_upper=None, eta_lower=None, eta_norm_upper=None, torque_upper=None,
+            remainder_method="no argument closed: no remainder bound")
+    return TrackingCertificate(
+        verdict=verdict, reasons=reasons, robot=robot.name, controller=controller, reference=ref.name,
+        reference_enclosure=ref.kind, uncertainty=unc,
+        tracking_bound=None if tube is None else tube[:n], velocity_bound=None if tube is None else tube[n:],
+        region=region_out, L1=H, L1_estimate=H_est, decay=decay_rate(AK), iterations=its, amplitude=amplitude,
+        seconds=bud.elapsed(), notes=notes, joint_names=list(robot.joint_names), starts=start,
+        seconds_per_method=secs, alternatives=alternatives, design_identity=design_identity(design, controller),
+        **rem,
+    )
