@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -166,50 +167,81 @@ def symbolic_reference(spec: str, n: int, robot_name: str = "", q_l=None) -> Sym
 
 
 def from_csv(path: str | Path, t: np.ndarray, n: int) -> Reference:
-    """A user reference: CSV with a header, column ``t`` and ``q1..qn`` (optionally ``dq1..``,
-    ``ddq1..``); missing derivatives come from a second-order finite difference of the
-    linearly interpolated samples."""
+    """A user reference: CSV with a header, column ``t`` and ``q1..qn`` (optionally ``dq1..dqn``,
+    ``ddq1..ddqn``, all n of a kind or none); missing derivatives come from a second-order finite
+    difference of the linearly interpolated samples.
+
+    Every value of every column read must be a finite number (the first one that is not is named
+    with its line); the file is at most :data:`~rfl_codegen.validate.MAX_CSV_BYTES`, UTF-8.
+    """
+    from .. import validate
+
     p = Path(path)
+    where = f"--reference: {p}"
+    text = validate.decode(validate.read_bytes(p, where, validate.MAX_CSV_BYTES, err=_csv_fail(where)), where,
+                           err=_csv_fail(where))
     try:
-        with p.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except FileNotFoundError:
-        raise DesignError(f"--reference: {p}: file not found") from None
-    except OSError as exc:
-        raise DesignError(f"--reference: {p}: {exc.strerror}") from None
+        rows = list(csv.DictReader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise DesignError(f"{where}: not a CSV file ({exc})") from None
     if not rows:
-        raise DesignError(f"--reference: {p}: no data rows")
-    cols = rows[0].keys()
+        raise DesignError(f"{where}: no data rows")
+    cols = [c for c in (rows[0].keys()) if c is not None]
     need = ["t"] + [f"q{i + 1}" for i in range(n)]
     missing = [c for c in need if c not in cols]
     if missing:
-        raise DesignError(f"--reference: {p}: missing column(s) {', '.join(missing)} (need t, q1..q{n})")
+        raise DesignError(f"{where}: missing column(s) {', '.join(missing)} (need t, q1..q{n})")
+    for prefix in ("dq", "ddq"):
+        have = [f"{prefix}{i + 1}" in cols for i in range(n)]
+        if any(have) and not all(have):
+            lack = ", ".join(f"{prefix}{i + 1}" for i in range(n) if not have[i])
+            raise DesignError(f"{where}: has some {prefix} columns but not {lack} (give {prefix}1..{prefix}{n} or none)")
 
-    def col(name, line_no=None):
-        out = []
+    def col(name):
+        out = np.empty(len(rows))
         for k, r in enumerate(rows):
             try:
-                out.append(float(r[name]))
+                out[k] = float(r[name])
             except (TypeError, ValueError):
-                raise DesignError(f"--reference: {p}: line {k + 2}, column {name}: not a number ({r[name]!r})") from None
-        return np.array(out)
+                raise DesignError(f"{where}: line {k + 2}, column {name}: not a number ({r[name]!r})") from None
+            if not np.isfinite(out[k]):
+                raise DesignError(f"{where}: line {k + 2}, column {name}: {r[name].strip()} is not a finite number")
+        return out
 
     ts = col("t")
     if np.any(np.diff(ts) <= 0):
-        raise DesignError(f"--reference: {p}: column t must increase strictly")
-    if not np.all(np.isfinite(ts)):
-        raise DesignError(f"--reference: {p}: column t has a non-finite value")
+        raise DesignError(f"{where}: column t must increase strictly")
 
     def interp(prefix):
         return np.stack([np.interp(t, ts, col(f"{prefix}{i + 1}")) for i in range(n)], axis=1)
 
     q = interp("q")
-    if not np.all(np.isfinite(q)):
-        raise DesignError(f"--reference: {p}: a q column has a non-finite value")
     dt = t[1] - t[0] if t.size > 1 else 1.0
     dq = interp("dq") if "dq1" in cols else np.gradient(q, dt, axis=0)
     ddq = interp("ddq") if "ddq1" in cols else np.gradient(dq, dt, axis=0)
     return Reference(f"csv:{p.name}", t, q, dq, ddq)
+
+
+def _csv_fail(where):
+    return lambda reason: DesignError(f"{where}: {reason}")
+
+
+def check_reference(ref: Reference, spec: str) -> Reference:
+    """``ref`` if every value of q_d, dq_d, ddq_d is finite and within :data:`~rfl_codegen.validate.MAX_ABS_VALUE`
+    (every form, every column, every command: a NaN velocity would be clamped into a normal-looking run);
+    else one DesignError naming the quantity, joint and time."""
+    from ..validate import MAX_ABS_VALUE
+
+    for label, a in (("q", ref.q_d), ("dq", ref.dq_d), ("ddq", ref.ddq_d)):
+        a = np.asarray(a, dtype=float)
+        bad = ~np.isfinite(a) | (np.abs(a) > MAX_ABS_VALUE)
+        if bad.any():
+            k, j = np.argwhere(bad)[0]
+            x = a[k, j]
+            why = "is not finite" if not np.isfinite(x) else f"is beyond any joint (magnitudes at most {MAX_ABS_VALUE:g})"
+            raise DesignError(f"--reference {spec}: {label}{j + 1} at t = {ref.t[k]:g} s is {x:g}, which {why}"
+                              .replace(f"is {x:g}, which is not finite", f"is {x:g} (not finite)"))
+    return ref
 
 
 def make_reference(spec: str, t: np.ndarray, n: int, robot_name: str = "", q_l=None) -> Reference:
@@ -233,7 +265,22 @@ def make_reference(spec: str, t: np.ndarray, n: int, robot_name: str = "", q_l=N
     Returns
     -------
     Reference
+
+    Raises
+    ------
+    DesignError
+        If ``spec`` is not a reference, or any value of it (position, velocity, acceleration, every
+        joint) is not finite or beyond any joint (:func:`check_reference`).
     """
+    if not isinstance(spec, str) or len(spec) > 4096:
+        raise DesignError("--reference: expected a reference string of at most 4096 characters")
+    t = np.asarray(t, dtype=float)
+    if not np.all(np.isfinite(t)):
+        raise DesignError("--reference: the sample times must be finite")
+    return check_reference(_make_reference(spec, t, n, robot_name, q_l), spec)
+
+
+def _make_reference(spec: str, t: np.ndarray, n: int, robot_name: str, q_l) -> Reference:
     if spec == "sine" or spec.startswith("sine:"):
         if q_l is None:
             raise DesignError("--reference sine moves around the operating point: give q_l")
@@ -253,6 +300,8 @@ def make_reference(spec: str, t: np.ndarray, n: int, robot_name: str = "", q_l=N
             raise DesignError(f"--reference: bad set-point values in {spec!r}") from None
         if len(v) not in (1, n):
             raise DesignError(f"--reference: set-point needs 1 or {n} values")
+        if not all(np.isfinite(v)):
+            raise DesignError(f"--reference: set-point values must be finite, got {spec!r}")
         return setpoint(t, v if len(v) == n else v * n, n)
     if spec == "exo4":
         if n != 4:
