@@ -83,7 +83,8 @@ def test_simulate_json_series_and_csv(tmp_path):
     with path.open() as fh:
         rows = list(csv.reader(fh))
     assert rows[0][:3] == ["t", "q_d_shoulder_1", "q_d_shoulder_2"] and "tau_elbow" in rows[0]
-    assert len(rows) == 1 + 10_000 and len(rows[1]) == 1 + 5 * 4
+    assert len(rows) == 1 + 10 and len(rows[1]) == 1 + 5 * 4  # every --series-dt, as the JSON
+    assert np.allclose([float(r[0]) for r in rows[1:]], s["t"], rtol=0, atol=1e-12)
     rc, out, err = run("simulate", "exo4", "--t-end", "0.01", "--series-dt", "-1")
     assert rc == 2 and "--series-dt" in err
 

@@ -144,7 +144,7 @@ def cmd_simulate(args):
                   f"({mode}, sensors {args.sensors}, {plant_desc})", robot=plant)
         text += f"\nplot: {args.plot}"
     if args.csv:
-        _write_csv(args.csv, res, robot.joint_names)
+        _write_csv(args.csv, _series(res, args.series_dt)[1], robot.joint_names)
         text += f"\ncsv: {args.csv}"
     emit(args, payload, text)
     return 0
@@ -164,16 +164,16 @@ def _series(res, every: float):
     return stride * Ts, out
 
 
-def _write_csv(path, res, names) -> None:
-    """Every controller period: t, then q_d, q, e, tau_cmd, tau per joint (columns ``<quantity>_<joint>``)."""
+def _write_csv(path, series: dict, names) -> None:
+    """The ``series`` of :func:`_series`: t, then q_d, q, e, tau_cmd, tau per joint (columns ``<quantity>_<joint>``)."""
     import csv
 
-    cols = [getattr(res, k) for k in SERIES]
+    cols = [series[k] for k in SERIES]
     try:
         with open(path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["t"] + [f"{k}_{nm}" for k in SERIES for nm in names])
-            for i, t in enumerate(res.t):
+            for i, t in enumerate(series["t"]):
                 w.writerow([repr(float(t))] + [repr(float(c[i, j])) for c in cols for j in range(len(names))])
     except OSError as exc:
         raise RflError(f"--csv: {path}: {exc.strerror}") from None
@@ -221,9 +221,10 @@ def register(add) -> None:
     p.add_argument("--k", type=float, default=100.0, help="MSE scaling factor (the paper's k = 100)")
     p.add_argument("--window", type=float, default=None, help="metrics over the last WINDOW seconds")
     p.add_argument("--plot", help="write a PNG: position, error and torque per joint, with the limits")
-    p.add_argument("--csv", help="write the time series (every controller period) to this CSV file")
+    p.add_argument("--csv", help="write the time series (every --series-dt seconds) to this CSV file")
     p.add_argument("--series-dt", type=float, default=0.01,
-                   help="--json: time series every SERIES_DT seconds (default 0.01; 0 = every controller period)")
+                   help="--json and --csv: time series every SERIES_DT seconds (default 0.01; 0 = every "
+                        "controller period)")
     progress_opt(p)
     json_opt(p)
 
