@@ -159,9 +159,9 @@ def sha256_file(path: str | Path, where: str, limit: int = MAX_CSV_BYTES) -> str
 # ---------------------------------------------------------------- option values
 
 
-def keyvals(text: str | None, what: str, keys, example: str = "") -> dict[str, str]:
+def keyvals(text: str | None, what: str, keys, example: str = "", err=RflError) -> dict[str, str]:
     """``k1=v1,k2=v2`` as {key: value text}; an unknown key, a part without ``=`` or a key named twice
-    is one line (a duplicate is refused rather than the last one silently winning)."""
+    is one line (``err``, an RflError class; a duplicate is refused rather than the last one silently winning)."""
     out: dict[str, str] = {}
     if not text:
         return out
@@ -171,12 +171,12 @@ def keyvals(text: str | None, what: str, keys, example: str = "") -> dict[str, s
             continue
         k, eq, v = part.partition("=")
         if not eq:
-            raise RflError(f"{what}: expected key=value, got {part!r}{hint}")
+            raise err(f"{what}: expected key=value, got {part!r}{hint}")
         k = k.strip()
         if k not in keys:
-            raise RflError(f"{what}: unknown key {k!r} (use {', '.join(keys)})")
+            raise err(f"{what}: unknown key {k!r} (use {', '.join(keys)})")
         if k in out:
-            raise RflError(f"{what}: {k} given twice ({k}={out[k]} and {k}={v.strip()}); give each key once")
+            raise err(f"{what}: {k} given twice ({k}={out[k]} and {k}={v.strip()}); give each key once")
         out[k] = v.strip()
     return out
 

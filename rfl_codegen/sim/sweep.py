@@ -69,30 +69,27 @@ class SweepUncertainty:
 def parse_sweep_uncertainty(text: str | None) -> SweepUncertainty:
     """``mass=0.2,payload=0.5,viscous=0.05`` (any key may be left out); mass and payload by
     :func:`~rfl_codegen.model.uncertain.parse_uncertainty`."""
+    from ..validate import keyvals
+
     if not text:
         return SweepUncertainty()
-    rest, viscous = [], 0.0
-    for part in text.split(","):
-        k, eq, v = part.partition("=")
-        if not part.strip():
-            continue
-        if not eq:
-            raise DesignError(f"--uncertainty: expected key=value, got {part!r} (e.g. mass=0.2,payload=0.5,viscous=0.05)")
-        k = k.strip()
-        if k not in KEYS:
-            raise DesignError(f"--uncertainty: unknown key {k!r} (use {', '.join(KEYS)})")
-        if k == "viscous":
+    # a key named twice is refused (docs/cli.md, input policy), not the last one silently taken
+    given = keyvals(text, "--uncertainty", KEYS, "mass=0.2,payload=0.5,viscous=0.05", err=DesignError)
+    viscous = 0.0
+    if "viscous" in given:
+        try:
+            viscous = float(given["viscous"])
+        except ValueError:
+            raise DesignError(f"--uncertainty: viscous={given['viscous']!r} is not a number") from None
+    rest = []
+    for k in ("mass", "payload"):
+        if k in given:
             try:
-                viscous = float(v)
-            except ValueError:
-                raise DesignError(f"--uncertainty: viscous={v.strip()!r} is not a number") from None
-        else:
-            try:
-                if not float(v) >= 0:
-                    raise DesignError(f"--uncertainty: {k} must be a finite number >= 0, got {v.strip()}")
+                if not float(given[k]) >= 0:
+                    raise DesignError(f"--uncertainty: {k} must be a finite number >= 0, got {given[k]}")
             except ValueError:
                 pass  # parse_uncertainty names it
-            rest.append(part)
+            rest.append(f"{k}={given[k]}")
     u = parse_uncertainty(",".join(rest))
     return SweepUncertainty(u.mass, u.payload, viscous)
 
@@ -137,6 +134,7 @@ class SweepSpec:
     window: float | None
     saturate: bool
     design: dict = field(default_factory=dict)
+    inputs: dict = field(default_factory=dict)  # sha256 of every file the sweep reads beyond the spec (a CSV reference)
 
     def as_dict(self) -> dict:
         return {"schema": SCHEMA, **asdict(self)}
@@ -213,8 +211,13 @@ def _fmt(x) -> str:
     return repr(float(x))
 
 
+INT_COLUMNS = ("sample", "periods", "diverged")
+"""Columns written as integers, fresh or resumed (issue 21: a resumed file had ``12.0`` where a fresh one has ``12``)."""
+
+
 def read_rows(path: Path, cols: list[str]) -> list[list]:
-    """The complete rows of a results file (a torn or malformed line is dropped)."""
+    """The complete rows of a results file (a torn or malformed line is dropped), each value of the
+    type a fresh run gives it: the :data:`INT_COLUMNS` int, the controller str, the rest float."""
     rows = []
     if not path.exists():
         return rows
@@ -229,7 +232,7 @@ def read_rows(path: Path, cols: list[str]) -> list[list]:
         if len(line) != len(cols) or not lines[k].endswith("\n"):
             continue
         try:
-            row = [int(line[0]), line[1], *(float(v) for v in line[2:])]
+            row = [v if c == "controller" else int(v) if c in INT_COLUMNS else float(v) for c, v in zip(cols, line)]
         except ValueError:
             continue
         rows.append(row)
@@ -320,6 +323,11 @@ def prepare(design, controllers, unc: SweepUncertainty, samples: int, seed: int,
     x0 = np.concatenate([ref.q_d[0], ref.dq_d[0]])
     s0 = np.asarray(initial_sensor_state(cfg.sensors, ref.q_d[0], ref.dq_d[0]), dtype=float)
     k_window = 0 if window is None else int(np.argmax(ref.t >= ref.t[-1] - window + 1e-12))
+    inputs = {}
+    if reference.startswith("csv:"):  # its content, not its name: an edit in place or another folder's file
+        from ..validate import MAX_CSV_BYTES, sha256_file
+
+        inputs["reference_sha256"] = sha256_file(reference[4:], f"--reference: {reference[4:]}", MAX_CSV_BYTES)
     from ..control.laws import controller_function
 
     sources = {}
@@ -334,7 +342,8 @@ def prepare(design, controllers, unc: SweepUncertainty, samples: int, seed: int,
                      design={"model": _spec_digest(robot),
                              "point": [float(v) for v in design.q_l],
                              "lambda1": None if design.lambda1 is None else np.asarray(design.lambda1).tolist(),
-                             "lambda2": None if design.lambda2 is None else np.asarray(design.lambda2).tolist()})
+                             "lambda2": None if design.lambda2 is None else np.asarray(design.lambda2).tolist()},
+                     inputs=inputs)
     ctx = Context(sources=sources, R=np.asfortranarray(R), x0=x0, s0=s0, k_window=k_window, Ts=Ts_)
     return spec, P, ctx
 
@@ -345,16 +354,53 @@ def run_sweep(spec: SweepSpec, P: np.ndarray, ctx: Context, out_dir: str | Path,
     out = Path(out_dir)
     cols = columns(spec.joints)
     definition = spec.as_dict()
-    csv_path, json_path = out / "runs.csv", out / "sweep.json"
-    if json_path.exists():
-        try:
-            old = json.loads(json_path.read_text())
-        except ValueError:
-            old = None
-        if old != json.loads(json.dumps(definition)):
-            raise DesignError(f"{out}: holds a different sweep (its sweep.json differs); use another --out")
+    _same_sweep(out / "sweep.json", definition, out)
     out.mkdir(parents=True, exist_ok=True)
-    done = read_rows(csv_path, cols)
+    lock = _lock(out)
+    try:
+        return _run_locked(spec, P, ctx, out, cols, definition, workers, client, progress_bar, batch_size)
+    finally:
+        lock.close()
+
+
+def _same_sweep(json_path: Path, definition: dict, out: Path) -> None:
+    """Refuse a folder whose sweep.json is another campaign's (or not a sweep.json at all)."""
+    from ..errors import RflError
+    from ..validate import load_json
+
+    if not json_path.exists():
+        return
+    try:
+        old = load_json(json_path)
+    except RflError:
+        old = None
+    if old != json.loads(json.dumps(definition)):
+        raise DesignError(f"{out}: holds a different sweep (its sweep.json differs); use another --out")
+
+
+def _lock(out: Path):
+    """An exclusive lock on ``out/.sweep.lock`` for this process, or one line if another sweep holds it
+    (two sweeps into one folder would both run every row)."""
+    fh = open(out / ".sweep.lock", "a+")
+    try:
+        import fcntl
+    except ImportError:  # no POSIX locks (Windows): no protection, as before
+        return fh
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise DesignError(f"{out}: another sweep is running into this folder; wait for it to finish (it "
+                          "resumes from its rows) or use another --out") from None
+    return fh
+
+
+def _run_locked(spec, P, ctx, out, cols, definition, workers, client, progress_bar, batch_size) -> SweepResult:
+    csv_path, json_path = out / "runs.csv", out / "sweep.json"
+    _same_sweep(json_path, definition, out)  # again, now that no other sweep can write it
+    done = [r for r in read_rows(csv_path, cols) if 0 <= r[0] < spec.samples and r[1] in spec.controllers
+            and r[2 : 2 + P.shape[1]] == P[r[0]].tolist()]  # a row of other parameters is run again
+    done = list({(r[0], r[1]): r for r in reversed(done)}.values())[::-1]  # a row written twice counts once
     seen = {(r[0], r[1]) for r in done}
     json_path.write_text(json.dumps(definition, indent=1) + "\n")
     _write_rows(csv_path, cols, done)
@@ -529,7 +575,7 @@ def plot(res: SweepResult, summ: dict, path: str | Path) -> Path:
         data, labels = [], []
         for c in sp.controllers:
             E = res.metric(c, "max_e")[:, k]
-            data.append(E[np.isfinite(E)] if E.size else E)
+            data.append(E[np.isfinite(E) & (E > 0)])  # a log axis: diverged (inf) and exact (0) runs are left out
             labels.append(c)
         ax.boxplot(data, whis=(0, 100), widths=0.5)
         rng = np.random.default_rng(0)
@@ -540,7 +586,11 @@ def plot(res: SweepResult, summ: dict, path: str | Path) -> Path:
                 ax.hlines(b[k], i + 0.6, i + 1.4, colors=colors[i % len(colors)], linestyles="--",
                           label=f"certified bound ({c})")
         ax.set_xticks(range(1, len(labels) + 1), labels, rotation=15)
-        ax.set_yscale("log")
+        if any(e.size for e in data) or ax.get_legend_handles_labels()[0]:
+            ax.set_yscale("log")
+        else:  # every run diverged (or tracked exactly): still a figure, saying so
+            ax.text(0.5, 0.5, "no run with a finite error > 0", ha="center", va="center", transform=ax.transAxes,
+                    fontsize=8)
         ax.set_title(sp.joints[k])
         if k == 0:
             ax.set_ylabel("max |e| over the run")
