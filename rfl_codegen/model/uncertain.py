@@ -74,17 +74,11 @@ class Uncertainty:
 
 def parse_uncertainty(text: str | None) -> Uncertainty:
     """Parse ``mass=0.2,payload=0.5`` (either key may be left out)."""
-    if not text:
-        return Uncertainty()
+    from ..validate import keyvals
+
     vals: dict[str, float] = {}
-    for part in text.split(","):
-        if not part.strip():
-            continue
-        if "=" not in part:
-            raise DesignError(f"--uncertainty: expected key=value, got {part!r} (e.g. mass=0.2,payload=0.5)")
-        k, v = (s.strip() for s in part.split("=", 1))
-        if k not in ("mass", "payload"):
-            raise DesignError(f"--uncertainty: unknown key {k!r} (use mass, payload)")
+    # a key named twice is refused, not the last one silently taken (docs/cli.md, input policy)
+    for k, v in keyvals(text, "--uncertainty", ("mass", "payload"), "mass=0.2,payload=0.5", err=DesignError).items():
         try:
             vals[k] = float(v)
         except ValueError:
