@@ -37,6 +37,14 @@ class Parser(argparse.ArgumentParser):
             self.exit(2)
         self.exit(2, f"rfl-codegen: error: {message}\n")
 
+    def parse_args(self, args=None, namespace=None):
+        ns = super().parse_args(args, namespace)
+        try:
+            check_numbers(ns)  # sizes and times bounded before anything is allocated or forked
+        except RflError as exc:
+            self.error(str(exc))
+        return ns
+
     def _get_values(self, action, arg_strings):
         # argparse (Python < 3.12) strips a value "--" (``--ts=--``) and hands the option an empty list
         if action.nargs is None and action.option_strings and arg_strings == ["--"]:
@@ -53,6 +61,59 @@ def floats(text: str, what: str) -> list[float]:
     if not vals:
         raise RflError(f"{what}: no values given")
     return vals
+
+
+DAY = 86400.0
+NUMBER_LIMITS = {
+    # (command or None for every command, dest): (kind, low, high, low is excluded, unit)
+    ("analyze", "samples"): ("int", 16, 1_000_000, False, ""),
+    ("crosscheck", "samples"): ("int", 1, 1_000_000, False, ""),
+    ("sweep", "samples"): ("int", 1, 2**20, False, ""),
+    (None, "seed"): ("int", 0, 2**63 - 1, False, ""),
+    (None, "t_end"): ("float", 0.0, 1e6, True, "s"),
+    (None, "dt"): ("float", 1e-9, 1.0, False, "s"),
+    (None, "ts"): ("float", 1e-9, 1e3, False, "s"),
+    (None, "window"): ("float", 0.0, 1e6, True, "s"),
+    (None, "T"): ("float", 1e-6, 1e6, False, "s"),
+    (None, "budget"): ("float", 0.0, 7 * DAY, True, "s"),
+    (None, "cert_budget"): ("float", 0.0, 7 * DAY, True, "s"),
+    (None, "series_dt"): ("float", 0.0, 1e6, False, "s"),
+    (None, "k"): ("float", 0.0, 1e12, True, ""),
+    (None, "mismatch"): ("float", 0.0, 1e3, True, ""),
+}
+"""The range of every numeric option (docs/cli.md, input policy): a value outside is one line naming the
+limit, checked right after parsing, before any work."""
+JOINT_LISTS = ("q0", "e0", "de0")
+"""List options of joint values: finite and within :data:`~rfl_codegen.validate.MAX_ABS_VALUE` (``--at`` too,
+by :func:`parse_at`)."""
+
+
+def check_numbers(args) -> None:
+    """Every numeric option of ``args`` within :data:`NUMBER_LIMITS`, ``--workers`` within the processors
+    this process may use; RflError in one line naming the option and its limit."""
+    from ..validate import bounded_float, bounded_int, finite_values, usable_cpus
+
+    cmd = getattr(args, "command", None)
+    for dest in {d for _, d in NUMBER_LIMITS}:
+        x = getattr(args, dest, None)
+        lim = NUMBER_LIMITS.get((cmd, dest)) or NUMBER_LIMITS.get((None, dest))
+        if x is None or lim is None:
+            continue
+        kind, lo, hi, lo_open, unit = lim
+        what = "--" + dest.replace("_", "-")
+        if kind == "int":
+            bounded_int(x, what, lo, hi)
+        else:
+            if lo_open and not (isinstance(x, (int, float)) and x > lo and x < float("inf")):
+                raise RflError(f"{what}: must be a finite number > {lo:g}, got {x}")
+            bounded_float(x, what, lo, hi, unit, lo_open)
+    workers = getattr(args, "workers", None)
+    if workers is not None:
+        bounded_int(workers, "--workers", 1, usable_cpus(), "the processors this machine lets the sweep run on")
+    for dest in JOINT_LISTS:
+        text = getattr(args, dest, None)
+        if isinstance(text, str) and text:
+            finite_values(floats(text, "--" + dest), "--" + dest)
 
 
 def robot_arg(p: argparse.ArgumentParser) -> None:
@@ -90,6 +151,9 @@ def parse_at(robot, text: str | None):
         raise RflError(f"--at: {robot.name} has {robot.n} joints, got {len(vals)} values")
     if not all(np.isfinite(vals)):
         raise RflError("--at: values must be finite")
+    from ..validate import finite_values
+
+    finite_values(vals, "--at")  # and within any joint's range (1e300 overflowed the analysis)
     return np.array(vals)
 
 
@@ -232,6 +296,7 @@ def show_progress(args) -> bool | None:
     return getattr(args, "progress", None)
 
 
-__all__ = ["JSON_SCHEMA", "REFERENCE_HELP", "Parser", "add_design_opts", "design_from_args", "emit", "emit_error",
+__all__ = ["JSON_SCHEMA", "NUMBER_LIMITS", "REFERENCE_HELP", "Parser", "add_design_opts", "check_numbers",
+           "design_from_args", "emit", "emit_error",
            "floats", "gains_from_args", "json_opt", "lambda_options", "load_robot_arg", "parse_at", "progress_opt",
            "reference_from_args", "reference_label", "robot_arg", "show_progress", "with_schema"]
