@@ -25,7 +25,7 @@ EXAMPLES = {
     "analyze": "rfl-codegen analyze exo4 --reference exo4 --uncertainty mass=0.2",
     "generate": "rfl-codegen generate exo4 --out build/gen --precision float",
     "check": "rfl-codegen check generated/",
-    "crosscheck": "rfl-codegen crosscheck generated/exo4_double --samples 1000",
+    "crosscheck": "rfl-codegen crosscheck generated/double/exo4 --samples 1000",
     "opcount": "rfl-codegen opcount exo4 --json",
     "simulate": "rfl-codegen simulate exo4 --controller taylor_pd --reference exo4 --sensors exo4 --window 4",
     "reproduce": "rfl-codegen reproduce --out build/reproduce",
