@@ -113,7 +113,7 @@ def cmd_check(args):
 def cmd_crosscheck(args):
     from ..codegen.build import CLibrary, compile_shared, load_manifest
     from ..codegen.crosscheck import crosscheck_library
-    from ..codegen.manifest import robot_for_manifest
+    from ..codegen.manifest import robot_for_manifest, verify_package
     from ..report.format import table
 
     if args.samples < 1:
@@ -124,6 +124,7 @@ def cmd_crosscheck(args):
     rows_out, results = [], []
     for pkg_dir in find_packages(Path(args.dir)):
         man = load_manifest(pkg_dir)
+        verify_package(pkg_dir, man)  # every file as generated, every exported function listed (#21)
         robot = robot_for_manifest(man, args.spec, pkg_dir, strict=True)
         with tempfile.TemporaryDirectory(prefix="rfl-crosscheck-") as tmp:
             if args.target == "host":

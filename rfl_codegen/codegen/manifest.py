@@ -13,8 +13,10 @@ but the options.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 from pathlib import Path
 
 from ..control.design import Design, given_design, make_design
@@ -95,6 +97,99 @@ def validate_manifest(man, where) -> dict:
     return man
 
 
+_DECL = re.compile(r"^\s*int\s+([A-Za-z_]\w*)\s*\(([^)]*)\)\s*;", re.M)
+_ARRAY = re.compile(r"^(const\s+)?[A-Za-z_]\w*\s+([A-Za-z_]\w*)\s*\[\s*(\d+)\s*\]$")
+_POINTER = re.compile(r"^(const\s+)?([A-Za-z_]\w*)\s*\*\s*([A-Za-z_]\w*)$")
+
+
+def header_functions(header_text: str, prefix: str) -> dict[str, tuple[list, list]]:
+    """The functions a package's API header exports: {C name: (inputs, outputs)}, each a list of
+    [name, size] as in the manifest (the params struct ``p`` has size None); the re-entrant ``_r``
+    twins are folded into their function."""
+    out = {}
+    for name, params in _DECL.findall(header_text):
+        if not name.startswith(prefix + "_"):
+            continue
+        ins, outs = [], []
+        for arg in (a.strip() for a in params.split(",")):
+            if arg in ("", "void"):
+                continue
+            m = _ARRAY.match(arg)
+            if m:
+                (ins if m.group(1) else outs).append([m.group(2), int(m.group(3))])
+                continue
+            m = _POINTER.match(arg)
+            if m and m.group(3) == "p":
+                ins.append(["p", None])
+            elif m and m.group(3) == "work" and name.endswith("_r"):
+                continue
+            else:
+                ins.append([arg, None])  # an argument of no known form: it cannot match the manifest
+        if name.endswith("_r") and name[:-2] in out:
+            continue
+        out[name] = (ins, outs)
+    return out
+
+
+def verify_package(pkg_dir: str | Path, man: dict) -> None:
+    """Before a package is cross-checked: every file the manifest lists has the sha256 it records (an
+    edited C file is not the generated one), and every function the API header exports is listed in
+    the manifest under its own name with the header's signature, so that the cross-check covers it.
+
+    Raises
+    ------
+    RflError
+        In one line, naming the package and the first file or function that does not match.
+    """
+    from ..validate import MAX_FILE_BYTES, read_bytes
+
+    pkg_dir = Path(pkg_dir)
+    prefix = man["robot"]["prefix"]
+    files = man["files"]
+    for name in (f"{prefix}.h", f"{prefix}.c", f"{prefix}_casadi.c", f"{prefix}_casadi.h"):
+        if name not in files:
+            raise RflError(f"{pkg_dir}: the manifest lists no sha256 of {name}: not a package this tool generated")
+    texts = {}
+    for name, sha in sorted(files.items()):
+        if not isinstance(sha, str) or not re.fullmatch(r"[0-9a-f]{64}", sha):
+            raise RflError(f"{pkg_dir}: manifest files.{name} must be a sha256 (64 hex digits)")
+        if Path(name).name != name or name in (".", ".."):
+            raise RflError(f"{pkg_dir}: manifest files lists {name!r}, which is not a file of the package folder")
+        data = read_bytes(pkg_dir / name, f"{pkg_dir}: {name}", 16 * MAX_FILE_BYTES)
+        got = hashlib.sha256(data).hexdigest()
+        if got != sha:
+            raise RflError(f"{pkg_dir}: {name} is not the file the manifest records (sha256 {got[:12]}, manifest "
+                           f"{sha[:12]}): it was edited after generation; regenerate the package")
+        texts[name] = data
+    try:
+        header = texts[f"{prefix}.h"].decode("utf-8")
+    except UnicodeDecodeError:
+        raise RflError(f"{pkg_dir}: {prefix}.h is not UTF-8 text") from None
+    exported = header_functions(header, prefix)
+    listed = {f["c_name"]: (name, f) for name, f in man["functions"].items()}
+    for c_name, (ins, outs) in exported.items():
+        if c_name not in listed:
+            raise RflError(f"{pkg_dir}: {prefix}.h exports {c_name}, which the manifest does not list, so it would "
+                           "not be cross-checked; regenerate the package")
+        name, f = listed[c_name]
+        want_in = [[a, None if a == "p" else k] for a, k in f["inputs"]]
+        if ins != want_in or outs != [list(o) for o in f["outputs"]]:
+            raise RflError(f"{pkg_dir}: the manifest's signature of {name} ({_sig(f['inputs'], f['outputs'])}) is not "
+                           f"the one {prefix}.h declares ({_sig(ins, outs)})")
+    for c_name, (name, _) in listed.items():
+        if c_name != f"{prefix}_{name}":
+            raise RflError(f"{pkg_dir}: manifest functions.{name}.c_name is {c_name!r}, not {prefix}_{name}")
+        if c_name not in exported:
+            raise RflError(f"{pkg_dir}: the manifest lists {name}, which {prefix}.h does not declare")
+
+
+def _sig(ins, outs) -> str:
+    def one(a):
+        return a[0] if a[1] is None else f"{a[0]}[{a[1]}]"
+
+    return ", ".join(one(a) for a in ins) + " -> " + ", ".join(one(a) for a in outs)
+
+
 def is_bundled(robot: Robot) -> bool:
     """True if ``robot`` was loaded from a bundled spec by name."""
     spec = robot.spec
@@ -163,5 +258,5 @@ def _robot_for_manifest(man: dict, spec_path: str | None, pkg_dir) -> Robot:
     raise RflError(f"package of {r['name']!r} was generated from {r['spec']}, not a bundled robot: give --spec PATH")
 
 
-__all__ = ["design_from_manifest", "is_bundled", "manifest_bytes", "options_of", "robot_for_manifest", "source_ref",
-           "validate_manifest"]
+__all__ = ["design_from_manifest", "header_functions", "is_bundled", "manifest_bytes", "options_of",
+           "robot_for_manifest", "source_ref", "validate_manifest", "verify_package"]
