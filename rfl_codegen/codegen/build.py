@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import ctypes
-import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -51,19 +50,16 @@ def run(cmd: list[str], cwd: str | Path | None = None, timeout: float = 300) -> 
 
 def load_manifest(pkg_dir: str | Path) -> dict:
     """A package's manifest.json, checked for the shape the tools read (BuildError in one line if not)."""
+    from ..validate import load_json
     from .manifest import validate_manifest
 
     p = Path(pkg_dir) / "manifest.json"
-    try:
-        man = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise BuildError(f"{pkg_dir}: no manifest.json (not a generated package)") from None
-    except IsADirectoryError:
-        raise BuildError(f"{p} is a folder, not the package's manifest") from None
-    except OSError as exc:
-        raise BuildError(f"{p}: cannot read ({exc.strerror})") from None
-    except ValueError as exc:
-        raise BuildError(f"{p}: not valid JSON ({exc})") from None
+    if not p.exists():
+        raise BuildError(f"{pkg_dir}: no manifest.json (not a generated package)")
+    if p.is_dir():
+        raise BuildError(f"{p} is a folder, not the package's manifest")
+    # size, UTF-8, JSON syntax, nesting depth, field lengths, finite numbers: rfl_codegen.validate
+    man = load_json(p, str(p), err=lambda reason: BuildError(f"{p}: {reason}"))
     return validate_manifest(man, p)
 
 

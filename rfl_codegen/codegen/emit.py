@@ -371,7 +371,7 @@ def _user_files(target: Path, pkg: Package) -> list[Path]:
         man = json.loads((target / "manifest.json").read_text())
         if isinstance(man, dict) and isinstance(man.get("files"), dict):
             old = set(man["files"])
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         pass
     keep = []
     for p in sorted(target.iterdir()):
@@ -389,7 +389,7 @@ def _unchanged(target: Path, pkg: Package) -> bool:
         if any((target / k).read_bytes() != v for k, v in pkg.files.items()):
             return False
         old = json.loads((target / "manifest.json").read_text())["files"]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, RecursionError):
         return False
     names = {p.name for p in target.iterdir()}
     return set(old) <= set(pkg.files) and not any(_OLD_TMP.match(n) for n in names)
