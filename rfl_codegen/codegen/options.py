@@ -258,7 +258,10 @@ def compile_warning(flops: dict[str, int]) -> str | None:
 def check_prefix(prefix) -> str:
     """``prefix`` if it can start every C symbol of a package: an identifier (ASCII letters, digits,
     underscores, not starting with a digit), not a C keyword, not reserved to the implementation
-    (``_X...``, ``__...``), at most :data:`MAX_PREFIX` characters; else GenerationError."""
+    (``_X...``, ``__...``), at most :data:`MAX_PREFIX` characters; else GenerationError.
+
+    CasADi's names (``<prefix>_cg_<function>``) also refuse a leading underscore (reserved in C at
+    file scope too), two underscores in a row anywhere and so a trailing one: refused here, up front."""
     if not isinstance(prefix, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", prefix):
         raise GenerationError(f"--prefix: must be a C identifier (letters, digits, underscores, not starting with a "
                               f"digit), got {prefix!r}")
@@ -267,6 +270,15 @@ def check_prefix(prefix) -> str:
     if prefix.startswith("__") or re.match(r"_[A-Z]", prefix):
         raise GenerationError(f"--prefix: {prefix!r} is reserved to the C implementation (leading __ or _ and a "
                               "capital)")
+    if prefix.startswith("_"):
+        raise GenerationError(f"--prefix: {prefix!r} starts with an underscore (reserved in C at file scope, and "
+                              "refused in CasADi's function names); start with a letter")
+    if "__" in prefix:
+        raise GenerationError(f"--prefix: {prefix!r} has two underscores in a row, which CasADi's function names "
+                              "refuse; use single underscores")
+    if prefix.endswith("_"):
+        raise GenerationError(f"--prefix: {prefix!r} ends with an underscore, which makes two in a row before the "
+                              "function names (refused by CasADi); drop it")
     if len(prefix) > MAX_PREFIX:
         raise GenerationError(f"--prefix: at most {MAX_PREFIX} characters, got {len(prefix)}")
     return prefix
