@@ -50,6 +50,11 @@ def cmd_analyze(args):
         raise RflError("--samples: at least 16")
     if args.T is not None and not (args.T > 0 and np.isfinite(args.T)):
         raise RflError("--T: the Gramian window must be a finite number of seconds > 0")
+    if args.region:  # a key named twice is refused, every value finite and within any joint's range
+        from ..validate import finite_values, keyvals
+
+        for k, v in keyvals(args.region, "--region", ("q", "dq", "ddq"), "q=0.1,dq=0.5,ddq=2").items():
+            finite_values(floats(v.replace(":", ","), f"--region {k}"), f"--region {k}")
     user_region = parse_region(args.region, robot.n) if args.region else None
     reference = args.reference or _default_reference(design)
     e0 = floats(args.e0, "--e0") if args.e0 else None
