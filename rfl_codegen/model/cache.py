@@ -1,6 +1,6 @@
 """A user cache of lowered URDF models, so that a URDF robot loads in milliseconds after the first time.
 
-Loading a URDF costs about 3 s, nearly all of it importing yourdfpy (and
+Loading a URDF cost about 3 s when yourdfpy read it (importing it and
 trimesh behind it); lowering the chain itself takes milliseconds.  The cache
 stores the lowered spec document (plain JSON) keyed by the sha256 of the
 file's bytes, the requested base and tip, the cache format and the package

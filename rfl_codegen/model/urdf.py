@@ -1,4 +1,4 @@
-"""URDF robots: parse with yourdfpy, select a serial chain, lower it to a :class:`RobotSpec`.
+"""URDF robots: read the joints and inertials, select a serial chain, lower it to a :class:`RobotSpec`.
 
 What is supported (``docs/urdf.md``): revolute, continuous and prismatic joints
 along any axis, fixed joints (their links merged into the parent, inertia
@@ -18,12 +18,12 @@ import math
 from pathlib import Path
 
 import numpy as np
-import yourdfpy  # a runtime dependency (this module is imported only for a URDF)
 
 from ..errors import SpecError
 from .chain import rpy_matrix
 from .spec import JointSpec, Kinematics, Limits, RobotSpec
 from .urdf_lowered import spec_from_lowered
+from .urdf_read import read_urdf
 
 MOVABLE = ("revolute", "continuous", "prismatic")
 
@@ -58,7 +58,7 @@ def _placement(T: np.ndarray, source: str, where: str) -> tuple[list[float], lis
 
 
 def _check_names_and_numbers(source: str, links, joints) -> None:
-    """Refuse what yourdfpy accepts silently: empty or repeated names, non-finite origins and axes."""
+    """Refuse what the format leaves open: empty or repeated names, non-finite origins and axes."""
     for kind, items in (("link", links), ("joint", joints)):
         seen = set()
         for it in items:
@@ -77,7 +77,7 @@ def _check_names_and_numbers(source: str, links, joints) -> None:
             raise SpecError(source, f"link {lk.name}.inertial.origin", "must be finite numbers")
 
 
-# the numeric attributes yourdfpy reads, by element: how many numbers each holds
+# the numeric attributes the reader reads, by element: how many numbers each holds
 _NUMERIC = {
     "origin": {"xyz": 3, "rpy": 3},
     "axis": {"xyz": 3},
@@ -90,7 +90,7 @@ _NUMERIC = {
 
 def _check_numeric_attributes(source: str, root) -> None:
     """Refuse a numeric attribute that is not the right count of numbers (``xyz="1 2"``, ``value="abc"``)
-    by its joint or link, before yourdfpy fails on it with a numpy message."""
+    by its joint or link, before the reader converts it."""
     def walk(el, owner):
         for child in el:
             spec = _NUMERIC.get(child.tag, {}) if owner else {}
@@ -176,8 +176,8 @@ def lower_urdf(path: str | Path, base: str | None = None, tip: str | None = None
         raise SpecError(source, "", "file not found") from None
     except OSError as exc:
         raise SpecError(source, "", f"cannot read: {exc.strerror}") from None
-    # yourdfpy silently recovers from broken XML: refuse it first, with its line (a well-formedness
-    # check by the standard library's parser; the URDF itself is read by yourdfpy)
+    # the standard library's XML parser (broken XML refused with its line), then the joints and inertials
+    # (rfl_codegen.model.urdf_read: no mesh is read)
     import xml.etree.ElementTree as ET
 
     try:
@@ -185,20 +185,7 @@ def lower_urdf(path: str | Path, base: str | None = None, tip: str | None = None
     except ET.ParseError as exc:
         raise SpecError(source, "", f"malformed URDF: {exc}") from None
     _check_numeric_attributes(source, root)
-    import logging
-
-    log = logging.getLogger("yourdfpy")
-    level = log.level
-    log.setLevel(logging.CRITICAL)
-    try:
-        urdf = yourdfpy.URDF.load(str(p), build_scene_graph=False, load_meshes=False,
-                                  build_collision_scene_graph=False, load_collision_meshes=False)
-    except Exception as exc:  # yourdfpy raises lxml/ValueError/KeyError variants on bad content
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise SpecError(source, "", f"malformed URDF: {msg}") from None
-    finally:
-        log.setLevel(level)
-    robot = urdf.robot
+    robot = read_urdf(source, root)
     links = {lk.name: lk for lk in robot.links}
     joints = list(robot.joints)
     _check_names_and_numbers(source, robot.links, joints)
