@@ -289,11 +289,44 @@ def connect(scheduler: str, timeout: float = 5.0):
         ok = False
     if not ok:
         raise DesignError(f"--scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
+    if u.scheme == "tcp":
+        _probe_scheduler(scheduler, u.hostname, u.port, timeout)
     try:
         return Client(scheduler, timeout=f"{timeout}s")
-    except (OSError, TimeoutError, ValueError) as exc:
+    except Exception as exc:  # whatever answers there is not trusted: one line, never a traceback
         raise DesignError(f"--scheduler: cannot reach {scheduler} ({type(exc).__name__}: "
                           f"{str(exc).splitlines()[0] if str(exc) else 'timed out'})") from None
+
+
+def _probe_scheduler(scheduler: str, host: str, port: int, timeout: float) -> None:
+    """A Dask scheduler sends its handshake as soon as a connection opens: an 8-byte little-endian
+    length, then that many bytes (some tens).  Something else (an HTTP server, a silent port) is one
+    line within ``timeout`` seconds, not a hang or a multi-exabyte allocation in Dask's reader."""
+    import socket
+    import struct
+
+    head = None
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            sock.settimeout(timeout)
+            head = b""
+            deadline = time.monotonic() + timeout
+            while len(head) < 8 and time.monotonic() < deadline:
+                chunk = sock.recv(8 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+    except TimeoutError:
+        if head is None:
+            raise DesignError(f"--scheduler: cannot reach {scheduler} (no connection within {timeout:g} s)") from None
+    except OSError as exc:
+        raise DesignError(f"--scheduler: cannot reach {scheduler} ({exc.strerror or exc})") from None
+    if len(head) < 8:
+        raise DesignError(f"--scheduler: {scheduler} sent no Dask handshake within {timeout:g} s: not a Dask "
+                          "scheduler")
+    if not 0 < struct.unpack("<Q", head)[0] < 2**20:
+        raise DesignError(f"--scheduler: {scheduler} does not speak Dask's protocol (it sent {head!r}): not a Dask "
+                          "scheduler")
 
 
 def _spec_digest(robot) -> str:
