@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from rfl_codegen import load_robot
+from rfl_codegen.certify.region import OUT_OF_REGION, CertifiedRegion, bounds, face_states, region_status
 from rfl_codegen.codegen.build import CLibrary, compile_shared, load_manifest
 from rfl_codegen.codegen.check import check_package
 from rfl_codegen.codegen.crosscheck import check_states, crosscheck_library, expected_region
-from rfl_codegen.certify.region import OUT_OF_REGION, CertifiedRegion, bounds, face_states, region_status
 
 from .conftest import need_tool
 
@@ -157,11 +157,12 @@ def _region_cases(doc):
         ({**rec, "design": {**des, "operating_point": {**des["operating_point"], "q_l": [0.1]}}},
          "another operating point"),
         ({**rec, "robot_sha256": "0" * 64}, "another version of the robot's spec"),
-        ({**rec, "q_hi": [10.0]}, "leaves its position limits"),
+        ({**rec, "q_hi": [rec["q_lo"][0] + 1e-9]}, "does not contain the range of its reference"),
+        ({**rec, "q_hi": [13.0]}, "leaves its position limits"),
         ({**rec, "tube_e": ["0.1"]}, "tube_e must be a list of numbers"),
         ({**rec, "q_lo": [float("nan")]}, "non-finite"),
         ({**rec, "q_lo": [1e300]}, "lower bound is above its upper bound"),
-        ({**rec, "schema": "other"}, "schema must be"),
+        ({**rec, "schema": "other"}, "nor a region record"),
         ({k: v for k, v in rec.items() if k != "design"}, "design must name the operating point"),
     ]
 

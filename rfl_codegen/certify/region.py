@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import GenerationError
+from ..errors import GenerationError, RflError
 
 OUT_OF_REGION = 2  # the status bit; SATURATED is 1 (templates/c/api.h.jinja2)
 _KEYS = ("q_lo", "q_hi", "dq_lo", "dq_hi", "tube_e", "tube_de")
@@ -200,6 +200,7 @@ class CertifiedRegion:
                 raise _err(opt, f"{src} does not give {k}: it cannot be matched with the design")
             if not np.allclose(np.asarray(self.design[k], float), v, rtol=1e-9, atol=1e-12):
                 raise _err(opt, f"{src} certifies other gains ({k} differs): {hint}")
+        self._check_reference(design, src)
         for j, js in enumerate(robot.spec.joints):
             lim = js.limits
             if lim.position is not None and (self.q_lo[j] < lim.position[0] or self.q_hi[j] > lim.position[1]):
@@ -208,6 +209,33 @@ class CertifiedRegion:
             if lim.velocity is not None and (self.dq_lo[j] < lim.velocity[0] or self.dq_hi[j] > lim.velocity[1]):
                 raise _err(opt, f"{src}: joint {robot.joint_names[j]}'s box dq in [{self.dq_lo[j]:.6g}, "
                                 f"{self.dq_hi[j]:.6g}] leaves its velocity limits")
+
+
+    def _check_reference(self, design, src: str) -> None:
+        """The box must contain the range of a closed-form reference it names (the tube is around it)."""
+        from ..sim.references import symbolic_reference
+
+        if not self.reference:
+            return
+        try:
+            sym = symbolic_reference(self.reference, design.robot.n, design.robot.name, q_l=design.lin.point.q_l)
+        except RflError:
+            sym = None
+        if sym is None:  # a sampled reference (csv): not re-read here
+            return
+        from .closed_loop import ReferenceEnclosure
+
+        lo, hi = ReferenceEnclosure(self.reference, design, 1.0).slabs(
+            np.linspace(0.0, sym.period, 2001) if sym.period else None)
+        n = self.n
+        rq_lo, rq_hi = lo[:n].min(axis=1), hi[:n].max(axis=1)
+        rv_lo, rv_hi = lo[n:2 * n].min(axis=1), hi[n:2 * n].max(axis=1)
+        bad = np.flatnonzero((np.asarray(self.q_lo) > rq_lo) | (np.asarray(self.q_hi) < rq_hi)
+                             | (np.asarray(self.dq_lo) > rv_lo) | (np.asarray(self.dq_hi) < rv_hi))
+        if bad.size:
+            j = int(bad[0])
+            raise _err("--certified-region", f"{src}: the box of joint {design.robot.joint_names[j]} does not contain "
+                                             f"the range of its reference {self.reference!r}")
 
 
 def read_certified_region(path: str | Path, source: str | None = None) -> CertifiedRegion:

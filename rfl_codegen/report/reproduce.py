@@ -264,14 +264,14 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
     from ..certify import certify_tracking
 
     with progress.ambient(1, "certificate", flag=False):  # its own steps stay off the report's bar
-        tc = certify_tracking(de, "taylor_pd", "exo4", budget=30)
+        tc = certify_tracking(de, "taylor_pd", "exo4", budget=300, starts="reference_t0")  # the run starts at t = 0
     progress.advance(1)
     md += ["## The tracking certificate (`rfl-codegen analyze exo4 --reference exo4`)", "",
            f"Verdict for Taylor-PD (eq. 8) on (36), exact model, continuous loop with exact state feedback: "
            f"**{tc.verdict}**.", ""]
     md += [f"* {r}" for r in tc.reasons] + ([""] if tc.reasons else [])
     if tc.certified:
-        md += [f"Guaranteed |q_d - q| per joint for all time from a start on the reference: "
+        md += [f"Guaranteed |q_d - q| per joint for all time, for {tc.starts.describe()}: "
                f"{', '.join(f'{x:.3g}' for x in tc.tracking_bound)} rad ({tc.method} certificate).", ""]
         md += [f"* {nt}" for nt in tc.notes] + [""]
     md += ["The paper's section 4 assumes a constant bound xi_bar on the remainder; along (36) the remainder "
