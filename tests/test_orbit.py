@@ -138,10 +138,10 @@ def test_orbit_data_is_exact_at_a_point():
     data = np.array(loop.num_data(z)).ravel()
     M, Md = om.split_data(data, n)[:2]
     # q = q_d - e_s - xi at this t; M from the model, M' by a central difference along dq
-    es = np.array(loop.f_es.numeric(z[:4 + 6 * n])).ravel()
+    es = np.array(loop.f_es.numeric(z[:loop.nzs])).ravel()
     r = make_reference("exo4", np.array([1.205]), 4, "exo4", q_l=d.lin.point.q_l)
-    q = r.q_d[0] - es[:n] - z[4 + 6 * n:4 + 7 * n]
-    dq = r.dq_d[0] - es[n:] - z[4 + 7 * n:]
+    q = r.q_d[0] - es[:n] - z[loop.i_xi:loop.i_xi + n]
+    dq = r.dq_d[0] - es[n:] - z[loop.i_xi + n:]
     fM = exo.dynamics.f_M
     assert np.allclose(M, np.array(fM(q)), atol=1e-12)
     hstep = 1e-6

@@ -240,7 +240,12 @@ def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8) -> np.ndarr
 
 @dataclass
 class Orbit:
-    """Knots of the computed error: times, and e, e', e'' at each (K, n); the periodic part starts at t_b."""
+    """Knots of the computed error: times, and e, e', e'' at each (K, n); the periodic part starts at t_b.
+
+    Under a parameter box the orbit is a family: ``sens`` holds the knots' sensitivities d e / d par,
+    d e' / d par, d e'' / d par (each (K, n, P) over the box's live parameters ``live``) at ``par0``, and
+    e_s(t; par) = e_s(t; par0) + sens . (par - par0) (the forward sensitivity of the loop, integrated with it).
+    """
 
     t: np.ndarray
     e: np.ndarray
@@ -250,11 +255,21 @@ class Orbit:
     period: float | None
     settle: float  # max |x(t) - x(t + P)| (or - x_end) past t_b, as integrated
     seconds: float
+    sens: tuple | None = None
+    live: np.ndarray | None = None
+    par0: np.ndarray | None = None
+
+    def restrict(self, k: int) -> Orbit:
+        """The knots from the k-th on."""
+        sens = None if self.sens is None else tuple(x[k:] for x in self.sens)
+        return Orbit(self.t[k:], self.e[k:], self.de[k:], self.dde[k:], self.t_b, self.period, self.settle,
+                     self.seconds, sens, self.live, self.par0)
 
 
 def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fast: float = 1e-3,
-                  h_slow: float = 1e-2, budget: Budget | None = None) -> Orbit | None:
-    """Integrate the nominal loop from a start on the reference until periodic (or at rest); None if it does not settle.
+                  h_slow: float = 1e-2, budget: Budget | None = None, live=None) -> Orbit | None:
+    """Integrate the loop at parameters ``par`` from a start on the reference until periodic (or at rest);
+    None if it does not settle.  ``live`` (indices of parameters): integrate the forward sensitivities to them too.
 
     The integration checks ``budget`` every 2000 right-hand-side evaluations (:class:`~.tube.BudgetSpent`):
     a loop with Coulomb friction makes DOP853 at 1e-12 crawl across the sign(dq) switches.
@@ -264,6 +279,8 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
     t0 = time.perf_counter()
     n = parts.n
     K1, K2 = parts.K[:, :n], parts.K[:, n:]
+    live = np.zeros(0, dtype=int) if live is None else np.asarray(live, dtype=int)
+    P = live.size
     t = ca.SX.sym("t")
     r_q, r_dq, r_dd = ref.sym.f(t)
     qd = point.q_l + alpha * (r_q - point.q_l)
@@ -272,19 +289,35 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
     sub = ca.Function("parts", [parts.q, parts.dq, parts.par], [parts.M, parts.h, parts.Ahat, parts.rho])
     x = ca.SX.sym("x", 2 * n)
     q, dq = x[:n], x[n:]
-    M, h, Ah, rho = sub(q, dq, ca.DM(par))
+    sp = ca.SX.sym("sp", P)  # the live parameters
+    full = ca.SX(ca.DM(np.asarray(par, dtype=float)))
+    for i, k in enumerate(live):
+        full[int(k)] = sp[i]
+    M, h, Ah, rho = sub(q, dq, full)
     e, de = qd - q, dqd - dq
     u = ca.mtimes(Ah, ddqd - ca.mtimes(ca.DM(K1), e) - ca.mtimes(ca.DM(K2), de)) + rho
     ddq = ca.solve(M, u - h)
-    f = ca.Function("rhs", [t, x], [ca.vertcat(dq, ddq)])
-    err = ca.Function("err", [t, x], [e, de, ddqd - ddq])
-    P = ref.period
+    fx = ca.vertcat(dq, ddq)
+    errx = ca.vertcat(e, de, ddqd - ddq)
+    p0 = np.asarray(par, dtype=float)[live]
     if P:
-        T_end = 3.0 * P
+        Sm = ca.SX.sym("S", 2 * n, P)
+        dS = ca.mtimes(ca.jacobian(fx, x), Sm) + ca.jacobian(fx, sp)
+        dErr = ca.mtimes(ca.jacobian(errx, x), Sm) + ca.jacobian(errx, sp)
+        X = ca.vertcat(x, ca.vec(Sm))
+        f = ca.Function("rhs", [t, X], [ca.substitute(ca.vertcat(fx, ca.vec(dS)), sp, ca.DM(p0))])
+        err = ca.Function("err", [t, X], [ca.substitute(ca.vertcat(errx, ca.vec(dErr)), sp, ca.DM(p0))])
+    else:
+        f = ca.Function("rhs", [t, x], [fx])
+        err = ca.Function("err", [t, x], [errx])
+    Pd = ref.period
+    if Pd:
+        T_end = 3.0 * Pd
     else:
         AK = np.block([[np.zeros((n, n)), np.eye(n)], [K1, K2]])
         T_end = 300.0 / float(np.min(-np.linalg.eigvals(AK).real))  # the plant's softest direction is slower
     x0 = np.array(ca.Function("r0", [t], [ca.vertcat(qd, dqd)])(0.0)).ravel()
+    x0 = np.concatenate([x0, np.zeros(2 * n * P)])  # a start on the reference: x(0) does not depend on par
     calls = [0]
 
     def rhs(tt, xx):
@@ -298,43 +331,78 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         return None
 
     def at(ts):
-        X = sol.sol(ts)
-        out = err.map(ts.size)(ts[None, :], X)
-        return tuple(np.array(o).T for o in out)
+        out = np.array(err.map(ts.size)(ts[None, :], sol.sol(ts)))  # (3n (1 + P), K)
+        base = [out[i * n:(i + 1) * n].T for i in range(3)]
+        if not P:
+            return base, None
+        Sx = out[3 * n:].reshape(3 * n, P, ts.size, order="F")  # column-major vec of the (3n, P) sensitivity
+        return base, tuple(Sx[i * n:(i + 1) * n].transpose(2, 0, 1) for i in range(3))  # (K, n, P) each
 
     # where the loop has settled: onto the period (x(t) = x(t + P)) or onto its rest point
-    grid = np.arange(0.0, T_end - (P or 0.0) + 1e-12, 0.01)
-    X = sol.sol(grid)
-    Xn = sol.sol(grid + P) if P else X[:, -1:]
-    gap = np.max(np.abs(X - Xn), axis=0)
-    scale = 1e-9 * max(1.0, float(np.max(np.abs(X))))
+    grid = np.arange(0.0, T_end - (Pd or 0.0) + 1e-12, 0.01)
+    Xs = sol.sol(grid)[:2 * n]
+    Xn = sol.sol(grid + Pd)[:2 * n] if Pd else Xs[:, -1:]
+    gap = np.max(np.abs(Xs - Xn), axis=0)
+    scale = 1e-9 * max(1.0, float(np.max(np.abs(Xs))))
     ok = np.flatnonzero(gap > scale)
     t_b = float(grid[ok[-1] + 1]) if ok.size and ok[-1] + 1 < grid.size else (0.0 if not ok.size else None)
-    if t_b is None or (P and t_b > 1.5 * P) or (not P and t_b > 0.9 * T_end):
+    if t_b is None or (Pd and t_b > 1.5 * Pd) or (not Pd and t_b > 0.9 * T_end):
         return None
     t_b = max(t_b, 0.05)
     settle = float(np.max(gap[grid >= t_b])) if np.any(grid >= t_b) else 0.0
     kt = np.linspace(0.0, t_b, int(math.ceil(t_b / h_fast)) + 1)
-    if P:
-        kp = np.linspace(t_b, t_b + P, int(math.ceil(P / h_slow)) + 1)
+    if Pd:
+        kp = np.linspace(t_b, t_b + Pd, int(math.ceil(Pd / h_slow)) + 1)
         ts = np.concatenate([kt, kp[1:]])
     else:
         ts = kt
-    E, dE, ddE = at(ts)
+    (E, dE, ddE), sens = at(ts)
     E[0], dE[0] = 0.0, 0.0  # a start on the reference, exactly
-    if P:  # the period's last knot is its first: e_s is periodic and C^2 at every wrap
+    if sens is not None:
+        sens[0][0], sens[1][0] = 0.0, 0.0
+    if Pd:  # the period's last knot is its first: e_s is periodic and C^2 at every wrap
         k = kt.size - 1
-        E[-1], dE[-1], ddE[-1] = E[k], dE[k], ddE[k]
+        for arr in (E, dE, ddE) + (sens or ()):
+            arr[-1] = arr[k]
     else:  # at rest after t_b
         dE[-1], ddE[-1] = 0.0, 0.0
-    return Orbit(ts, E, dE, ddE, t_b, P, settle, time.perf_counter() - t0)
+        if sens is not None:
+            sens[1][-1], sens[2][-1] = 0.0, 0.0
+    return Orbit(ts, E, dE, ddE, t_b, Pd, settle, time.perf_counter() - t0, sens, live, p0)
 
 
 # ------------------------------------------------------------------ the certificate
 
 
+def _hermite(kn, t, k0, k1):
+    """The quintic Hermite piece through knots kn = (p0, v0, a0, p1, v1, a1) at times k0, k1: (e_s, e_s', e_s'').
+
+    In monomial form with coefficients that are exact combinations of the knots' values (so e_s(1) = p1,
+    e_s'(1) = v1, e_s''(1) = a1 in real arithmetic), evaluated by Horner: the coefficients are of the size of
+    the change over the piece, so the interval stays narrow.
+    """
+    hh = k1 - k0
+    sv = (t - k0) / hh
+    p0, v0, a0, p1, v1, a1 = kn
+    dp, hv0, hv1, h2a0, h2a1 = p1 - p0, hh * v0, hh * v1, hh * hh * a0, hh * hh * a1
+    c = [p0, hv0, 0.5 * h2a0,
+         10 * dp - 6 * hv0 - 4 * hv1 - 1.5 * h2a0 + 0.5 * h2a1,
+         -15 * dp + 8 * hv0 + 7 * hv1 + 1.5 * h2a0 - h2a1,
+         6 * dp - 3 * hv0 - 3 * hv1 - 0.5 * h2a0 + 0.5 * h2a1]
+    es = c[0] + sv * (c[1] + sv * (c[2] + sv * (c[3] + sv * (c[4] + sv * c[5]))))
+    des = (c[1] + sv * (2 * c[2] + sv * (3 * c[3] + sv * (4 * c[4] + sv * 5 * c[5])))) / hh
+    ddes = (2 * c[2] + sv * (6 * c[3] + sv * (12 * c[4] + sv * 20 * c[5]))) / (hh * hh)
+    return es, des, ddes
+
+
 class OrbitLoop:
-    """d and the LMI's data as functions of z = (t, alpha, t0, t1, knots (6n), xi, xi', par), enclosed on slabs."""
+    """d and the LMI's data as functions of z, enclosed on slabs.
+
+    z = (t, alpha, t0, t1, knots (6n), knot sensitivities (6 n L), par (P), xi (n), xi' (n)): the time, the
+    reference's amplitude, the piece's knot times, the orbit's values e, e', e'' at both knots, their
+    sensitivities to the L live parameters of the box (so the knots, and e_s, depend on par: the orbit of
+    each plant of the box, to first order; d carries the rest), the plant's parameters, and the tube.
+    """
 
     def __init__(self, design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure):
         if ref.sym is None:
@@ -344,40 +412,41 @@ class OrbitLoop:
         K1, K2 = parts.K[:, :n], parts.K[:, n:]
         self.par_box = parts.par_box
         self.par_nominal = 0.5 * (parts.par_box[0] + parts.par_box[1])
+        self.live = np.flatnonzero(parts.par_box[1] > parts.par_box[0])
         self.point = design.lin.point
         self.ref = ref
         pt = self.point
         q, dq, par = parts.q, parts.dq, parts.par
         P = int(par.shape[0])
+        L = int(self.live.size)
         dd = ca.SX.sym("dd", n)
         fw = ca.Function("w", [q, dq, dd, par], [ca.mtimes(parts.M - parts.Ahat, dd) + parts.h - parts.rho])
         fM = ca.Function("M", [q, par], [parts.M])
         fA = ca.Function("Ahat", [q], [parts.Ahat])
         fMd = ca.Function("Mdot", [q, dq, par], [ca.reshape(ca.mtimes(ca.jacobian(ca.vec(parts.M), q), dq), n, n)])
-        nz = 4 + 8 * n + P
+        self.i_sens = 4 + 6 * n
+        self.i_par = self.i_sens + 6 * n * L
+        self.i_xi = self.i_par + P
+        self.nzs = self.i_xi  # e_s depends on z[:nzs]
+        nz = self.i_xi + 2 * n
         self.nz = nz
         z = ca.SX.sym("z", nz)
         t, a, k0, k1 = z[0], z[1], z[2], z[3]
+        pz = z[self.i_par:self.i_xi]
+        xi, dxi = z[self.i_xi:self.i_xi + n], z[self.i_xi + n:]
         kn = [z[4 + i * n:4 + (i + 1) * n] for i in range(6)]  # p0, v0, a0, p1, v1, a1
-        xi, dxi, pz = z[4 + 6 * n:4 + 7 * n], z[4 + 7 * n:4 + 8 * n], z[4 + 8 * n:]
         r_q, r_dq, r_dd = ref.sym.f(t)
         qd = pt.q_l + a * (r_q - pt.q_l)
         dqd = pt.dq_l + a * (r_dq - pt.dq_l)
         ddqd = pt.ddq_l + a * (r_dd - pt.ddq_l)
-        hh = k1 - k0
-        sv = (t - k0) / hh
-        # the quintic Hermite piece in monomial form, its coefficients exact combinations of the knots'
-        # values (so e_s(1) = p1, e_s'(1) = v1, e_s''(1) = a1 in real arithmetic), evaluated by Horner:
-        # the coefficients are of the size of the change over the piece, so the interval stays narrow
-        p0, v0, a0, p1, v1, a1 = kn
-        dp, hv0, hv1, h2a0, h2a1 = p1 - p0, hh * v0, hh * v1, hh * hh * a0, hh * hh * a1
-        c = [p0, hv0, 0.5 * h2a0,
-             10 * dp - 6 * hv0 - 4 * hv1 - 1.5 * h2a0 + 0.5 * h2a1,
-             -15 * dp + 8 * hv0 + 7 * hv1 + 1.5 * h2a0 - h2a1,
-             6 * dp - 3 * hv0 - 3 * hv1 - 0.5 * h2a0 + 0.5 * h2a1]
-        es = c[0] + sv * (c[1] + sv * (c[2] + sv * (c[3] + sv * (c[4] + sv * c[5]))))
-        des = (c[1] + sv * (2 * c[2] + sv * (3 * c[3] + sv * (4 * c[4] + sv * 5 * c[5])))) / hh
-        ddes = (2 * c[2] + sv * (6 * c[3] + sv * (12 * c[4] + sv * 20 * c[5]))) / (hh * hh)
+        es, des, ddes = _hermite(kn, t, k0, k1)
+        if L:  # e_s(t; par) = e_s(t; par0) + sum_l (par_l - par0_l) e_s,l(t), each a Hermite piece of point knots
+            for col, k in enumerate(self.live):
+                kl = [ca.reshape(z[self.i_sens + i * n * L:self.i_sens + (i + 1) * n * L], n, L)[:, col]
+                      for i in range(6)]
+                el, del_, ddel = _hermite(kl, t, k0, k1)
+                dpar = pz[int(k)] - float(self.par_nominal[k])
+                es, des, ddes = es + dpar * el, des + dpar * del_, ddes + dpar * ddel
         qq, dqq = qd - es - xi, dqd - des - dxi
         Aq = fA(qq)
         KP, KD = -ca.mtimes(Aq, ca.DM(K1)), -ca.mtimes(Aq, ca.DM(K2))
@@ -387,7 +456,7 @@ class OrbitLoop:
         # stiffness and damping become K_P - Lq, K_D - Lv, and what is left of d is second order in the tube
         zero = ca.DM.zeros(n)
         lin = ca.Function("lin", [z], [ca.jacobian(d_full, xi), ca.jacobian(d_full, dxi)])
-        z0 = ca.vertcat(z[:4 + 6 * n], zero, zero, pz)
+        z0 = ca.vertcat(z[:self.i_xi], zero, zero)
         Lq, Lv = lin(z0)
         d = d_full - ca.mtimes(Lq, xi) - ca.mtimes(Lv, dxi)
         KP, KD = KP - Lq, KD - Lv
@@ -398,7 +467,7 @@ class OrbitLoop:
             ca.jacobian(data, z))))]))
         self.num_d = ca.Function("d_num", [z], [d])
         self.num_data = ca.Function("data_num", [z], [data])
-        zs = z[:4 + 6 * n]
+        zs = z[:self.nzs]
         self.f_es = CentredForm(ca.Function("e_s", [zs], [ca.vertcat(es, des)]))
         self.num_es = ca.Function("e_s_num", [zs], [ca.vertcat(es, des)])
 
@@ -409,10 +478,15 @@ class OrbitLoop:
         k0, k1 = piece, piece + 1
         rows = [tl[None], np.full((1, S), alpha), orbit.t[k0][None], orbit.t[k1][None]]
         rows += [x[k0].T for x in kd] + [x[k1].T for x in kd]
-        mid_lo = np.vstack(rows)
-        mid_hi = np.vstack([th[None]] + rows[1:])
-        lo = np.vstack([mid_lo, np.repeat(-T[:, None], S, axis=1), np.repeat(self.par_box[0][:, None], S, axis=1)])
-        hi = np.vstack([mid_hi, np.repeat(T[:, None], S, axis=1), np.repeat(self.par_box[1][:, None], S, axis=1)])
+        if self.live.size:
+            if orbit.sens is None:
+                raise ValueError("OrbitLoop.boxes: a parameter box needs the orbit's sensitivities")
+            # each (n, L) sensitivity block, column-major, per slab: (n L, S)
+            rows += [sk[k].transpose(1, 2, 0).reshape(-1, S, order="F") for k in (k0, k1) for sk in orbit.sens]
+        mid_lo = np.vstack(rows + [np.repeat(self.par_box[0][:, None], S, axis=1)])
+        mid_hi = np.vstack([th[None]] + rows[1:] + [np.repeat(self.par_box[1][:, None], S, axis=1)])
+        lo = np.vstack([mid_lo, np.repeat(-T[:, None], S, axis=1)])
+        hi = np.vstack([mid_hi, np.repeat(T[:, None], S, axis=1)])
         return lo, hi
 
 
@@ -454,9 +528,7 @@ def _slabs_of(orbit: Orbit, sub: int = 1):
 
 def periodic_part(orbit: Orbit) -> Orbit:
     """The computed orbit's periodic part alone: its knots over [t_b, t_b + P] (the last repeats the first)."""
-    k = int(np.searchsorted(orbit.t, orbit.t_b - 1e-12))
-    return Orbit(orbit.t[k:], orbit.e[k:], orbit.de[k:], orbit.dde[k:], orbit.t_b, orbit.period, orbit.settle,
-                 orbit.seconds)
+    return orbit.restrict(int(np.searchsorted(orbit.t, orbit.t_b - 1e-12)))
 
 
 def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, alpha: float = 1.0,
@@ -488,7 +560,7 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
         raise ValueError("certify_orbit: starts='box' needs x0_box")
     loop = OrbitLoop(design, name, unc, ref)
     try:
-        orbit = compute_orbit(loop.parts, ref, loop.point, alpha, loop.par_nominal, budget=budget)
+        orbit = compute_orbit(loop.parts, ref, loop.point, alpha, loop.par_nominal, budget=budget, live=loop.live)
     except BudgetSpent:
         coul = any(j.coulomb > 0 for j in design.robot.spec.joints)
         why = " (the plant has Coulomb friction: the integration crawls across the sign(dq) switches)" if coul else ""
@@ -551,7 +623,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
         return lo, hi, m
 
     lo0, hi0 = loop.boxes(orbit, tl, th, piece, alpha, np.zeros(2 * n))
-    el, eh = loop.f_es.enclose(lo0[:4 + 6 * n], hi0[:4 + 6 * n])[:2]
+    el, eh = loop.f_es.enclose(lo0[:loop.nzs], hi0[:loop.nzs])[:2]
     es_abs = iv.up(np.maximum(np.abs(el), np.abs(eh)))  # (2n, S): |e_s|, |e_s'| on each slab, enclosed
     es_max = es_abs.max(axis=1)
     if phases:
@@ -585,7 +657,9 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
         # sampled data: slab centres at random corners of the tube, and the enclosures' centres
         pick = np.linspace(0, tl.size - 1, min(tl.size, 24)).astype(int)
         pts = 0.5 * (lo[:, pick] + hi[:, pick])
-        pts[4 + 6 * n:4 + 8 * n] = np.sign(rng.standard_normal((2 * n, pick.size))) * T[:, None]
+        pts[loop.i_xi:loop.i_xi + 2 * n] = np.sign(rng.standard_normal((2 * n, pick.size))) * T[:, None]
+        for k in loop.live:  # the plants at random vertices of the parameter box
+            pts[loop.i_par + k] = np.where(rng.random(pick.size) < 0.5, loop.par_box[0][k], loop.par_box[1][k])
         vals = np.array(loop.num_data.map(pick.size)(pts))
         samples = [vals[:, i] for i in range(pick.size)] + [enc.dc[:, i] for i in pick[::2]] + samples_extra
         weights = 1.0 / np.maximum(T, 1e-12) ** 2
@@ -599,7 +673,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
         starts = []
         if phases:  # the starts at every phase: xi(tau) = -e_s(tau) at the slab centres, in the level-1 set
             spick = np.unique(np.concatenate([pick, np.argmax(es_abs, axis=1)]))
-            es_c = np.array(loop.num_es.map(spick.size)(0.5 * (lo[:4 + 6 * n, spick] + hi[:4 + 6 * n, spick])))
+            es_c = np.array(loop.num_es.map(spick.size)(0.5 * (lo[:loop.nzs, spick] + hi[:loop.nzs, spick])))
             starts = [(es_c[:, i] / kappa, split_data(enc.dc[:, spick[i]], n)[0]) for i in range(spick.size)]
         if budget.spent:
             why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
@@ -631,6 +705,10 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             ratios.append(ratio)
             if np.any(provisional > 10.0) or grows:
                 why = "no self-consistent tube: the bound grows with the tube it assumes"
+                if V0 > level:  # the start, not d, sets the bound: finer slabs (a smaller d) cannot help
+                    why += (f" (the start's energy V(t0) = {V0:.3g} exceeds the level {level:.3g} that d alone "
+                            "sets: the level set holding every start on the reference is too large)")
+                    grew = False
                 break
             T = np.maximum(T, provisional) * (1.0 + inflate) + 1e-12
             continue
