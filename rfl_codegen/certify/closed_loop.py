@@ -20,9 +20,9 @@ from ..model.uncertain import UncertainDynamics, Uncertainty
 from ..sim.references import make_reference, symbolic_reference
 from .interval import ops as iv
 from .interval.function import CentredForm, IntervalFunction
-from .interval.linalg import imatmul, isolve, isolve_param
+from .interval.linalg import imatmul, isolve_affine, ispd
 
-__all__ = ["ClosedLoop", "LawParts", "ReferenceEnclosure", "intended_AK", "law_parts"]
+__all__ = ["ClosedLoop", "LawParts", "ReferenceEnclosure", "SolveStats", "intended_AK", "law_parts"]
 
 
 def intended_AK(design: Design, name: str) -> np.ndarray:
@@ -94,6 +94,26 @@ def law_parts(design: Design, name: str, unc: Uncertainty) -> LawParts:
     return LawParts(n, q, dq, par, Mt, h, Ahat, rho, K, par_box, ud)
 
 
+@dataclass
+class SolveStats:
+    """What the inertia solves of a :class:`ClosedLoop` needed: boxes solved (with the pieces of bisection), how
+    many passed the regularity test, on how many M was proved positive definite, and the bisections."""
+
+    boxes: int = 0
+    regular: int = 0
+    positive_definite: int = 0
+    bisections: int = 0
+
+    def add(self, boxes: int, regular: int, pd: int) -> None:
+        self.boxes += boxes
+        self.regular += regular
+        self.positive_definite += pd
+
+    def as_dict(self) -> dict:
+        return {"boxes": self.boxes, "regular": self.regular, "positive_definite": self.positive_definite,
+                "bisections": self.bisections}
+
+
 class ClosedLoop:
     """Rigorous enclosures of eta (and of the torque) over boxes of reference, error and parameters.
 
@@ -118,13 +138,22 @@ class ClosedLoop:
         q, dq, par, Mt, h, Ahat, rho = parts.q, parts.dq, parts.par, parts.M, parts.h, parts.Ahat, parts.rho
         self.K = parts.K
         self.par_box = parts.par_box
-        self.f_parts = None
+        self.f_parts = self.f_rpar = None
         if ud is not None:
-            # the inertia is linear in the parameters: solve with its parts (interval_linalg.isolve_param)
+            # the inertia and the torques are affine in the parameters (checked): solve with the parameters as
+            # generators (interval.linalg.isolve_affine), M = M(q, p_c) + sum_j (p_j - p_c,j) M_j(q)
+            r_par = ca.jacobian(rho - h, par)
+            if ca.depends_on(ca.jacobian(ca.vec(Mt), par), par) or ca.depends_on(r_par, par):
+                raise ValueError("the plant's inertia or torques are not affine in its parameters")
             self.f_parts = CentredForm(ca.Function("M_parts", [q], [ca.vertcat(*[ca.vec(Mj) for Mj in ud.M_parts(q)])]))
+            self.f_rpar = CentredForm(ca.Function("rho_minus_h_par", [q, dq], [ca.vec(r_par)]))
         self.f_M = CentredForm(ca.Function("M_plant", [q, par], [ca.vec(Mt)]))
         self.f_D = CentredForm(ca.Function("Ahat_minus_M", [q, par], [ca.vec(Ahat - Mt)]))
         self.f_r = CentredForm(ca.Function("rho_minus_h", [q, dq, par], [rho - h]))
+        # which joint positions the inertia depends on, read from its expression graph (the first joint's never,
+        # for a fixed base: turning the whole arm about its first axis leaves the kinetic energy unchanged)
+        self.M_depends = np.array([bool(ca.depends_on(ca.vec(Mt), q[j])) for j in range(n)])
+        self.stats = SolveStats()
         # the torque, over (q_d, dq_d, ddq_d, e, de): u depends on q = q_d - e and on the reference
         law = controller_function(design, name, cse=False)
         qd, dqd, ddqd, e, de = (ca.SX.sym(k, n) for k in ("q_d", "dq_d", "ddq_d", "e", "de"))
@@ -152,24 +181,7 @@ class ClosedLoop:
         ddl, ddh = ref_lo[2 * n:], ref_hi[2 * n:]
         ql, qh = iv.down(qdl - Te), iv.up(qdh + Te)
         dql, dqh = iv.down(dqdl - Tde), iv.up(dqdh + Tde)
-        plo = np.repeat(self.par_box[0][:, None], K, axis=1)
-        phi = np.repeat(self.par_box[1][:, None], K, axis=1)
-
-        def mat(x):
-            return x.T.reshape(K, n, n).transpose(0, 2, 1)  # column-major vec -> (K, n, n)
-
-        Dl, Dh = (mat(x) for x in self.f_D.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
-        rl, rh = self.f_r.enclose(np.vstack([ql, dql, plo]), np.vstack([qh, dqh, phi]))[:2]
-        rhs = (np.concatenate([Dl, rl.T[:, :, None]], axis=2), np.concatenate([Dh, rh.T[:, :, None]], axis=2))
-        if self.f_parts is None:
-            Ml, Mh = (mat(x) for x in self.f_M.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
-            xl, xh, _ = isolve(Ml, Mh, *rhs)
-        else:
-            Pl, Ph = self.f_parts.enclose(ql, qh)[:2]
-            P = self.par_box[0].size
-            Pc = np.array(self.f_parts.numeric.map(K)(0.5 * (ql + qh)))
-            Pl, Ph, Pc = (x.T.reshape(K, P, n, n).transpose(0, 1, 3, 2) for x in (Pl, Ph, Pc))
-            xl, xh, _ = isolve_param(Pl, Ph, Pc, self.par_box[0], self.par_box[1], n, *rhs)
+        xl, xh = self.solve(ql, qh, dql, dqh)
         # v = ddq_d - K1 e - K2 de over the box
         vr = iv.up(np.abs(self.K[:, :n]) @ T[:n] + np.abs(self.K[:, n:]) @ T[n:])[:, None]
         vl, vh = iv.down(ddl - vr), iv.up(ddh + vr)
@@ -179,6 +191,124 @@ class ClosedLoop:
         zh = np.vstack([qdh, dqdh, ddh, np.repeat(Te, K, axis=1), np.repeat(Tde, K, axis=1)])
         ul, uh = self.f_u.enclose(zl, zh)[:2]
         return el.T, eh.T, ul, uh
+
+    def solve(self, ql, qh, dql, dqh, r_extra=None, max_boxes: int = 4096):
+        """Enclose X = M^-1 [A_hat - M, rho - h] over q in [ql, qh], dq in [dql, dqh] ((n, K) boxes) and the
+        parameter box (``r_extra`` (n, 1): a symmetric interval added to rho - h).  Returns (xl, xh) (K, n, n + 1),
+        NaN for a box that could not be enclosed.
+
+        Each box is solved by :func:`~.interval.linalg.isolve_affine` (preconditioning by the inverse of the
+        midpoint, an H-matrix test, the componentwise bound and Krawczyk sweeps, the parameters as generators);
+        where the test fails the box is bisected, along the parameter or the joint position (among those M
+        depends on) that contributes most to I - C M, and the result is the hull over its pieces, up to
+        ``max_boxes`` pieces per call.  :attr:`stats` counts the boxes and proves M positive definite on each
+        piece (:func:`~.interval.linalg.ispd`).
+        """
+        n = self.n
+        K = ql.shape[1]
+        plo = np.repeat(self.par_box[0][:, None], K, axis=1)
+        phi = np.repeat(self.par_box[1][:, None], K, axis=1)
+        extra = np.zeros((n, 1)) if r_extra is None else np.asarray(r_extra, dtype=float).reshape(n, 1)
+        xl = np.full((K, n, n + 1), np.inf)
+        xh = np.full((K, n, n + 1), -np.inf)
+        failed = np.zeros(K, dtype=bool)
+        owner = np.arange(K)
+        cur = [np.asarray(a, dtype=float) for a in (ql, qh, dql, dqh, plo, phi)]
+        used = 0
+        while owner.size:
+            res, pd = self._solve_boxes(*cur, extra)
+            used += owner.size
+            self.stats.add(owner.size, int(np.count_nonzero(res.ok)), int(np.count_nonzero(pd)))
+            good = res.ok
+            np.minimum.at(xl, owner[good], res.lo[good])
+            np.maximum.at(xh, owner[good], res.hi[good])
+            bad = np.flatnonzero(~good)
+            if not bad.size:
+                break
+            if used + 2 * bad.size > max_boxes or not np.all(np.isfinite(res.share[bad])):
+                failed[owner[bad]] = True
+                break
+            halves = self._split([a[:, bad] for a in cur], res.share[bad])
+            if halves is None:
+                failed[owner[bad]] = True
+                break
+            cur = halves
+            owner = np.concatenate([owner[bad], owner[bad]])
+            self.stats.bisections += bad.size
+        failed |= ~np.isfinite(xl).all(axis=(1, 2))
+        xl[failed], xh[failed] = np.nan, np.nan
+        return xl, xh
+
+    def _solve_boxes(self, ql, qh, dql, dqh, plo, phi, extra):
+        n = self.n
+        K = ql.shape[1]
+        P = plo.shape[0]
+        pm = 0.5 * (plo + phi)
+
+        def mat(x):
+            return x.T.reshape(K, n, n).transpose(0, 2, 1)  # column-major vec -> (K, n, n)
+
+        Ml, Mh = (mat(x) for x in self.f_M.enclose(np.vstack([ql, pm]), np.vstack([qh, pm]))[:2])
+        Dl, Dh = (mat(x) for x in self.f_D.enclose(np.vstack([ql, pm]), np.vstack([qh, pm]))[:2])
+        rl, rh = self.f_r.enclose(np.vstack([ql, dql, pm]), np.vstack([qh, dqh, pm]))[:2]
+        rl, rh = iv.down(rl - extra), iv.up(rh + extra)
+        B0 = (np.concatenate([Dl, rl.T[:, :, None]], axis=2), np.concatenate([Dh, rh.T[:, :, None]], axis=2))
+        if not P:
+            res = isolve_affine(Ml, Mh, *B0)
+        else:
+            delta = iv.up(np.maximum(phi - pm, pm - plo)).T  # (K, P)
+            Pl, Ph = (x.T.reshape(K, P, n, n).transpose(0, 1, 3, 2) for x in self.f_parts.enclose(ql, qh)[:2])
+            Jl, Jh = (x.T.reshape(K, P, n).transpose(0, 1, 2) for x in
+                      self.f_rpar.enclose(np.vstack([ql, dql]), np.vstack([qh, dqh]))[:2])
+            # d(A_hat - M)/dp_j = -M_j, d(rho - h)/dp_j = the column j of the Jacobian
+            Bj = (np.concatenate([-Ph, Jl[:, :, :, None]], axis=3), np.concatenate([-Pl, Jh[:, :, :, None]], axis=3))
+            res = isolve_affine(Ml, Mh, *B0, Pl, Ph, *Bj, delta=delta)
+        pd, _, _ = ispd(Ml, Mh)  # M at the parameters' centre; with regularity over the box, M is PD on all of it
+        return res, pd & res.ok
+
+    def _split(self, boxes, share):
+        """Bisect each box along a parameter (when the parameters' share of I - C M dominates) or along the joint
+        position M depends on with the largest width times |dM/dq_j| (scaled by M's diagonal)."""
+        ql, qh, dql, dqh, plo, phi = boxes
+        n, K = self.n, ql.shape[1]
+        P = plo.shape[0]
+        q_dims = np.flatnonzero(self.M_depends)
+        dim = np.full(K, -1)
+        on_par = np.zeros(K, dtype=bool)
+        if P:
+            jp = np.argmax(share[:, 1:], axis=1)
+            on_par = share[np.arange(K), 1 + jp] >= share[:, 0]
+            dim = np.where(on_par, jp, -1)
+        if q_dims.size and np.any(~on_par):
+            c = 0.5 * (ql + qh)
+            Mc = np.array(self.f_M.numeric.map(K)(np.vstack([c, 0.5 * (plo + phi)]))).T.reshape(K, n, n)
+            d = np.sqrt(np.abs(np.diagonal(Mc, axis1=1, axis2=2))) + 1e-300
+            jm = self.f_M.enclose(np.vstack([ql, 0.5 * (plo + phi)]), np.vstack([qh, 0.5 * (plo + phi)]))[4]
+            if jm is None:
+                score = (qh - ql)[q_dims].T
+            else:
+                jm = np.nan_to_num(jm[:, :n], nan=np.inf).reshape(n, n, n, K)  # (row, col, q_j, K), column-major vec
+                scale = 1.0 / (d.T[:, None, :] * d.T[None, :, :])  # (n, n, K)
+                sens = np.einsum("abjk,bak->jk", jm, scale)
+                score = ((qh - ql) * sens)[q_dims].T
+            jq = q_dims[np.argmax(score, axis=1)]
+            dim = np.where(on_par, dim, jq)
+        elif not q_dims.size and np.any(~on_par):
+            return None
+        lo1 = [a.copy() for a in boxes]
+        lo2 = [a.copy() for a in boxes]
+        for k in range(K):
+            if on_par[k]:
+                j = dim[k]
+                m = 0.5 * (plo[j, k] + phi[j, k])
+                lo1[5][j, k] = m
+                lo2[4][j, k] = m
+            else:
+                j = dim[k]
+                m = 0.5 * (ql[j, k] + qh[j, k])
+                lo1[1][j, k] = m
+                lo2[0][j, k] = m
+        return [np.hstack([a, b]) for a, b in zip(lo1, lo2)]
 
     def sample_eta(self, ref_lo, ref_hi, T, per_box: int = 4, seed: int = 0):
         """max |eta_k| at random points of the boxes: a lower bound on the maximum over them."""

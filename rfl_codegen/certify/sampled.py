@@ -55,7 +55,7 @@ from ..model.uncertain import Uncertainty
 from ..sim.sensors import SensorConfig, preset
 from .closed_loop import ClosedLoop, ReferenceEnclosure, intended_AK
 from .interval import ops as iv
-from .interval.linalg import imatmul, isolve, isolve_param
+from .interval.linalg import imatmul
 from .result import Starts, TrackingCertificate, Verdict
 from .sampled_linear import (
     SUM_MARGIN,
@@ -133,32 +133,13 @@ class _Remainder:
         Tubes: T (2n) on the error at all t, Tm (2n) on the measured error, Tmu (2n) on the measurement's
         error x_j - m_j at the samples, Tdd (n) on |e''| at all t."""
         n, loop = self.n, self.loop
-        K = ref_t[0].shape[1]
         Te, Tde, Tme, Tmde = T[:n, None], T[n:, None], Tm[:n], Tm[n:]
         lo, hi = ref_t
         ql, qh = iv.down(lo[:n] - Te), iv.up(hi[:n] + Te)
         dql, dqh = iv.down(lo[n:2 * n] - Tde), iv.up(hi[n:2 * n] + Tde)
-        plo = np.repeat(loop.par_box[0][:, None], K, axis=1)
-        phi = np.repeat(loop.par_box[1][:, None], K, axis=1)
-
-        def mat(x):
-            return x.T.reshape(K, n, n).transpose(0, 2, 1)
-
-        Dl, Dh = (mat(x) for x in loop.f_D.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
-        rl, rh = loop.f_r.enclose(np.vstack([ql, dql, plo]), np.vstack([qh, dqh, phi]))[:2]
         dqb, ddqb = self._offsets(T, Tmu, Tdd, dq_sup, ddq_sup)
         extra = iv.up(self.Bu @ dqb + self.Du @ ddqb)[:, None]
-        rl, rh = iv.down(rl - extra), iv.up(rh + extra)
-        rhs = (np.concatenate([Dl, rl.T[:, :, None]], axis=2), np.concatenate([Dh, rh.T[:, :, None]], axis=2))
-        if loop.f_parts is None:
-            Ml, Mh = (mat(x) for x in loop.f_M.enclose(np.vstack([ql, plo]), np.vstack([qh, phi]))[:2])
-            xl, xh, _ = isolve(Ml, Mh, *rhs)
-        else:
-            Pl, Ph = loop.f_parts.enclose(ql, qh)[:2]
-            P = loop.par_box[0].size
-            Pc = np.array(loop.f_parts.numeric.map(K)(0.5 * (ql + qh)))
-            Pl, Ph, Pc = (x.T.reshape(K, P, n, n).transpose(0, 1, 3, 2) for x in (Pl, Ph, Pc))
-            xl, xh, _ = isolve_param(Pl, Ph, Pc, loop.par_box[0], loop.par_box[1], n, *rhs)
+        xl, xh = loop.solve(ql, qh, dql, dqh, r_extra=extra)  # M^-1 [A_hat - M, rho - h +- extra]
         jl, jh = ref_j
         vr = iv.up(self.K1 @ Tme + self.K2 @ Tmde)[:, None]
         vl, vh = iv.down(jl[2 * n:] - vr), iv.up(jh[2 * n:] + vr)

@@ -54,6 +54,9 @@ class SmallGainBound:
     slabs: int
     seconds: float
     finite: bool
+    #: the inertia solves behind the bound (:class:`~.closed_loop.SolveStats`: boxes, how many were shown
+    #: regular and positive definite, bisections where the regularity test failed)
+    inertia: dict | None = None
 
 
 def eta_bound(loop: ClosedLoop, ref: ReferenceEnclosure, T: np.ndarray, alpha: float, budget: float,
@@ -66,6 +69,7 @@ def eta_bound(loop: ClosedLoop, ref: ReferenceEnclosure, T: np.ndarray, alpha: f
     maximum over a cover of the period).
     """
     t0 = time.perf_counter()
+    before = loop.stats.as_dict()
     if ref.period:
         a_ = np.linspace(0.0, ref.period, slabs0 + 1)
         tl, th = a_[:-1], a_[1:]
@@ -106,8 +110,9 @@ def eta_bound(loop: ClosedLoop, ref: ReferenceEnclosure, T: np.ndarray, alpha: f
             break  # splitting time no longer helps: what is left is the width of the error tube
         best = np.minimum(best, now)
     up = m.max(axis=1)
+    inertia = {k: v - before[k] for k, v in loop.stats.as_dict().items()}
     return SmallGainBound(up, np.minimum(lower, up), mu.max(axis=1), int(m.shape[1]), time.perf_counter() - t0,
-                  bool(np.all(np.isfinite(up)) and np.all(np.isfinite(mu))))
+                          bool(np.all(np.isfinite(up)) and np.all(np.isfinite(mu))), inertia)
 
 
 def small_gain(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha: float, budget: Budget,
@@ -143,12 +148,14 @@ def small_gain(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha: 
         if not b.finite:
             if k > 0 and np.any(H @ b.eta_lower + x0 >= T):
                 return result(Outcome.OPEN, _sampled_gain_reason(H @ b.eta_lower + x0, T, growing=False))
+            ib = b.inertia or {}
             return result(Outcome.OPEN, "the closed loop could not be enclosed over the region (M(q) not shown "
-                                        "regular by the interval solve)")
+                                        f"regular by the interval solve on {ib.get('boxes', 0)} boxes, "
+                                        f"{ib.get('bisections', 0)} of them bisected)")
         tube = iv.up(H @ b.eta_upper + x0)
         its.append({"assumed": [float(x) for x in T], "bound": [float(x) for x in tube],
                     "eta_upper": [float(x) for x in b.eta_upper], "eta_lower": [float(x) for x in b.eta_lower],
-                    "slabs": b.slabs, "seconds": b.seconds})
+                    "slabs": b.slabs, "inertia_boxes": b.inertia, "seconds": b.seconds})
         if (k > 0 or transient is not None) and np.all(tube < T):
             return result(Outcome.CLOSED, tube=tube)
         if np.any(tube > 1e3):
