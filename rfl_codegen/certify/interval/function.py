@@ -7,7 +7,7 @@ Three layers:
   ``instruction_constant``) into a compact program and evaluates it in
   interval arithmetic with outward rounding on many boxes at once: the
   operands are numpy rows, one column per box (kernels in
-  :mod:`.interval_ops`).
+  :mod:`.ops`).
 * :class:`CentredForm` encloses ``g = W f`` (``W`` optional) on a box ``X`` by
   the natural extension intersected with the mean-value form
   ``g(X) in G([c, c]) + J(X) (X - c)``, ``J`` CasADi's exact Jacobian of ``g``

@@ -8,7 +8,7 @@ trigonometric polynomials) and the system is solved by the preconditioned
 residual form (Krawczyk, Hansen): with C ~ mid(M)^-1 and G = I - C [M],
 beta = ||G||_inf < 1 gives ||x||_inf <= ||C b||_inf / (1 - beta) and x in
 C b + G [-X, X], refined once by x in C b + G x.  Every operation rounds
-outward (the kernels of :mod:`.interval_ops`); ``beta >= 1`` returns NaN (not
+outward (the kernels of :mod:`.ops`); ``beta >= 1`` returns NaN (not
 enclosed).
 """
 
