@@ -81,15 +81,50 @@ def compile_shared(pkg_dir: str | Path, build_dir: str | Path, extra: list[str] 
     return out
 
 
+def loader_source(manifest: dict) -> str:
+    """CasADi's loader interface (``<name>_n_in``, ``_sparsity_in``, ``_work``, ...) of a package's
+    functions, written from its manifest for :func:`compile_casadi_external`.  The package leaves
+    CasADi's own out (no firmware calls it; docs/misra.md); every input and output is a dense column
+    of the size the manifest gives."""
+    cg = f"{manifest['robot']['prefix']}_cg"
+    sz_w = manifest["work"]["sz_w"]
+    out = ["/* CasADi loader interface for casadi.external (rfl_codegen, build only). */",
+           "typedef long long casadi_int;", ""]
+    for name, f in manifest["functions"].items():
+        fn = f"{cg}_{name}"
+        sigs = {"in": f["inputs"], "out": f["outputs"]}
+        for kind, sig in sigs.items():
+            pats = ", ".join(f"{{{sz}, 1, 1}}" for _, sz in sig)
+            names = ", ".join(f'"{nm}"' for nm, _ in sig)
+            out += [f"static const casadi_int {fn}_sp_{kind}[{len(sig)}][3] = {{{pats}}};",
+                    f"static const char *const {fn}_names_{kind}[{len(sig)}] = {{{names}}};",
+                    f"casadi_int {fn}_n_{kind}(void) {{ return {len(sig)}; }}",
+                    f"const char *{fn}_name_{kind}(casadi_int i) {{ return (i >= 0 && i < {len(sig)}) ? "
+                    f"{fn}_names_{kind}[i] : 0; }}",
+                    f"const casadi_int *{fn}_sparsity_{kind}(casadi_int i) {{ return (i >= 0 && i < {len(sig)}) ? "
+                    f"{fn}_sp_{kind}[i] : 0; }}"]
+        out += [f"int {fn}_work(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw, casadi_int *sz_w) {{",
+                f"  if (sz_arg) *sz_arg = {len(f['inputs'])};",
+                f"  if (sz_res) *sz_res = {len(f['outputs'])};",
+                "  if (sz_iw) *sz_iw = 0;",
+                f"  if (sz_w) *sz_w = {sz_w};",
+                "  return 0;", "}", ""]
+    return "\n".join(out)
+
+
 def compile_casadi_external(pkg_dir: str | Path, build_dir: str | Path, cc: str = "gcc") -> Path:
     """The package's CasADi source alone as a shared library that ``casadi.external`` can load
-    (its interface needs ``casadi_int`` = long long; the arithmetic is the shipped code)."""
+    (its interface needs ``casadi_int`` = long long, ``<PREFIX>_CG_INT`` in the package; the arithmetic is
+    the shipped code), with the
+    loader interface of :func:`loader_source`."""
     pkg_dir, build_dir = Path(pkg_dir), Path(build_dir)
     man = load_manifest(pkg_dir)
     build_dir.mkdir(parents=True, exist_ok=True)
     out = build_dir / f"lib{man['robot']['prefix']}_external.so"
-    run([require(cc), "-std=c99", "-O2", "-fPIC", "-shared", "-Dcasadi_int=long long",
-         str(pkg_dir / f"{man['robot']['prefix']}_casadi.c"), "-o", str(out), "-lm"])
+    loader = build_dir / f"{man['robot']['prefix']}_loader.c"
+    loader.write_text(loader_source(man))
+    run([require(cc), "-std=c99", "-O2", "-fPIC", "-shared", f"-D{man['robot']['prefix'].upper()}_CG_INT=long long",
+         str(pkg_dir / f"{man['robot']['prefix']}_casadi.c"), str(loader), "-o", str(out), "-lm"])
     return out
 
 

@@ -232,7 +232,8 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
     ctx = dict(
         banner=banner, prefix=prefix, macro=macro, cg_prefix=cg_prefix, real=real, precision=real, n=n,
         casadi_version=ca.__version__, functions=entries, code=code, sz_w=sz_w, sz_iw=sz_iw,
-        saturate=opts.saturate, fp_contract=opts.fp_contract, zero="0.0f" if real == "float" else "0.0", robot_comment=c_comment(robot.name),
+        saturate=opts.saturate, fp_contract=opts.fp_contract, robot_comment=c_comment(robot.name),
+        zero="0.0f" if real == "float" else "0.0",
         need_chk=any(a["size"] > 16 for e in entries for a in e["inputs"] + e["outputs"]),
         joint_comment=c_comment(", ".join(robot.joint_names)),
         q_l_text=", ".join(f"{x:.6g}" for x in design.q_l), at_name=c_comment(design.at_name or ""),

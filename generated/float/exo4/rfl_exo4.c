@@ -22,7 +22,9 @@ static void rfl_exo4_zero(rfl_exo4_real *x, int len)
 {
   volatile rfl_exo4_real *v = x;
   int i;
-  for (i = 0; i < len; ++i) v[i] = 0;
+  for (i = 0; i < len; ++i) {
+    v[i] = 0.0f;
+  }
 }
 
 int rfl_exo4_u1_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl_exo4_real q_d[4], const rfl_exo4_real dq_d[4], const rfl_exo4_real ddq_d[4], rfl_exo4_real tau[4], rfl_exo4_work *work)
@@ -30,22 +32,22 @@ int rfl_exo4_u1_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
   arg[3] = dq_d;
   arg[4] = ddq_d;
   res[0] = tau;
-  rfl_exo4_cg_u1(arg, res, work->iw, work->w, 0);
+  (void)rfl_exo4_cg_u1(arg, res, work->iw, work->w, 0);
   chk += tau[0] - tau[0];
   chk += tau[1] - tau[1];
   chk += tau[2] - tau[2];
   chk += tau[3] - tau[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     /* affine law with a non-zero coefficient for every input: a NaN or inf input always
        makes the output non-finite, so inputs need checking only here, to classify */
-    chk = 0;
+    chk = 0.0f;
     chk += q[0] - q[0];
     chk += q[1] - q[1];
     chk += q[2] - q[2];
@@ -66,9 +68,14 @@ int rfl_exo4_u1_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
     chk += ddq_d[1] - ddq_d[1];
     chk += ddq_d[2] - ddq_d[2];
     chk += ddq_d[3] - ddq_d[3];
-    status = chk != 0 ? RFL_EXO4_ERR_INPUT : RFL_EXO4_ERR_OUTPUT;
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_INPUT;
+    } else {
+      status = RFL_EXO4_ERR_OUTPUT;
+    }
     rfl_exo4_zero(tau, 4);
-    return status;
+  } else {
+    /* tau is finite: status stays RFL_EXO4_OK */
   }
   return status;
 }
@@ -83,22 +90,22 @@ int rfl_exo4_u2_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
   arg[3] = dq_d;
   arg[4] = ddq_d;
   res[0] = tau;
-  rfl_exo4_cg_u2(arg, res, work->iw, work->w, 0);
+  (void)rfl_exo4_cg_u2(arg, res, work->iw, work->w, 0);
   chk += tau[0] - tau[0];
   chk += tau[1] - tau[1];
   chk += tau[2] - tau[2];
   chk += tau[3] - tau[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     /* affine law with a non-zero coefficient for every input: a NaN or inf input always
        makes the output non-finite, so inputs need checking only here, to classify */
-    chk = 0;
+    chk = 0.0f;
     chk += q[0] - q[0];
     chk += q[1] - q[1];
     chk += q[2] - q[2];
@@ -119,9 +126,14 @@ int rfl_exo4_u2_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
     chk += ddq_d[1] - ddq_d[1];
     chk += ddq_d[2] - ddq_d[2];
     chk += ddq_d[3] - ddq_d[3];
-    status = chk != 0 ? RFL_EXO4_ERR_INPUT : RFL_EXO4_ERR_OUTPUT;
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_INPUT;
+    } else {
+      status = RFL_EXO4_ERR_OUTPUT;
+    }
     rfl_exo4_zero(tau, 4);
-    return status;
+  } else {
+    /* tau is finite: status stays RFL_EXO4_OK */
   }
   return status;
 }
@@ -136,22 +148,22 @@ int rfl_exo4_u3_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
   arg[3] = dq_d;
   arg[4] = ddq_d;
   res[0] = tau;
-  rfl_exo4_cg_u3(arg, res, work->iw, work->w, 0);
+  (void)rfl_exo4_cg_u3(arg, res, work->iw, work->w, 0);
   chk += tau[0] - tau[0];
   chk += tau[1] - tau[1];
   chk += tau[2] - tau[2];
   chk += tau[3] - tau[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     /* affine law with a non-zero coefficient for every input: a NaN or inf input always
        makes the output non-finite, so inputs need checking only here, to classify */
-    chk = 0;
+    chk = 0.0f;
     chk += q[0] - q[0];
     chk += q[1] - q[1];
     chk += q[2] - q[2];
@@ -172,9 +184,14 @@ int rfl_exo4_u3_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], const rfl
     chk += ddq_d[1] - ddq_d[1];
     chk += ddq_d[2] - ddq_d[2];
     chk += ddq_d[3] - ddq_d[3];
-    status = chk != 0 ? RFL_EXO4_ERR_INPUT : RFL_EXO4_ERR_OUTPUT;
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_INPUT;
+    } else {
+      status = RFL_EXO4_ERR_OUTPUT;
+    }
     rfl_exo4_zero(tau, 4);
-    return status;
+  } else {
+    /* tau is finite: status stays RFL_EXO4_OK */
   }
   return status;
 }
@@ -189,22 +206,22 @@ int rfl_exo4_taylor_pd_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], co
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
   arg[3] = dq_d;
   arg[4] = ddq_d;
   res[0] = tau;
-  rfl_exo4_cg_taylor_pd(arg, res, work->iw, work->w, 0);
+  (void)rfl_exo4_cg_taylor_pd(arg, res, work->iw, work->w, 0);
   chk += tau[0] - tau[0];
   chk += tau[1] - tau[1];
   chk += tau[2] - tau[2];
   chk += tau[3] - tau[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     /* affine law with a non-zero coefficient for every input: a NaN or inf input always
        makes the output non-finite, so inputs need checking only here, to classify */
-    chk = 0;
+    chk = 0.0f;
     chk += q[0] - q[0];
     chk += q[1] - q[1];
     chk += q[2] - q[2];
@@ -225,9 +242,14 @@ int rfl_exo4_taylor_pd_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[4], co
     chk += ddq_d[1] - ddq_d[1];
     chk += ddq_d[2] - ddq_d[2];
     chk += ddq_d[3] - ddq_d[3];
-    status = chk != 0 ? RFL_EXO4_ERR_INPUT : RFL_EXO4_ERR_OUTPUT;
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_INPUT;
+    } else {
+      status = RFL_EXO4_ERR_OUTPUT;
+    }
     rfl_exo4_zero(tau, 4);
-    return status;
+  } else {
+    /* tau is finite: status stays RFL_EXO4_OK */
   }
   return status;
 }
@@ -242,7 +264,7 @@ int rfl_exo4_computed_torque_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[
   const rfl_exo4_real *arg[5];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += q[1] - q[1];
   chk += q[2] - q[2];
@@ -263,25 +285,27 @@ int rfl_exo4_computed_torque_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[
   chk += ddq_d[1] - ddq_d[1];
   chk += ddq_d[2] - ddq_d[2];
   chk += ddq_d[3] - ddq_d[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_exo4_zero(tau, 4);
-    return RFL_EXO4_ERR_INPUT;
-  }
-  arg[0] = q;
-  arg[1] = dq;
-  arg[2] = q_d;
-  arg[3] = dq_d;
-  arg[4] = ddq_d;
-  res[0] = tau;
-  rfl_exo4_cg_computed_torque(arg, res, work->iw, work->w, 0);
-  chk += tau[0] - tau[0];
-  chk += tau[1] - tau[1];
-  chk += tau[2] - tau[2];
-  chk += tau[3] - tau[3];
-  if (chk != 0) {
-    status = RFL_EXO4_ERR_OUTPUT;
-    rfl_exo4_zero(tau, 4);
-    return status;
+    status = RFL_EXO4_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    arg[1] = dq;
+    arg[2] = q_d;
+    arg[3] = dq_d;
+    arg[4] = ddq_d;
+    res[0] = tau;
+    (void)rfl_exo4_cg_computed_torque(arg, res, work->iw, work->w, 0);
+    chk += tau[0] - tau[0];
+    chk += tau[1] - tau[1];
+    chk += tau[2] - tau[2];
+    chk += tau[3] - tau[3];
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_OUTPUT;
+      rfl_exo4_zero(tau, 4);
+    } else {
+      /* tau is finite: status stays RFL_EXO4_OK */
+    }
   }
   return status;
 }
@@ -296,7 +320,7 @@ int rfl_exo4_inverse_dynamics_r(const rfl_exo4_real q[4], const rfl_exo4_real dq
   const rfl_exo4_real *arg[3];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += q[1] - q[1];
   chk += q[2] - q[2];
@@ -309,23 +333,25 @@ int rfl_exo4_inverse_dynamics_r(const rfl_exo4_real q[4], const rfl_exo4_real dq
   chk += ddq[1] - ddq[1];
   chk += ddq[2] - ddq[2];
   chk += ddq[3] - ddq[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_exo4_zero(tau, 4);
-    return RFL_EXO4_ERR_INPUT;
-  }
-  arg[0] = q;
-  arg[1] = dq;
-  arg[2] = ddq;
-  res[0] = tau;
-  rfl_exo4_cg_inverse_dynamics(arg, res, work->iw, work->w, 0);
-  chk += tau[0] - tau[0];
-  chk += tau[1] - tau[1];
-  chk += tau[2] - tau[2];
-  chk += tau[3] - tau[3];
-  if (chk != 0) {
-    status = RFL_EXO4_ERR_OUTPUT;
-    rfl_exo4_zero(tau, 4);
-    return status;
+    status = RFL_EXO4_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    arg[1] = dq;
+    arg[2] = ddq;
+    res[0] = tau;
+    (void)rfl_exo4_cg_inverse_dynamics(arg, res, work->iw, work->w, 0);
+    chk += tau[0] - tau[0];
+    chk += tau[1] - tau[1];
+    chk += tau[2] - tau[2];
+    chk += tau[3] - tau[3];
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_OUTPUT;
+      rfl_exo4_zero(tau, 4);
+    } else {
+      /* tau is finite: status stays RFL_EXO4_OK */
+    }
   }
   return status;
 }
@@ -340,7 +366,7 @@ int rfl_exo4_forward_dynamics_r(const rfl_exo4_real q[4], const rfl_exo4_real dq
   const rfl_exo4_real *arg[3];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += q[1] - q[1];
   chk += q[2] - q[2];
@@ -353,23 +379,25 @@ int rfl_exo4_forward_dynamics_r(const rfl_exo4_real q[4], const rfl_exo4_real dq
   chk += tau[1] - tau[1];
   chk += tau[2] - tau[2];
   chk += tau[3] - tau[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_exo4_zero(ddq, 4);
-    return RFL_EXO4_ERR_INPUT;
-  }
-  arg[0] = q;
-  arg[1] = dq;
-  arg[2] = tau;
-  res[0] = ddq;
-  rfl_exo4_cg_forward_dynamics(arg, res, work->iw, work->w, 0);
-  chk += ddq[0] - ddq[0];
-  chk += ddq[1] - ddq[1];
-  chk += ddq[2] - ddq[2];
-  chk += ddq[3] - ddq[3];
-  if (chk != 0) {
-    status = RFL_EXO4_ERR_OUTPUT;
-    rfl_exo4_zero(ddq, 4);
-    return status;
+    status = RFL_EXO4_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    arg[1] = dq;
+    arg[2] = tau;
+    res[0] = ddq;
+    (void)rfl_exo4_cg_forward_dynamics(arg, res, work->iw, work->w, 0);
+    chk += ddq[0] - ddq[0];
+    chk += ddq[1] - ddq[1];
+    chk += ddq[2] - ddq[2];
+    chk += ddq[3] - ddq[3];
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_OUTPUT;
+      rfl_exo4_zero(ddq, 4);
+    } else {
+      /* tau is finite: status stays RFL_EXO4_OK */
+    }
   }
   return status;
 }
@@ -384,38 +412,40 @@ int rfl_exo4_mass_matrix_r(const rfl_exo4_real q[4], rfl_exo4_real M[16], rfl_ex
   const rfl_exo4_real *arg[1];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += q[1] - q[1];
   chk += q[2] - q[2];
   chk += q[3] - q[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_exo4_zero(M, 16);
-    return RFL_EXO4_ERR_INPUT;
-  }
-  arg[0] = q;
-  res[0] = M;
-  rfl_exo4_cg_mass_matrix(arg, res, work->iw, work->w, 0);
-  chk += M[0] - M[0];
-  chk += M[1] - M[1];
-  chk += M[2] - M[2];
-  chk += M[3] - M[3];
-  chk += M[4] - M[4];
-  chk += M[5] - M[5];
-  chk += M[6] - M[6];
-  chk += M[7] - M[7];
-  chk += M[8] - M[8];
-  chk += M[9] - M[9];
-  chk += M[10] - M[10];
-  chk += M[11] - M[11];
-  chk += M[12] - M[12];
-  chk += M[13] - M[13];
-  chk += M[14] - M[14];
-  chk += M[15] - M[15];
-  if (chk != 0) {
-    status = RFL_EXO4_ERR_OUTPUT;
-    rfl_exo4_zero(M, 16);
-    return status;
+    status = RFL_EXO4_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    res[0] = M;
+    (void)rfl_exo4_cg_mass_matrix(arg, res, work->iw, work->w, 0);
+    chk += M[0] - M[0];
+    chk += M[1] - M[1];
+    chk += M[2] - M[2];
+    chk += M[3] - M[3];
+    chk += M[4] - M[4];
+    chk += M[5] - M[5];
+    chk += M[6] - M[6];
+    chk += M[7] - M[7];
+    chk += M[8] - M[8];
+    chk += M[9] - M[9];
+    chk += M[10] - M[10];
+    chk += M[11] - M[11];
+    chk += M[12] - M[12];
+    chk += M[13] - M[13];
+    chk += M[14] - M[14];
+    chk += M[15] - M[15];
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_OUTPUT;
+      rfl_exo4_zero(M, 16);
+    } else {
+      /* tau is finite: status stays RFL_EXO4_OK */
+    }
   }
   return status;
 }
@@ -430,7 +460,7 @@ int rfl_exo4_coriolis_torque_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[
   const rfl_exo4_real *arg[2];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += q[1] - q[1];
   chk += q[2] - q[2];
@@ -439,22 +469,24 @@ int rfl_exo4_coriolis_torque_r(const rfl_exo4_real q[4], const rfl_exo4_real dq[
   chk += dq[1] - dq[1];
   chk += dq[2] - dq[2];
   chk += dq[3] - dq[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_exo4_zero(Cdq, 4);
-    return RFL_EXO4_ERR_INPUT;
-  }
-  arg[0] = q;
-  arg[1] = dq;
-  res[0] = Cdq;
-  rfl_exo4_cg_coriolis_torque(arg, res, work->iw, work->w, 0);
-  chk += Cdq[0] - Cdq[0];
-  chk += Cdq[1] - Cdq[1];
-  chk += Cdq[2] - Cdq[2];
-  chk += Cdq[3] - Cdq[3];
-  if (chk != 0) {
-    status = RFL_EXO4_ERR_OUTPUT;
-    rfl_exo4_zero(Cdq, 4);
-    return status;
+    status = RFL_EXO4_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    arg[1] = dq;
+    res[0] = Cdq;
+    (void)rfl_exo4_cg_coriolis_torque(arg, res, work->iw, work->w, 0);
+    chk += Cdq[0] - Cdq[0];
+    chk += Cdq[1] - Cdq[1];
+    chk += Cdq[2] - Cdq[2];
+    chk += Cdq[3] - Cdq[3];
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_OUTPUT;
+      rfl_exo4_zero(Cdq, 4);
+    } else {
+      /* tau is finite: status stays RFL_EXO4_OK */
+    }
   }
   return status;
 }
@@ -469,26 +501,28 @@ int rfl_exo4_gravity_torque_r(const rfl_exo4_real q[4], rfl_exo4_real G[4], rfl_
   const rfl_exo4_real *arg[1];
   rfl_exo4_real *res[1];
   int status = RFL_EXO4_OK;
-  rfl_exo4_real chk = 0;
+  rfl_exo4_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += q[1] - q[1];
   chk += q[2] - q[2];
   chk += q[3] - q[3];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_exo4_zero(G, 4);
-    return RFL_EXO4_ERR_INPUT;
-  }
-  arg[0] = q;
-  res[0] = G;
-  rfl_exo4_cg_gravity_torque(arg, res, work->iw, work->w, 0);
-  chk += G[0] - G[0];
-  chk += G[1] - G[1];
-  chk += G[2] - G[2];
-  chk += G[3] - G[3];
-  if (chk != 0) {
-    status = RFL_EXO4_ERR_OUTPUT;
-    rfl_exo4_zero(G, 4);
-    return status;
+    status = RFL_EXO4_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    res[0] = G;
+    (void)rfl_exo4_cg_gravity_torque(arg, res, work->iw, work->w, 0);
+    chk += G[0] - G[0];
+    chk += G[1] - G[1];
+    chk += G[2] - G[2];
+    chk += G[3] - G[3];
+    if (chk != 0.0f) {
+      status = RFL_EXO4_ERR_OUTPUT;
+      rfl_exo4_zero(G, 4);
+    } else {
+      /* tau is finite: status stays RFL_EXO4_OK */
+    }
   }
   return status;
 }

@@ -3,15 +3,21 @@
 #ifndef RFL_EXO4_CASADI_H
 #define RFL_EXO4_CASADI_H
 
-int rfl_exo4_cg_u1(const float** arg, float** res, int* iw, float* w, int mem);
-int rfl_exo4_cg_u2(const float** arg, float** res, int* iw, float* w, int mem);
-int rfl_exo4_cg_u3(const float** arg, float** res, int* iw, float* w, int mem);
-int rfl_exo4_cg_taylor_pd(const float** arg, float** res, int* iw, float* w, int mem);
-int rfl_exo4_cg_computed_torque(const float** arg, float** res, int* iw, float* w, int mem);
-int rfl_exo4_cg_inverse_dynamics(const float** arg, float** res, int* iw, float* w, int mem);
-int rfl_exo4_cg_forward_dynamics(const float** arg, float** res, int* iw, float* w, int mem);
-int rfl_exo4_cg_mass_matrix(const float** arg, float** res, int* iw, float* w, int mem);
-int rfl_exo4_cg_coriolis_torque(const float** arg, float** res, int* iw, float* w, int mem);
-int rfl_exo4_cg_gravity_torque(const float** arg, float** res, int* iw, float* w, int mem);
+/* int everywhere in the package; CasADi's own casadi.external loader needs long long,
+ * which the simulator's software-in-the-loop build sets with -DRFL_EXO4_CG_INT="long long" */
+#ifndef RFL_EXO4_CG_INT
+#define RFL_EXO4_CG_INT int
+#endif
+
+int rfl_exo4_cg_u1(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
+int rfl_exo4_cg_u2(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
+int rfl_exo4_cg_u3(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
+int rfl_exo4_cg_taylor_pd(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
+int rfl_exo4_cg_computed_torque(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
+int rfl_exo4_cg_inverse_dynamics(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
+int rfl_exo4_cg_forward_dynamics(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
+int rfl_exo4_cg_mass_matrix(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
+int rfl_exo4_cg_coriolis_torque(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
+int rfl_exo4_cg_gravity_torque(const float** arg, float** res, RFL_EXO4_CG_INT* iw, float* w, int mem);
 
 #endif /* RFL_EXO4_CASADI_H */

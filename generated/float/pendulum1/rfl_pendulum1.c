@@ -22,7 +22,9 @@ static void rfl_pendulum1_zero(rfl_pendulum1_real *x, int len)
 {
   volatile rfl_pendulum1_real *v = x;
   int i;
-  for (i = 0; i < len; ++i) v[i] = 0;
+  for (i = 0; i < len; ++i) {
+    v[i] = 0.0f;
+  }
 }
 
 int rfl_pendulum1_u1_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real dq[1], const rfl_pendulum1_real q_d[1], const rfl_pendulum1_real dq_d[1], const rfl_pendulum1_real ddq_d[1], rfl_pendulum1_real tau[1], rfl_pendulum1_work *work)
@@ -30,27 +32,32 @@ int rfl_pendulum1_u1_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
   arg[3] = dq_d;
   arg[4] = ddq_d;
   res[0] = tau;
-  rfl_pendulum1_cg_u1(arg, res, work->iw, work->w, 0);
+  (void)rfl_pendulum1_cg_u1(arg, res, work->iw, work->w, 0);
   chk += tau[0] - tau[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     /* affine law with a non-zero coefficient for every input: a NaN or inf input always
        makes the output non-finite, so inputs need checking only here, to classify */
-    chk = 0;
+    chk = 0.0f;
     chk += q[0] - q[0];
     chk += dq[0] - dq[0];
     chk += q_d[0] - q_d[0];
     chk += dq_d[0] - dq_d[0];
     chk += ddq_d[0] - ddq_d[0];
-    status = chk != 0 ? RFL_PENDULUM1_ERR_INPUT : RFL_PENDULUM1_ERR_OUTPUT;
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_INPUT;
+    } else {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+    }
     rfl_pendulum1_zero(tau, 1);
-    return status;
+  } else {
+    /* tau is finite: status stays RFL_PENDULUM1_OK */
   }
   return status;
 }
@@ -65,27 +72,32 @@ int rfl_pendulum1_u2_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
   arg[3] = dq_d;
   arg[4] = ddq_d;
   res[0] = tau;
-  rfl_pendulum1_cg_u2(arg, res, work->iw, work->w, 0);
+  (void)rfl_pendulum1_cg_u2(arg, res, work->iw, work->w, 0);
   chk += tau[0] - tau[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     /* affine law with a non-zero coefficient for every input: a NaN or inf input always
        makes the output non-finite, so inputs need checking only here, to classify */
-    chk = 0;
+    chk = 0.0f;
     chk += q[0] - q[0];
     chk += dq[0] - dq[0];
     chk += q_d[0] - q_d[0];
     chk += dq_d[0] - dq_d[0];
     chk += ddq_d[0] - ddq_d[0];
-    status = chk != 0 ? RFL_PENDULUM1_ERR_INPUT : RFL_PENDULUM1_ERR_OUTPUT;
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_INPUT;
+    } else {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+    }
     rfl_pendulum1_zero(tau, 1);
-    return status;
+  } else {
+    /* tau is finite: status stays RFL_PENDULUM1_OK */
   }
   return status;
 }
@@ -100,27 +112,32 @@ int rfl_pendulum1_u3_r(const rfl_pendulum1_real q[1], const rfl_pendulum1_real d
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
   arg[3] = dq_d;
   arg[4] = ddq_d;
   res[0] = tau;
-  rfl_pendulum1_cg_u3(arg, res, work->iw, work->w, 0);
+  (void)rfl_pendulum1_cg_u3(arg, res, work->iw, work->w, 0);
   chk += tau[0] - tau[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     /* affine law with a non-zero coefficient for every input: a NaN or inf input always
        makes the output non-finite, so inputs need checking only here, to classify */
-    chk = 0;
+    chk = 0.0f;
     chk += q[0] - q[0];
     chk += dq[0] - dq[0];
     chk += q_d[0] - q_d[0];
     chk += dq_d[0] - dq_d[0];
     chk += ddq_d[0] - ddq_d[0];
-    status = chk != 0 ? RFL_PENDULUM1_ERR_INPUT : RFL_PENDULUM1_ERR_OUTPUT;
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_INPUT;
+    } else {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+    }
     rfl_pendulum1_zero(tau, 1);
-    return status;
+  } else {
+    /* tau is finite: status stays RFL_PENDULUM1_OK */
   }
   return status;
 }
@@ -135,27 +152,32 @@ int rfl_pendulum1_taylor_pd_r(const rfl_pendulum1_real q[1], const rfl_pendulum1
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   arg[0] = q;
   arg[1] = dq;
   arg[2] = q_d;
   arg[3] = dq_d;
   arg[4] = ddq_d;
   res[0] = tau;
-  rfl_pendulum1_cg_taylor_pd(arg, res, work->iw, work->w, 0);
+  (void)rfl_pendulum1_cg_taylor_pd(arg, res, work->iw, work->w, 0);
   chk += tau[0] - tau[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     /* affine law with a non-zero coefficient for every input: a NaN or inf input always
        makes the output non-finite, so inputs need checking only here, to classify */
-    chk = 0;
+    chk = 0.0f;
     chk += q[0] - q[0];
     chk += dq[0] - dq[0];
     chk += q_d[0] - q_d[0];
     chk += dq_d[0] - dq_d[0];
     chk += ddq_d[0] - ddq_d[0];
-    status = chk != 0 ? RFL_PENDULUM1_ERR_INPUT : RFL_PENDULUM1_ERR_OUTPUT;
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_INPUT;
+    } else {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+    }
     rfl_pendulum1_zero(tau, 1);
-    return status;
+  } else {
+    /* tau is finite: status stays RFL_PENDULUM1_OK */
   }
   return status;
 }
@@ -170,28 +192,30 @@ int rfl_pendulum1_computed_torque_r(const rfl_pendulum1_real q[1], const rfl_pen
   const rfl_pendulum1_real *arg[5];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += dq[0] - dq[0];
   chk += q_d[0] - q_d[0];
   chk += dq_d[0] - dq_d[0];
   chk += ddq_d[0] - ddq_d[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_pendulum1_zero(tau, 1);
-    return RFL_PENDULUM1_ERR_INPUT;
-  }
-  arg[0] = q;
-  arg[1] = dq;
-  arg[2] = q_d;
-  arg[3] = dq_d;
-  arg[4] = ddq_d;
-  res[0] = tau;
-  rfl_pendulum1_cg_computed_torque(arg, res, work->iw, work->w, 0);
-  chk += tau[0] - tau[0];
-  if (chk != 0) {
-    status = RFL_PENDULUM1_ERR_OUTPUT;
-    rfl_pendulum1_zero(tau, 1);
-    return status;
+    status = RFL_PENDULUM1_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    arg[1] = dq;
+    arg[2] = q_d;
+    arg[3] = dq_d;
+    arg[4] = ddq_d;
+    res[0] = tau;
+    (void)rfl_pendulum1_cg_computed_torque(arg, res, work->iw, work->w, 0);
+    chk += tau[0] - tau[0];
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+      rfl_pendulum1_zero(tau, 1);
+    } else {
+      /* tau is finite: status stays RFL_PENDULUM1_OK */
+    }
   }
   return status;
 }
@@ -206,24 +230,26 @@ int rfl_pendulum1_inverse_dynamics_r(const rfl_pendulum1_real q[1], const rfl_pe
   const rfl_pendulum1_real *arg[3];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += dq[0] - dq[0];
   chk += ddq[0] - ddq[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_pendulum1_zero(tau, 1);
-    return RFL_PENDULUM1_ERR_INPUT;
-  }
-  arg[0] = q;
-  arg[1] = dq;
-  arg[2] = ddq;
-  res[0] = tau;
-  rfl_pendulum1_cg_inverse_dynamics(arg, res, work->iw, work->w, 0);
-  chk += tau[0] - tau[0];
-  if (chk != 0) {
-    status = RFL_PENDULUM1_ERR_OUTPUT;
-    rfl_pendulum1_zero(tau, 1);
-    return status;
+    status = RFL_PENDULUM1_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    arg[1] = dq;
+    arg[2] = ddq;
+    res[0] = tau;
+    (void)rfl_pendulum1_cg_inverse_dynamics(arg, res, work->iw, work->w, 0);
+    chk += tau[0] - tau[0];
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+      rfl_pendulum1_zero(tau, 1);
+    } else {
+      /* tau is finite: status stays RFL_PENDULUM1_OK */
+    }
   }
   return status;
 }
@@ -238,24 +264,26 @@ int rfl_pendulum1_forward_dynamics_r(const rfl_pendulum1_real q[1], const rfl_pe
   const rfl_pendulum1_real *arg[3];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += dq[0] - dq[0];
   chk += tau[0] - tau[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_pendulum1_zero(ddq, 1);
-    return RFL_PENDULUM1_ERR_INPUT;
-  }
-  arg[0] = q;
-  arg[1] = dq;
-  arg[2] = tau;
-  res[0] = ddq;
-  rfl_pendulum1_cg_forward_dynamics(arg, res, work->iw, work->w, 0);
-  chk += ddq[0] - ddq[0];
-  if (chk != 0) {
-    status = RFL_PENDULUM1_ERR_OUTPUT;
-    rfl_pendulum1_zero(ddq, 1);
-    return status;
+    status = RFL_PENDULUM1_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    arg[1] = dq;
+    arg[2] = tau;
+    res[0] = ddq;
+    (void)rfl_pendulum1_cg_forward_dynamics(arg, res, work->iw, work->w, 0);
+    chk += ddq[0] - ddq[0];
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+      rfl_pendulum1_zero(ddq, 1);
+    } else {
+      /* tau is finite: status stays RFL_PENDULUM1_OK */
+    }
   }
   return status;
 }
@@ -270,20 +298,22 @@ int rfl_pendulum1_mass_matrix_r(const rfl_pendulum1_real q[1], rfl_pendulum1_rea
   const rfl_pendulum1_real *arg[1];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   chk += q[0] - q[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_pendulum1_zero(M, 1);
-    return RFL_PENDULUM1_ERR_INPUT;
-  }
-  arg[0] = q;
-  res[0] = M;
-  rfl_pendulum1_cg_mass_matrix(arg, res, work->iw, work->w, 0);
-  chk += M[0] - M[0];
-  if (chk != 0) {
-    status = RFL_PENDULUM1_ERR_OUTPUT;
-    rfl_pendulum1_zero(M, 1);
-    return status;
+    status = RFL_PENDULUM1_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    res[0] = M;
+    (void)rfl_pendulum1_cg_mass_matrix(arg, res, work->iw, work->w, 0);
+    chk += M[0] - M[0];
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+      rfl_pendulum1_zero(M, 1);
+    } else {
+      /* tau is finite: status stays RFL_PENDULUM1_OK */
+    }
   }
   return status;
 }
@@ -298,22 +328,24 @@ int rfl_pendulum1_coriolis_torque_r(const rfl_pendulum1_real q[1], const rfl_pen
   const rfl_pendulum1_real *arg[2];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   chk += q[0] - q[0];
   chk += dq[0] - dq[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_pendulum1_zero(Cdq, 1);
-    return RFL_PENDULUM1_ERR_INPUT;
-  }
-  arg[0] = q;
-  arg[1] = dq;
-  res[0] = Cdq;
-  rfl_pendulum1_cg_coriolis_torque(arg, res, work->iw, work->w, 0);
-  chk += Cdq[0] - Cdq[0];
-  if (chk != 0) {
-    status = RFL_PENDULUM1_ERR_OUTPUT;
-    rfl_pendulum1_zero(Cdq, 1);
-    return status;
+    status = RFL_PENDULUM1_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    arg[1] = dq;
+    res[0] = Cdq;
+    (void)rfl_pendulum1_cg_coriolis_torque(arg, res, work->iw, work->w, 0);
+    chk += Cdq[0] - Cdq[0];
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+      rfl_pendulum1_zero(Cdq, 1);
+    } else {
+      /* tau is finite: status stays RFL_PENDULUM1_OK */
+    }
   }
   return status;
 }
@@ -328,20 +360,22 @@ int rfl_pendulum1_gravity_torque_r(const rfl_pendulum1_real q[1], rfl_pendulum1_
   const rfl_pendulum1_real *arg[1];
   rfl_pendulum1_real *res[1];
   int status = RFL_PENDULUM1_OK;
-  rfl_pendulum1_real chk = 0;
+  rfl_pendulum1_real chk = 0.0f;
   chk += q[0] - q[0];
-  if (chk != 0) {
+  if (chk != 0.0f) {
     rfl_pendulum1_zero(G, 1);
-    return RFL_PENDULUM1_ERR_INPUT;
-  }
-  arg[0] = q;
-  res[0] = G;
-  rfl_pendulum1_cg_gravity_torque(arg, res, work->iw, work->w, 0);
-  chk += G[0] - G[0];
-  if (chk != 0) {
-    status = RFL_PENDULUM1_ERR_OUTPUT;
-    rfl_pendulum1_zero(G, 1);
-    return status;
+    status = RFL_PENDULUM1_ERR_INPUT;
+  } else {
+    arg[0] = q;
+    res[0] = G;
+    (void)rfl_pendulum1_cg_gravity_torque(arg, res, work->iw, work->w, 0);
+    chk += G[0] - G[0];
+    if (chk != 0.0f) {
+      status = RFL_PENDULUM1_ERR_OUTPUT;
+      rfl_pendulum1_zero(G, 1);
+    } else {
+      /* tau is finite: status stays RFL_PENDULUM1_OK */
+    }
   }
   return status;
 }
