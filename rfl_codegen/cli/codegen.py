@@ -6,6 +6,7 @@ import tempfile
 from pathlib import Path
 
 from ..codegen.options import GROUPS, PLANT_FUNCTIONS, PRECISIONS, CompileCostWarning, GenOptions
+from ..codegen.targets import TARGETS
 from ..control.registry import CONTROLLERS, described
 from ..errors import RflError
 from .common import (
@@ -134,7 +135,7 @@ def cmd_crosscheck(args):
                 from ..codegen.firmware import crosscheck_firmware
 
                 rows = crosscheck_firmware(pkg_dir, robot, tmp, samples=args.samples, seed=args.seed,
-                                           progress=show_progress(args))
+                                           progress=show_progress(args), target_name=args.target)
         for r in rows:
             failed |= not r.ok
             rows_out.append([man["robot"]["name"], r.function, r.precision, args.target, r.samples,
@@ -202,7 +203,10 @@ def register(add) -> None:
 
     p = add("crosscheck", cmd_crosscheck, "Compile generated C and compare it with the Python reference.")
     p.add_argument("dir", metavar="DIR", help="a package folder or a folder of packages")
-    p.add_argument("--target", default="host", choices=("host", "cortex-m4"), help="host gcc or emulated Cortex-M4F")
+    p.add_argument("--target", default="host", choices=("host", *TARGETS),
+                   help="host gcc, or an emulated Cortex-M under qemu: cortex-m0 (microbit, soft float), cortex-m4 "
+                        "(mps2-an386, single-precision FPU), cortex-m7 (mps2-an500, double-precision FPU), "
+                        "cortex-m33 (mps2-an505, single-precision FPU)")
     p.add_argument("--samples", type=int, default=1000, help="seeded random states (default 1000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--spec", help="spec file (default: the bundled robot or the source the manifest names)")

@@ -1,5 +1,5 @@
-"""Cortex-M4F firmware (bare metal, qemu mps2-an386) and host sanitizer runs of a fixed vector set,
-plus the flash/RAM/stack footprint of a package."""
+"""Cortex-M firmware (bare metal on the qemu boards of :mod:`.targets`) and host sanitizer runs of a
+fixed vector set, plus the flash/RAM/stack footprint of a package."""
 
 from __future__ import annotations
 
@@ -10,10 +10,11 @@ import numpy as np
 
 from ..errors import BuildError
 from ..model.robot import Robot
-from .build import CORTEX_M4_FLAGS, STRICT_FLAGS, contract_flags, load_manifest, require, run, sources
+from .build import STRICT_FLAGS, contract_flags, load_manifest, require, run, sources
 from .cformat import c_literal
 from .crosscheck import CheckRow, check_states, compare, expected_region, reference_outputs
 from .stack import load_call_graph, stack_of
+from .targets import DEFAULT, Target, target
 from .templates import template_env
 
 QEMU = "qemu-system-arm"
@@ -99,39 +100,46 @@ def run_sanitized(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, samp
 
 
 def build_firmware(pkg_dir: str | Path, build_dir: str | Path, main_source: str, name: str = "fw",
-                   opt: str = "-O2") -> Path:
-    """Link a bare-metal Cortex-M4F image of the package with ``main_source``."""
+                   opt: str = "-O2", target_name: str = DEFAULT) -> Path:
+    """Link a bare-metal image of the package with ``main_source`` for the target ``target_name``
+    (:data:`~rfl_codegen.codegen.targets.TARGETS`): its start-up, linker script and flags."""
     pkg_dir, build_dir = Path(pkg_dir), Path(build_dir)
     man = load_manifest(pkg_dir)
+    tg = target(target_name)
     build_dir.mkdir(parents=True, exist_ok=True)
     env = template_env()
     banner = f"Firmware start-up for {man['robot']['prefix']} (rfl_codegen)."
-    (build_dir / "startup.c").write_text(env.get_template("firmware/startup.c.jinja2").render(banner=banner))
+    (build_dir / "startup.c").write_text(env.get_template("firmware/startup.c.jinja2").render(
+        banner=banner, core=tg.core, board=tg.board, fpu=tg.fpu))
     from .templates import templates_dir
 
-    ld = templates_dir() / "firmware" / "mps2_an386.ld"
+    ld = templates_dir() / "firmware" / tg.linker_script
     (build_dir / f"{name}_main.c").write_text(main_source)
     elf = build_dir / f"{name}.elf"
     cc = require(ARM_CC)
-    run([cc, *CORTEX_M4_FLAGS, opt, "-std=c99", *contract_flags(man), "-ffunction-sections", "-fdata-sections",
+    run([cc, *tg.flags, opt, "-std=c99", *contract_flags(man), "-ffunction-sections", "-fdata-sections",
          "-I", str(pkg_dir),
          str(build_dir / "startup.c"), str(build_dir / f"{name}_main.c"), *map(str, sources(pkg_dir, man)),
          "-nostartfiles", "--specs=rdimon.specs", "-T", str(ld), "-Wl,--gc-sections", "-o", str(elf), "-lm"])
     return elf
 
 
-def run_qemu(elf: str | Path, timeout: float = 300, icount: bool = False) -> str:
-    cmd = [require(QEMU), "-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native",
+def _qemu_cmd(elf, tg: Target, icount: bool = False) -> list[str]:
+    cmd = [require(QEMU), "-M", tg.board, "-nographic", "-semihosting-config", "enable=on,target=native",
            "-kernel", str(elf)]
     if icount:
         cmd[1:1] = ["-icount", "shift=0"]
-    r = run(cmd, timeout=timeout)
+    return cmd
+
+
+def run_qemu(elf: str | Path, timeout: float = 300, icount: bool = False, target_name: str = DEFAULT) -> str:
+    r = run(_qemu_cmd(elf, target(target_name), icount), timeout=timeout)
     return r.stdout
 
 
 def crosscheck_firmware(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, samples: int = 200,
-                        seed: int = 0, progress: bool | None = False) -> list[CheckRow]:
-    """Run the vector set on the emulated Cortex-M4F and compare the printed outputs with the reference.
+                        seed: int = 0, progress: bool | None = False, target_name: str = DEFAULT) -> list[CheckRow]:
+    """Run the vector set on an emulated Cortex-M and compare the printed outputs with the reference.
 
     Parameters
     ----------
@@ -146,6 +154,8 @@ def crosscheck_firmware(pkg_dir: str | Path, robot: Robot, build_dir: str | Path
     seed : int
     progress : bool or None
         A bar on stderr over the emulated calls (None: only on a terminal).
+    target_name : str
+        A key of :data:`~rfl_codegen.codegen.targets.TARGETS` (default the Cortex-M4F).
 
     Returns
     -------
@@ -156,27 +166,26 @@ def crosscheck_firmware(pkg_dir: str | Path, robot: Robot, build_dir: str | Path
 
     pkg_dir = Path(pkg_dir)
     man = load_manifest(pkg_dir)
+    tg = target(target_name)
     X = _quantize(check_states(robot, man, samples, seed), man["options"]["precision"])
     samples = len(X["q"])
-    bar = prog.bar(samples * len(man["functions"]), f"crosscheck {man['robot']['name']} on cortex-m4", "call",
+    bar = prog.bar(samples * len(man["functions"]), f"crosscheck {man['robot']['name']} on {tg.name}", "call",
                    progress)
     try:
-        bar.set_description_str(f"crosscheck {man['robot']['name']} on cortex-m4 (building)")
-        elf = build_firmware(pkg_dir, build_dir, render_vectors_main(pkg_dir, man, X))
-        bar.set_description_str(f"crosscheck {man['robot']['name']} on cortex-m4")
-        out = _run_qemu_counting(elf, set(man["functions"]), bar)
+        bar.set_description_str(f"crosscheck {man['robot']['name']} on {tg.name} (building)")
+        elf = build_firmware(pkg_dir, build_dir, render_vectors_main(pkg_dir, man, X), target_name=tg.name)
+        bar.set_description_str(f"crosscheck {man['robot']['name']} on {tg.name}")
+        out = _run_qemu_counting(_qemu_cmd(elf, tg), set(man["functions"]), bar)
     finally:
         bar.close()
     return _compare_all(man, robot, X, parse_output(out, man, samples))
 
 
-def _run_qemu_counting(elf, names: set[str], bar, timeout: float = 300) -> str:
+def _run_qemu_counting(cmd: list[str], names: set[str], bar, timeout: float = 600) -> str:
     """:func:`run_qemu`, reading the output as it comes and moving ``bar`` by one per function call printed."""
     import subprocess
     import threading
 
-    cmd = [require(QEMU), "-M", "mps2-an386", "-nographic", "-semihosting-config", "enable=on,target=native",
-           "-kernel", str(elf)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     timer = threading.Timer(timeout, proc.kill)
     timer.start()
@@ -208,8 +217,8 @@ def _sym(table: dict[str, int], name: str) -> int:
     return max(hits) if hits else 0
 
 
-def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
-    """Flash, RAM and stack of the package on a Cortex-M4F (arm-none-eabi-gcc -O2).
+def measure_footprint(files: dict[str, bytes], manifest: dict, target_name: str = DEFAULT) -> dict:
+    """Flash, RAM and stack of the package on a Cortex-M target (arm-none-eabi-gcc -O2; default the M4F).
 
     ``stack_bytes`` is the deepest path of frames from the plain entry point through the compiler's
     call graph (``-fstack-usage -fcallgraph-info=su``: the entry, its ``_r`` twin, the CasADi function
@@ -219,6 +228,7 @@ def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
     size_tool = require("arm-none-eabi-size")
     nm_tool = require("arm-none-eabi-nm")
     prefix = manifest["robot"]["prefix"]
+    flags = list(target(target_name).flags)
     with tempfile.TemporaryDirectory(prefix="rfl-footprint-") as tmp:
         d = Path(tmp)
         for name, data in files.items():
@@ -226,7 +236,7 @@ def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
         objs = []
         for src in (f"{prefix}.c", f"{prefix}_casadi.c"):
             obj = d / (src[:-2] + ".o")
-            run([cc, *CORTEX_M4_FLAGS, "-O2", "-std=c99", *contract_flags(manifest), "-ffunction-sections",
+            run([cc, *flags, "-O2", "-std=c99", *contract_flags(manifest), "-ffunction-sections",
                  "-fdata-sections", "-fstack-usage",
                  "-fcallgraph-info=su", "-I", str(d), "-c", str(d / src), "-o", str(obj)])
             objs.append(obj)
@@ -259,7 +269,7 @@ def measure_footprint(files: dict[str, bytes], manifest: dict) -> dict:
         }
     return {
         "compiler": f"arm-none-eabi-gcc {version}",
-        "flags": " ".join(CORTEX_M4_FLAGS + ["-O2", *contract_flags(manifest)]),
+        "flags": " ".join(flags + ["-O2", *contract_flags(manifest)]),
         "objects": sizes,
         "static_work_bytes": manifest["work"]["bytes"],
         "functions": per_fn,

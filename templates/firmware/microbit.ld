@@ -1,0 +1,36 @@
+/* Linker script for qemu -M microbit (nRF51822, Cortex-M0, no FPU): 256 KB flash at 0,
+ * 16 KB RAM at 0x20000000. */
+MEMORY
+{
+  FLASH (rx)  : ORIGIN = 0x00000000, LENGTH = 256K
+  RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 16K
+}
+ENTRY(Reset_Handler)
+_estack = ORIGIN(RAM) + LENGTH(RAM);
+
+SECTIONS
+{
+  .isr_vector : { KEEP(*(.isr_vector)) } > FLASH
+  .text :
+  {
+    *(.text*)
+    *(.rodata*)
+    KEEP(*(.init)) KEEP(*(.fini))
+    . = ALIGN(4);
+  } > FLASH
+  .ARM.extab : { *(.ARM.extab* .gnu.linkonce.armextab.*) } > FLASH
+  .ARM.exidx : { __exidx_start = .; *(.ARM.exidx* .gnu.linkonce.armexidx.*) __exidx_end = .; } > FLASH
+  .init_array : { __init_array_start = .; KEEP(*(.init_array*)) __init_array_end = .; } > FLASH
+  .fini_array : { __fini_array_start = .; KEEP(*(.fini_array*)) __fini_array_end = .; } > FLASH
+  _sidata = LOADADDR(.data);
+  .data : { _sdata = .; *(.data*) . = ALIGN(4); _edata = .; } > RAM AT> FLASH
+  .bss (NOLOAD) :
+  {
+    _sbss = .; __bss_start__ = .;
+    *(.bss*) *(COMMON)
+    . = ALIGN(4);
+    _ebss = .; __bss_end__ = .;
+  } > RAM
+  . = ALIGN(8);
+  end = .; _end = .; __end__ = .;
+}
