@@ -192,7 +192,7 @@ class ClosedLoop:
         ul, uh = self.f_u.enclose(zl, zh)[:2]
         return el.T, eh.T, ul, uh
 
-    def solve(self, ql, qh, dql, dqh, r_extra=None, max_boxes: int = 4096):
+    def solve(self, ql, qh, dql, dqh, r_extra=None, max_boxes: int | None = None):
         """Enclose X = M^-1 [A_hat - M, rho - h] over q in [ql, qh], dq in [dql, dqh] ((n, K) boxes) and the
         parameter box (``r_extra`` (n, 1): a symmetric interval added to rho - h).  Returns (xl, xh) (K, n, n + 1),
         NaN for a box that could not be enclosed.
@@ -201,13 +201,15 @@ class ClosedLoop:
         midpoint, an H-matrix test, the componentwise bound and Krawczyk sweeps, the parameters as generators);
         where the test fails the box is bisected, along the parameter or the joint position (among those M
         depends on) that contributes most to I - C M, and the result is the hull over its pieces, up to
-        ``max_boxes`` pieces per call.  :attr:`stats` counts the boxes and proves M positive definite on each
+        ``max_boxes`` pieces per call (default 2 K + 64: bisection is for the few boxes where the test fails, not a
+        way to cover a tube that has grown too wide).  :attr:`stats` counts the boxes and proves M positive definite on each
         piece (:func:`~.interval.linalg.ispd`).
         """
         n = self.n
         K = ql.shape[1]
         plo = np.repeat(self.par_box[0][:, None], K, axis=1)
         phi = np.repeat(self.par_box[1][:, None], K, axis=1)
+        max_boxes = 2 * K + 64 if max_boxes is None else max_boxes
         extra = np.zeros((n, 1)) if r_extra is None else np.asarray(r_extra, dtype=float).reshape(n, 1)
         xl = np.full((K, n, n + 1), np.inf)
         xh = np.full((K, n, n + 1), -np.inf)

@@ -149,9 +149,16 @@ def small_gain(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha: 
             if k > 0 and np.any(H @ b.eta_lower + x0 >= T):
                 return result(Outcome.OPEN, _sampled_gain_reason(H @ b.eta_lower + x0, T, growing=False))
             ib = b.inertia or {}
+            grew = ""
+            if any("bound" in it for it in its):
+                last = [it for it in its if "bound" in it][-1]
+                g = float(np.max(np.asarray(last["bound"]) / np.maximum(np.asarray(last["assumed"]), 1e-300)))
+                grew = (f", after the tube grew for {len(its)} iteration(s) to {_fmt(T[:n])} rad (last enclosed step: "
+                        f"bound / assumed = {g:.3g}): no self-consistent region, the loop gain of the argument is not "
+                        "below 1")
             return result(Outcome.OPEN, "the closed loop could not be enclosed over the region (M(q) not shown "
                                         f"regular by the interval solve on {ib.get('boxes', 0)} boxes, "
-                                        f"{ib.get('bisections', 0)} of them bisected)")
+                                        f"{ib.get('bisections', 0)} of them bisected){grew}")
         tube = iv.up(H @ b.eta_upper + x0)
         its.append({"assumed": [float(x) for x in T], "bound": [float(x) for x in tube],
                     "eta_upper": [float(x) for x in b.eta_upper], "eta_lower": [float(x) for x in b.eta_lower],
@@ -166,6 +173,10 @@ def small_gain(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha: 
         g = np.max(np.asarray(its[-1]["bound"]) / np.maximum(np.asarray(its[-1]["assumed"]), 1e-300))
         why += f" (last step: bound / assumed = {g:.3g}; the loop gain of the argument is not below 1)"
     return result(Outcome.OPEN, why)
+
+
+def _fmt(x) -> str:
+    return "[" + ", ".join(f"{v:.3g}" for v in np.asarray(x)) + "]"
 
 
 def _sampled_gain_reason(bound: np.ndarray, T: np.ndarray, growing: bool) -> str:
