@@ -40,7 +40,7 @@ EDITS = [
      "tube = iv.up(es_max + new)", "tube = es_max",
      ["tests/test_containment.py", "tests/test_orbit.py"]),
     ("sampled-offsets-dropped", "rfl_codegen/certify/sampled.py",
-     "rl, rh = iv.down(rl - extra), iv.up(rh + extra)", "pass",
+     "extra = iv.up(self.Bu @ dqb + self.Du @ ddqb)[:, None]", "extra = np.zeros((n, 1))",
      ["tests/test_containment.py", "tests/test_sampled.py"]),
     ("d-at-the-orbit", "rfl_codegen/certify/orbit.py",
      "dl, dh = loop.f_d.enclose(lo, hi)[:2]",
@@ -124,12 +124,17 @@ def mutmut(args) -> int:
         copy_tree(work)
     paths = args.paths.split(",") if args.paths else PATHS
     tests = args.tests.split(",") if args.tests else TESTS
+    # mutmut copies source_paths into mutants/ and mutates the files only_mutate selects (the rest of the package
+    # is copied unchanged); its configuration is read from pyproject's [tool.mutmut] when there is one, so the
+    # copy's pyproject has none and setup.cfg holds it
     cfg = work / "setup.cfg"
-    cfg.write_text("[mutmut]\n" + "paths_to_mutate=\n" + "".join(f"    {p}\n" for p in paths)
-                   + "tests_dir=\n" + "".join(f"    {t}\n" for t in tests)
-                   + "also_copy=\n" + "".join(f"    {c}\n" for c in COPY if c != "rfl_codegen")
-                   + "    rfl_codegen/\n" + "do_not_mutate=\n    *__init__.py\n")
-    # mutmut keeps its configuration in pyproject's [tool.mutmut] when there is one; the copy's is ours alone
+    cfg.write_text("[mutmut]\nsource_paths=\n    rfl_codegen/\n"
+                   + "only_mutate=\n" + "".join(f"    {p.rstrip('/') + ('/*' if not p.endswith('.py') else '')}\n"
+                                                for p in paths)
+                   + "do_not_mutate=\n    *__init__.py\n"
+                   + "pytest_add_cli_args_test_selection=\n" + "".join(f"    {t}\n" for t in tests)
+                   + "pytest_add_cli_args=\n    -p\n    no:cacheprovider\n"
+                   + "also_copy=\n" + "".join(f"    {c}\n" for c in COPY if c not in ("rfl_codegen", "tests")))
     pp = work / "pyproject.toml"
     pp.write_text(re.sub(r"(?ms)^\[tool\.mutmut\].*?(?=^\[|\Z)", "", pp.read_text()))
     env = {**os.environ}
@@ -143,12 +148,11 @@ def mutmut(args) -> int:
     per = defaultdict(lambda: defaultdict(int))
     surviving = defaultdict(list)
     for ln in res.stdout.splitlines():
-        m = re.match(r"\s*([\w.]+)__mutmut_\d+:\s*(.+)$", ln)
+        m = re.match(r"\s*(\S+)__mutmut_\d+:\s*(.+)$", ln)
         if not m:
             continue
         name, status = m.group(1), m.group(2).strip()
-        module = name.split(".x")[0].split(".x_")[0]
-        module = re.sub(r"\.(x|xǁ)[^.]*$", "", name)
+        module = re.sub(r"\.x[_ǁ].*$", "", name)
         per[module][status] += 1
         if status == "survived":
             surviving[module].append(ln.split(":")[0].strip())

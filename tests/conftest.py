@@ -6,6 +6,15 @@ import pytest
 
 REQUIRE = os.environ.get("RFL_REQUIRE_TOOLCHAINS") == "1"
 
+# Under RFL_REQUIRE_TOOLCHAINS=1 (CI) a skip is a failure, unless its reason names something CI cannot
+# provide; each entry says why.  Everything else CI installs (.ci/run, the test extra), so it must run.
+ALLOWED_SKIPS = {
+    "ptrace not permitted": "a container without CAP_SYS_PTRACE cannot run strace; no package provides it",
+    "root writes into read-only folders": "CI runs as root, which bypasses the mode bits this test relies on "
+                                          "(to run it, tests/test_writes.py must drop privileges)",
+    "hunt seed": "RFL_SOUNDNESS_SCALE hunts: extra random seeds that do not certify (never in CI's default set)",
+}
+
 
 def need_tool(*names):
     """Skip (or, under RFL_REQUIRE_TOOLCHAINS=1 as in CI, fail) when a tool is missing."""
@@ -33,3 +42,38 @@ def pytest_configure(config):
 
     if "RFL_CACHE_DIR" not in os.environ:
         os.environ["RFL_CACHE_DIR"] = tempfile.mkdtemp(prefix="rfl-test-cache-")
+
+
+def _allowed(reason: str) -> bool:
+    return any(k in reason for k in ALLOWED_SKIPS)
+
+
+def _skip_reason(longrepr) -> str:
+    if isinstance(longrepr, tuple) and len(longrepr) == 3:
+        return str(longrepr[2])
+    return str(longrepr)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """No silent skips in CI: under RFL_REQUIRE_TOOLCHAINS=1 a skipped test (pytest.skip, skipif,
+    importorskip inside a test) fails, unless its reason is in ALLOWED_SKIPS."""
+    outcome = yield
+    rep = outcome.get_result()
+    if REQUIRE and rep.skipped and not hasattr(rep, "wasxfail"):
+        reason = _skip_reason(rep.longrepr)
+        if not _allowed(reason):
+            rep.outcome = "failed"
+            rep.longrepr = f"skipped under RFL_REQUIRE_TOOLCHAINS=1 (CI provides this; install it): {reason}"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector):
+    """The same for a whole module skipped at import (``pytest.importorskip`` at module level)."""
+    outcome = yield
+    rep = outcome.get_result()
+    if REQUIRE and rep.skipped:
+        reason = _skip_reason(rep.longrepr)
+        if not _allowed(reason):
+            rep.outcome = "failed"
+            rep.longrepr = f"module skipped under RFL_REQUIRE_TOOLCHAINS=1 (CI provides this; install it): {reason}"

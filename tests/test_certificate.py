@@ -136,7 +136,8 @@ def test_closed_loop_enclosure_contains_the_exact_eta():
                 e, de = rng.uniform(-T[:4], T[:4]), rng.uniform(-T[4:], T[4:])
                 par = plo + rng.random(plo.size) * (phi - plo)
                 eta = np.array(loop.f_eta(z[:4], z[4:8], z[8:], e, de, par)).ravel()
-                assert np.all(el[:, 0] <= eta + 1e-12) and np.all(eta <= eh[:, 0] + 1e-12), (ctrl, eta, el, eh)
+                assert np.all(el[:, 0] <= eta + 1e-12) and np.all(eta <= eh[:, 0] + 1e-12), (
+                    f"unsound: [eta] of {ctrl} excludes eta at a point of its box", eta, el, eh)
 
 
 def _sim_max_error(plant, design, ctrl, ref_name, t_end, q0=None, ref_obj=None):

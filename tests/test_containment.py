@@ -67,19 +67,22 @@ def pend_box():
         rec = _Recorder(mp)
         res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure(spec, d, 4.0), budget=120,
                                starts="box", x0_box=X0_BOX)
+    # not asserted certified here: the enclosures are checked on every iteration whatever the outcome
+    return pend, d, spec, res, rec.loops[-1], (rec.solutions[-1][1] if rec.solutions else None)
+
+
+def _certified(res, sol):
     assert res.ok, res.reason
-    lam, sol = rec.solutions[-1]
-    assert lam == pytest.approx(res.lam)
-    return pend, d, spec, res, rec.loops[-1], sol
+    assert sol is not None
 
 
-def _tube_points(loop, res, rng, k=40, corners=True):
-    """Random points z = (t, alpha, knots, xi, xi', par) of the closed tube's slabs: t uniform in the slab,
-    (xi, xi') at corners of the tube (half of them) or uniform in it."""
+def _tube_points(loop, res, rng, k=40, corners=True, it=-1):
+    """Random points z = (t, alpha, knots, xi, xi', par) of the slabs of the tube iteration ``it`` assumed: t
+    uniform in the slab, (xi, xi') at corners of the tube (half of them) or uniform in it."""
     orbit = res.orbit
     sub = res.slabs // (orbit.t.size - 1)
     tl, th, piece = om._slabs_of(orbit, sub)
-    T = np.asarray(res.iterations[-1]["assumed"])
+    T = np.asarray(res.iterations[it]["assumed"])
     lo, hi = loop.boxes(orbit, tl, th, piece, 1.0, T)
     idx = rng.integers(0, tl.size, k)
     Z = lo[:, idx] + rng.random((lo.shape[0], k)) * (hi[:, idx] - lo[:, idx])
@@ -92,20 +95,27 @@ def _tube_points(loop, res, rng, k=40, corners=True):
 
 
 def test_orbit_d_contains_d_sampled_in_the_tube(pend_box):
-    """|d(t, xi, xi')| at random points of the closed tube (corners included) is below the certified d_upper."""
+    """|d(t, xi, xi')| at random points of each tube the iteration assumed (corners included) is below the
+    d_upper enclosed for it, and the closed tube's is the certified d_upper."""
     _, _, _, res, loop, _ = pend_box
+    assert res.orbit is not None and res.iterations
     rng = np.random.default_rng(11)
-    Z = _tube_points(loop, res, rng, 200)
-    dv = np.abs(np.array(loop.num_d.map(Z.shape[1])(Z)))
-    worst = dv.max(axis=1)
-    assert np.all(worst <= res.d_upper), f"unsound: d enclosure {res.d_upper} below |d| = {worst} sampled in the tube"
-    assert np.all(worst >= 0.05 * res.d_upper)  # and d is not zero there: the check can fail
+    for i, it in enumerate(res.iterations):
+        Z = _tube_points(loop, res, rng, 200, it=i)
+        worst = np.abs(np.array(loop.num_d.map(Z.shape[1])(Z))).max(axis=1)
+        bound = np.asarray(it["d_upper"])
+        assert np.all(worst <= bound), (f"unsound: d enclosure {bound} below |d| = {worst} sampled in the tube "
+                                        f"{it['assumed']} (iteration {i})")
+        assert np.all(worst >= 0.05 * bound)  # and d is not zero there: the check can fail
+    assert res.ok, res.reason
+    assert np.array_equal(res.d_upper, res.iterations[-1]["d_upper"])
 
 
 def test_orbit_energy_function_holds_at_points_of_the_tube(pend_box):
     """With the solution the argument used: the LMI is negative definite, and (X^-1)_jj is below the gamma_j
     behind the bound, at random points of the tube (independent of verify_negative / verified_gammas)."""
     _, _, _, res, loop, sol = pend_box
+    _certified(res, sol)
     Sm, g, mu, _gam, s = sol
     n = loop.n
     rng = np.random.default_rng(12)
@@ -126,6 +136,7 @@ def test_orbit_start_level_and_simulated_energy(pend_box):
     """V at the corners of the start box is below the argument's V0, and along the simulated loop (DOP853)
     from those corners V stays below max(V0, level): the invariant the bound rests on, checked directly."""
     pend, d, spec, res, _, sol = pend_box
+    _certified(res, sol)
     Sm, g, _mu, _gam, s = sol
     kappa = float(np.max(res.d_upper))
     c = max(res.V0, res.level)

@@ -10,6 +10,7 @@ import pytest
 
 import rfl_codegen as rfl
 from rfl_codegen.certify.interval import ops as iv
+from rfl_codegen.certify.interval.bb import MaxAbsBound, bound_max_abs
 from rfl_codegen.certify.interval.function import (
     CentredForm,
     IntervalFunction,
@@ -17,7 +18,6 @@ from rfl_codegen.certify.interval.function import (
     flatten,
     interval_eval,
 )
-from rfl_codegen.certify.interval.bb import MaxAbsBound, bound_max_abs
 from rfl_codegen.control.linearize import linearize
 from rfl_codegen.model.random import random_spec
 from rfl_codegen.model.robot import Robot
@@ -48,8 +48,10 @@ def assert_contains(F, f, lo, hi, rng, k=200):
         pts = np.hstack([pts, lo[:, b : b + 1], hi[:, b : b + 1]])
         vals = np.array(g.map(pts.shape[1])(pts))
         ok = np.isfinite(vals)
-        assert np.all((vals >= el[:, b : b + 1]) | ~ok), (b, vals.min(axis=1), el[:, b])
-        assert np.all((vals <= eh[:, b : b + 1]) | ~ok), (b, vals.max(axis=1), eh[:, b])
+        assert np.all((vals >= el[:, b : b + 1]) | ~ok), ("unsound: a sampled value below the enclosure", b,
+                                                           vals.min(axis=1), el[:, b])
+        assert np.all((vals <= eh[:, b : b + 1]) | ~ok), ("unsound: a sampled value above the enclosure", b,
+                                                           vals.max(axis=1), eh[:, b])
 
 
 # ---------------------------------------------------------------- outward rounding
@@ -260,7 +262,8 @@ def test_random_robot_remainder_and_forward_dynamics_enclosures(n, seed):
             pts = lo[:, b : b + 1] + rng.random((3 * n, 300)) * (hi - lo)[:, b : b + 1]
             vals = np.array(form.numeric.map(300)(pts))
             ok = ~np.isnan(el[:, b])
-            assert np.all(vals[ok] >= el[ok, b : b + 1]) and np.all(vals[ok] <= eh[ok, b : b + 1])
+            assert np.all(vals[ok] >= el[ok, b : b + 1]) and np.all(vals[ok] <= eh[ok, b : b + 1]), (
+                f"unsound: the centred form of {f.name()} excludes a sampled value on box {b}")
 
 
 @pytest.mark.parametrize("n,seed", RANDOM)
@@ -275,8 +278,8 @@ def test_random_robot_upper_bound_above_sampled_max(n, seed):
     pts = c[:, None] + rng.uniform(-1, 1, (3 * n, 20000)) * r[:, None]
     g = W @ np.array(lin.remainder.map(pts.shape[1])(pts[:n], pts[n : 2 * n], pts[2 * n :]))
     assert res.certified
-    assert np.all(res.upper >= np.abs(g).max(axis=1))
-    assert res.norm_upper >= np.sqrt((g**2).sum(axis=0)).max()
+    assert np.all(res.upper >= np.abs(g).max(axis=1)), "unsound: the certified upper bound is below a sampled value"
+    assert res.norm_upper >= np.sqrt((g**2).sum(axis=0)).max(), "unsound: the norm bound is below a sampled norm"
     assert np.all(res.upper >= res.lower) and res.norm_upper >= res.norm_lower
     # the lower bound is attained (up to rounding) at its argmax
     for k in range(n):
