@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 ROBOTS := pendulum1 exo4
 
-.PHONY: demo test generate check-generated bench lint clean venv
+.PHONY: demo test generate check-generated bench mutation lint clean venv
 
 venv: $(STAMP)
 
@@ -41,6 +41,12 @@ bench: $(STAMP)
 	$(PY) benchmarks/exo4_readings.py
 	$(PY) benchmarks/speed.py
 	$(PY) benchmarks/speed.py --robots puma560,exo4 --fp-contract
+
+## mutation: would the tests catch a broken certificate? issue 25's six edits, then mutmut over certify/ (hours; not in CI)
+mutation: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[mutation]'
+	$(PY) benchmarks/mutation.py edits
+	$(PY) benchmarks/mutation.py mutmut $(MUTATION_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check rfl_codegen tests benchmarks
