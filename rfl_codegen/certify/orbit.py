@@ -404,12 +404,17 @@ class OrbitLoop:
     each plant of the box, to first order; d carries the rest), the plant's parameters, and the tube.
     """
 
-    def __init__(self, design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure):
+    def __init__(self, design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, par_box=None):
         if ref.sym is None:
             raise ValueError("the orbit certificate needs a closed-form reference")
         parts = self.parts = law_parts(design, name, unc)
         n = self.n = parts.n
         K1, K2 = parts.K[:, :n], parts.K[:, n:]
+        if par_box is not None:  # a sub-box of the uncertainty's box (the driver splits the box)
+            lo, hi = (np.asarray(x, dtype=float) for x in par_box)
+            if lo.shape != parts.par_box[0].shape or np.any(lo < parts.par_box[0]) or np.any(hi > parts.par_box[1]):
+                raise ValueError("OrbitLoop: par_box must lie inside the uncertainty's box")
+            parts.par_box = (lo, hi)
         self.par_box = parts.par_box
         self.par_nominal = 0.5 * (parts.par_box[0] + parts.par_box[1])
         self.live = np.flatnonzero(parts.par_box[1] > parts.par_box[0])
@@ -533,7 +538,7 @@ def periodic_part(orbit: Orbit) -> Orbit:
 
 def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, alpha: float = 1.0,
                   budget: Budget | float = 60.0, x0_box=None, starts: str = "reference", max_iter: int = 8,
-                  inflate: float = 0.3, seed: int = 0) -> OrbitResult:
+                  inflate: float = 0.3, seed: int = 0, par_box=None) -> OrbitResult:
     """The orbit certificate (module docstring) of ``name`` on ``design`` along ``ref`` scaled by ``alpha``.
 
     ``starts`` is the start set the bound must cover (:class:`~.result.Starts`):
@@ -545,6 +550,8 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
       for all time, and a start at time tau (any phase) has x(tau) = 0, so xi(tau) = -e_s(tau): V(tau) is
       bounded on every slab from the enclosure of e_s there, and the bound covers the worst phase;
     - ``"box"``: a start at t = 0 with |xi(0)| = |x(0)| <= ``x0_box``.
+
+    ``par_box`` (lo, hi): a sub-box of the uncertainty's parameter box to certify instead of the whole.
     """
     if not isinstance(budget, Budget):
         budget = Budget(float(budget))
@@ -558,7 +565,7 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
         return OrbitResult(Outcome.NOT_APPLICABLE, "the orbit certificate needs cvxpy (pip install cvxpy)")
     if starts == "box" and x0_box is None:
         raise ValueError("certify_orbit: starts='box' needs x0_box")
-    loop = OrbitLoop(design, name, unc, ref)
+    loop = OrbitLoop(design, name, unc, ref, par_box)
     try:
         orbit = compute_orbit(loop.parts, ref, loop.point, alpha, loop.par_nominal, budget=budget, live=loop.live)
     except BudgetSpent:

@@ -73,6 +73,36 @@ def _fmt(x) -> str:
     return "[" + ", ".join(f"{v:.3g}" for v in np.asarray(x)) + "]"
 
 
+def _split_orbit(design, controller, unc, ref, bud: Budget, x0, starts, whole, max_live: int = 2):
+    """The orbit argument on each half of the parameter box along every live parameter (2^L sub-boxes, L <=
+    ``max_live``), each with its own orbit and sensitivities: the parameters' second-order effect in d drops
+    4x per halving.  Returns the elementwise largest tube over the sub-boxes when every one closes (each is a
+    bound for its plants, so the largest holds for the whole box), else None."""
+    import itertools
+
+    from .closed_loop import law_parts
+
+    lo, hi = law_parts(design, controller, unc).par_box
+    live = np.flatnonzero(hi > lo)
+    if not 0 < live.size <= max_live:
+        return None
+    mid = 0.5 * (lo + hi)
+    worst = None
+    for corner in itertools.product((0, 1), repeat=live.size):
+        if bud.left() < 2.0 * whole.seconds:  # not enough time left for another orbit: keep the whole box's
+            return None
+        slo, shi = lo.copy(), hi.copy()
+        for k, c in zip(live, corner):
+            slo[k], shi[k] = (lo[k], mid[k]) if c == 0 else (mid[k], hi[k])
+        r = certify_orbit(design, controller, unc, ref, 1.0, budget=bud, x0_box=x0, starts=starts,
+                          par_box=(slo, shi))
+        if not r.ok:
+            return None
+        t = np.concatenate([r.tracking_bound, r.velocity_bound])
+        worst = t if worst is None else np.maximum(worst, t)
+    return worst
+
+
 def certify_tracking(design: Design, controller: str = "taylor_pd", reference: str | None = None,
                      uncertainty: Uncertainty | None = None, region=None, budget: float = 120.0,
                      find_amplitude: bool = True, t_end: float = 20.0, e0=None, de0=None,
@@ -178,8 +208,16 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     if orbit and ref.rigorous and not bud.spent:
         t0 = time.perf_counter()
         orb = certify_orbit(design, controller, unc, ref, 1.0, budget=bud, x0_box=x0, starts=starts)
+        split = None
+        if orb.ok and not unc.none:
+            split = _split_orbit(design, controller, unc, ref, bud, x0, starts, orb)
         if orb.ok:
             tube = np.concatenate([orb.tracking_bound, orb.velocity_bound])
+            if split is not None:
+                tube = np.minimum(tube, split)
+                notes.append(f"orbit certificate on the parameter box split in halves along each live parameter "
+                             f"(one orbit per sub-box; the bound is the largest over them): |e| <= {_fmt(split[:n])} "
+                             f"rad, against {_fmt(orb.tracking_bound)} for the box as a whole")
             b = eta_bound(loop, ref, tube, 1.0, budget=min(bud.left(), 10.0))  # the torque over the region
             reg, lim = region_and_limits(design, ref, tube, loop.K, b.eta_upper, b.torque_upper, region, 1.0)
             o = orb.orbit
