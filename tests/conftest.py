@@ -42,6 +42,9 @@ def pytest_configure(config):
 
     if "RFL_CACHE_DIR" not in os.environ:
         os.environ["RFL_CACHE_DIR"] = tempfile.mkdtemp(prefix="rfl-test-cache-")
+    # certificate budgets count this process's CPU time, not wall time (rfl_codegen.certify.tube.Budget): a
+    # verdict must not depend on what else the machine runs (CLI subprocesses inherit it)
+    os.environ.setdefault("RFL_BUDGET_CLOCK", "cpu")
 
 
 def _allowed(reason: str) -> bool:

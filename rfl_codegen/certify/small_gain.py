@@ -144,7 +144,7 @@ def small_gain(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha: 
                     return result(Outcome.OPEN, _sampled_gain_reason(guess, T, growing=True))
                 T = np.maximum(T, guess) * (1.0 + inflate) + 1e-12
                 continue
-        b = eta_bound(loop, ref, T, alpha, budget=budget.left())
+        b = eta_bound(loop, ref, T, alpha, budget=0.5 * budget.left())  # refining slabs: half of what is left
         if not b.finite:
             if k > 0 and np.any(H @ b.eta_lower + x0 >= T):
                 return result(Outcome.OPEN, _sampled_gain_reason(H @ b.eta_lower + x0, T, growing=False))

@@ -190,7 +190,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
 
     # 1. small gain: valid for a start on the reference at any time, and (with the transient) off it at t = 0
     t0 = time.perf_counter()
-    sg, sg_reg, sg_lim = sg_attempt(1.0, bud.sub(0.35 if orbit and ref.rigorous else 1.0))
+    sg, sg_reg, sg_lim = sg_attempt(1.0, bud.sub(0.6 if orbit and ref.rigorous else 1.0))  # it usually ends early
     secs["small gain"] = time.perf_counter() - t0
     progress.advance(1)
     cands: list[tuple[ArgumentResult, dict, list, dict]] = []

@@ -18,6 +18,7 @@ What they share is here, once:
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,18 +44,36 @@ class BudgetSpent(Exception):
     """Raised inside an argument when its :class:`Budget` is spent (caught by the driver)."""
 
 
+def _clock_name() -> str:
+    c = os.environ.get("RFL_BUDGET_CLOCK", "wall")
+    return c if c in ("wall", "cpu") else "wall"
+
+
+_CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
 @dataclass
 class Budget:
-    """A wall-time allowance (seconds from creation) and an optional work allowance (units an argument counts:
-    slabs enclosed, ODE right-hand-side evaluations...).  ``check()`` raises :class:`BudgetSpent`."""
+    """A time allowance (seconds from creation) and an optional work allowance (units an argument counts:
+    slabs enclosed, ODE right-hand-side evaluations...).  ``check()`` raises :class:`BudgetSpent`.
+
+    The clock is wall time (what ``--budget`` caps), or with ``RFL_BUDGET_CLOCK=cpu`` this process's CPU time,
+    which a loaded machine stretches far less: the test suite uses it so that a verdict does not depend on
+    what else the machine runs.
+    """
 
     seconds: float
     work: float = float("inf")
-    start: float = field(default_factory=time.perf_counter)
+    clock: str = field(default_factory=_clock_name)
+    start: float | None = None
     used: float = 0.0
 
+    def __post_init__(self):
+        if self.start is None:
+            self.start = _CLOCKS[self.clock]()
+
     def elapsed(self) -> float:
-        return time.perf_counter() - self.start
+        return _CLOCKS[self.clock]() - self.start
 
     def left(self) -> float:
         return max(0.0, self.seconds - self.elapsed())
@@ -73,10 +92,11 @@ class Budget:
 
     def sub(self, fraction: float) -> Budget:
         """A budget for one part of the work: ``fraction`` of what is left, same clock."""
-        return Budget(self.elapsed() + fraction * self.left(), start=self.start)
+        return Budget(self.elapsed() + fraction * self.left(), clock=self.clock, start=self.start)
 
     def describe(self) -> str:
-        return f"the budget of {self.seconds:.3g} s was spent ({self.elapsed():.3g} s elapsed)"
+        kind = "" if self.clock == "wall" else " of CPU time"
+        return f"the budget of {self.seconds:.3g} s{kind} was spent ({self.elapsed():.3g} s elapsed)"
 
 
 @dataclass
