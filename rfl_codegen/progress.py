@@ -1,9 +1,12 @@
-"""Progress bars on stderr for long work: shown on a terminal, silent otherwise.
+"""Progress on stderr for long work: a bar on a terminal, a line every 10 s or so otherwise.
 
-``enabled=None`` (the default everywhere) means "only when stderr is a
-terminal", so pipes, logs, CI and ``--json`` consumers see nothing; True and
-False force it (the CLI's ``--progress`` / ``--no-progress``).  The bars are
-tqdm's.
+``flag=None`` (the default everywhere) draws tqdm's bar when stderr is a
+terminal; when it is not (CI logs, ``--json > file`` under nohup, a pipe) work
+that lasts longer than :data:`LINE_EVERY` seconds prints one plain line that
+often, ``sweep exo4: 412/1000 run (41%), 20 s elapsed, about 29 s left``, and a
+last one when it ends; short work prints nothing.  True forces the bar, False
+silences both (the CLI's ``--progress`` / ``--no-progress``).
+``RFL_PROGRESS_EVERY`` sets the interval in seconds.
 
 Work that does not know it is part of something longer (one simulation of
 the many ``reproduce`` runs) reports to the *ambient* bar, if one is open:
@@ -14,9 +17,22 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import os
 import sys
+import time
 
 _AMBIENT: contextvars.ContextVar = contextvars.ContextVar("rfl_progress_ambient", default=None)
+
+
+LINE_EVERY = 10.0  # seconds between the plain lines when stderr is not a terminal
+
+
+def _line_every() -> float:
+    try:
+        v = float(os.environ.get("RFL_PROGRESS_EVERY", LINE_EVERY))
+        return v if v > 0 else LINE_EVERY
+    except ValueError:
+        return LINE_EVERY
 
 
 def enabled(flag: bool | None = None) -> bool:
@@ -44,8 +60,52 @@ class _Off:
         pass
 
 
+class _Lines:
+    """Progress as a plain line on stderr every :data:`LINE_EVERY` seconds (stderr not a terminal)."""
+
+    def __init__(self, total, desc: str, unit: str):
+        self.total, self.desc, self.unit = total, desc, unit
+        self.n = 0.0
+        self.t0 = self.last = time.monotonic()
+        self.every = _line_every()
+        self.printed = False
+
+    def _line(self, final: bool = False) -> None:
+        el = time.monotonic() - self.t0
+        count = f"{self.n:.1f}" if self.unit == "run" and self.n != int(self.n) else f"{int(self.n)}"
+        if self.total:
+            pct = 100.0 * self.n / self.total
+            text = f"{self.desc}: {count}/{self.total:g} {self.unit} ({pct:.0f}%), {el:.0f} s elapsed"
+            if not final and 0 < self.n < self.total:
+                text += f", about {el * (self.total - self.n) / self.n:.0f} s left"
+        else:
+            text = f"{self.desc}: {count} {self.unit}, {el:.0f} s elapsed"
+        if final:
+            text += ", done"
+        try:
+            print(text, file=sys.stderr, flush=True)
+        except (OSError, ValueError):
+            pass
+        self.printed = True
+
+    def update(self, k=1):
+        self.n += k
+        now = time.monotonic()
+        if now - self.last >= self.every:
+            self.last = now
+            self._line()
+
+    def set_description_str(self, text, *_a, **_k):
+        self.desc = text
+
+    def close(self):
+        if self.printed:
+            self._line(final=True)
+            self.printed = False
+
+
 def bar(total: float | None, desc: str, unit: str = "it", flag: bool | None = None):
-    """A progress bar on stderr (tqdm), or a silent stand-in when :func:`enabled` says no.
+    """A progress bar on stderr (tqdm) on a terminal, plain lines every 10 s off one, or a silent stand-in.
 
     Parameters
     ----------
@@ -56,15 +116,17 @@ def bar(total: float | None, desc: str, unit: str = "it", flag: bool | None = No
     unit : str
         Unit of ``total`` (``"run"``, ``"period"``, ``"sample"``).
     flag : bool or None
-        Force on/off; None = only on a terminal.
+        True: the bar; False: nothing; None: the bar on a terminal, else a line every 10 s.
 
     Returns
     -------
     object
         With ``update(k)``, ``set_description_str(text)`` and ``close()``.
     """
-    if not enabled(flag):
+    if flag is False:
         return _Off()
+    if not enabled(flag):
+        return _Lines(total, desc, unit)
     from tqdm import tqdm
 
     count = "{n:.1f}" if unit == "run" else "{n_fmt}"  # runs advance in fractions (ambient bars)

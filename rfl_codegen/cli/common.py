@@ -286,9 +286,10 @@ def emit_error(message: str, kind: str) -> None:
 
 
 def progress_opt(p: argparse.ArgumentParser) -> None:
-    """``--progress`` / ``--no-progress``: a progress bar on stderr (default: only when stderr is a terminal)."""
+    """``--progress`` / ``--no-progress``: progress on stderr (default: a bar on a terminal, else a line every 10 s)."""
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: shown when stderr is a terminal)")
+                   help="progress on stderr (default: a bar when stderr is a terminal, else a line every 10 s "
+                        "of long work; --no-progress: nothing)")
 
 
 def show_progress(args) -> bool | None:
