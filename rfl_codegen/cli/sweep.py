@@ -48,6 +48,7 @@ def _finite_positive(x, what, allow_none=False):
 
 def cmd_sweep(args):
     from ..sim import sweep as sw
+    from ..sim import sweep_certs
 
     # every user error before any work and before anything is written
     unc = sw.parse_sweep_uncertainty(args.uncertainty)
@@ -77,11 +78,19 @@ def cmd_sweep(args):
                                   reference=reference_from_args(args, design),
                                   sensors=args.sensors, t_end=args.t_end, dt=args.dt, Ts=args.ts, window=args.window,
                                   saturate=not args.no_saturate, method=args.sampling)
-        res = sw.run_sweep(spec, P, ctx, out, workers=args.workers, client=client, progress_bar=show_progress(args))
+        # the certificates run beside the runs (forked processes) and are cached (rfl_codegen.sim.sweep_certs)
+        pending = None if args.no_certificate else sweep_certs.start(design, spec, args.cert_budget,
+                                                                     concurrent=client is None)
+        try:
+            res = sw.run_sweep(spec, P, ctx, out, workers=args.workers, client=client,
+                               progress_bar=show_progress(args))
+            certs = None if pending is None else pending.result()
+        finally:
+            if pending is not None:
+                pending.close()
     finally:
         if client is not None:
             client.close()
-    certs = None if args.no_certificate else sw.certificate_bounds(design, spec, budget=args.cert_budget)
     summ = sw.summary(res, certs)
     worst = _worst_runs(args, res, summ)
     from ..report.format import dumps

@@ -1,0 +1,184 @@
+"""The sweep's certificates: computed while the runs run, and cached by (design, reference, uncertainty).
+
+:func:`start` looks each controller's certificate up in the user cache (``$RFL_CACHE_DIR`` or
+``~/.cache/rfl_codegen/certificates/``, off with ``RFL_NO_CACHE=1``, as the URDF cache of
+:mod:`rfl_codegen.model.cache`) and forks one process per missing one, so the certificates (tens of CPU
+seconds each) share the machine with the runs instead of waiting for them; :meth:`Pending.result`
+collects them and stores each in the cache.  The key covers everything the certificate depends on: the
+robot's whole spec, the operating point and Lambdas (the gains), the controller, the reference, the
+mass and payload box, the time budget and the package version.  Only definite verdicts are stored
+("certified", "not certified"): a "budget spent" depends on how busy the machine was.  A resumed or repeated campaign, or the
+same box under other sensors or another seed, reuses the entry; an edited spec is a new one.
+
+Where ``fork`` is not available (or under a Dask scheduler, whose runs are elsewhere) the certificates
+run in this process after the runs, as before.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import multiprocessing
+import os
+import tempfile
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .._version import __version__
+
+CACHE_FORMAT = 1
+DEFINITE = ("certified", "not certified")  # cached; "budget spent" depends on the machine's load, not stored
+
+
+def cache_key(design, spec, controller: str, budget: float) -> str:
+    """sha256 of what the certificate of ``controller`` for the sweep ``spec`` depends on."""
+    from .sweep import SweepUncertainty
+
+    unc = SweepUncertainty(**spec.uncertainty).certified_part
+    robot = json.dumps(asdict(design.robot.spec), sort_keys=True, default=repr)
+    ident = {"format": CACHE_FORMAT, "version": __version__, "robot": robot, "controller": controller,
+             "q_l": [repr(float(x)) for x in np.asarray(design.q_l).reshape(-1)],
+             "lambda1": None if design.lambda1 is None else np.asarray(design.lambda1, dtype=float).tolist(),
+             "lambda2": None if design.lambda2 is None else np.asarray(design.lambda2, dtype=float).tolist(),
+             "reference": spec.reference, "mass": unc.mass, "payload": unc.payload, "budget": float(budget)}
+    return hashlib.sha256(json.dumps(ident, sort_keys=True, default=repr).encode()).hexdigest()
+
+
+def _path(key: str) -> Path | None:
+    from ..model.cache import cache_dir
+
+    d = cache_dir()
+    return None if d is None else d / "certificates" / f"{key}.json"
+
+
+def load(key: str) -> dict | None:
+    """The cached certificate entry for ``key`` (``{"verdict", "bound", "reasons", "notes"}``), or None."""
+    p = _path(key)
+    if p is None:
+        return None
+    try:
+        entry = json.loads(p.read_text(encoding="utf-8"))
+        if entry.get("key") != key or not {"verdict", "bound", "reasons", "notes"} <= set(entry["cert"]):
+            return None
+        return entry["cert"]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
+def store(key: str, cert: dict) -> None:
+    """Write atomically; a cache that cannot be written is skipped."""
+    p = _path(key)
+    if p is None:
+        return
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=p.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                json.dump({"key": key, "cert": cert}, fh)
+            os.replace(tmp, p)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+    except OSError:
+        pass
+
+
+def _one(design, spec, controller: str, budget: float) -> dict:
+    """``certificate_bounds`` of one controller, without the sweep-specific notes (added on collection)."""
+    from dataclasses import replace
+
+    from .sweep import SweepUncertainty, certificate_bounds
+
+    # the notes on viscous friction and sensors depend on the sweep, not on the certificate: leave them out
+    u = SweepUncertainty(**spec.uncertainty)
+    bare = replace(spec, controllers=[controller], sensors="ideal",
+                   uncertainty={"mass": u.mass, "payload": u.payload, "viscous": 0.0})
+    return certificate_bounds(design, bare, budget=budget)[controller]
+
+
+def _child(conn, design, spec, controller, budget):
+    try:
+        conn.send(("ok", _one(design, spec, controller, budget)))
+    except BaseException as exc:  # reported in the parent, which falls back to computing it there
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        conn.close()
+
+
+def _sweep_notes(spec) -> list[str]:
+    from .sweep import SweepUncertainty
+
+    notes = []
+    if SweepUncertainty(**spec.uncertainty).viscous > 0:
+        notes.append("the extra viscous friction is outside the certificate's uncertainty (mass, payload)")
+    if spec.sensors != "ideal":
+        notes.append(f"the {spec.sensors} sensor chain and sampling at Ts are outside the certificate")
+    return notes
+
+
+class Pending:
+    """The certificates of a sweep: cached ones at once, the others from their processes."""
+
+    def __init__(self, design, spec, budget: float, concurrent: bool = True):
+        self.design, self.spec, self.budget = design, spec, budget
+        self.keys = {c: cache_key(design, spec, c, budget) for c in spec.controllers}
+        self.done: dict[str, dict] = {}
+        self.cached: list[str] = []
+        self.procs: dict[str, tuple] = {}
+        for c, k in self.keys.items():
+            hit = load(k)
+            if hit is not None:
+                self.done[c] = hit
+                self.cached.append(c)
+        todo = [c for c in spec.controllers if c not in self.done]
+        if concurrent and todo and "fork" in multiprocessing.get_all_start_methods():
+            mp = multiprocessing.get_context("fork")
+            for c in todo:
+                recv, send = mp.Pipe(duplex=False)
+                p = mp.Process(target=_child, args=(send, design, spec, c, budget), daemon=True)
+                p.start()
+                send.close()
+                self.procs[c] = (p, recv)
+
+    def result(self) -> dict[str, dict]:
+        """Per controller, in the sweep's order, as ``certificate_bounds`` returns it (each stored in the cache)."""
+        out = {}
+        for c in self.spec.controllers:
+            cert = self.done.get(c)
+            if cert is None and c in self.procs:
+                p, recv = self.procs.pop(c)
+                try:
+                    status, val = recv.recv()
+                except EOFError:
+                    status, val = "error", "the certificate's process ended without a result"
+                p.join()
+                cert = val if status == "ok" else None
+            if cert is None:
+                cert = _one(self.design, self.spec, c, self.budget)
+            if c not in self.cached and cert["verdict"] in DEFINITE:
+                store(self.keys[c], cert)
+            cert = dict(cert, notes=list(cert["notes"]) + _sweep_notes(self.spec))
+            out[c] = cert
+        return out
+
+    def close(self) -> None:
+        """Stop the processes still running (an interrupted sweep)."""
+        for p, recv in self.procs.values():
+            if p.is_alive():
+                p.terminate()
+            p.join()
+            recv.close()
+        self.procs.clear()
+
+
+def start(design, spec, budget: float, concurrent: bool = True) -> Pending:
+    """Begin the certificates of ``spec``'s controllers for its mass and payload box and reference."""
+    return Pending(design, spec, budget, concurrent)
+
+
+__all__ = ["Pending", "cache_key", "load", "start", "store"]
