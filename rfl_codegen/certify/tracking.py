@@ -73,6 +73,25 @@ def _fmt(x) -> str:
     return "[" + ", ".join(f"{v:.3g}" for v in np.asarray(x)) + "]"
 
 
+def _hints(sg: ArgumentResult, orb, reasons: list[str]) -> list[str]:
+    """What is predicted to help, from how the arguments failed (labelled as predictions)."""
+    out = []
+    text = " ".join([sg.reason, getattr(orb, "reason", "") or ""] + reasons)
+    if "loop gain" in text or "grows with the tube" in text:
+        out.append("predicted to help: a faster closed loop (larger Lambda1, Lambda2, i.e. --omega), a smaller "
+                   "reference amplitude or a smaller uncertainty box (the bound grows with the error it assumes)")
+    if "not shown regular" in text:
+        out.append("predicted to help: a smaller region (reference amplitude) or a better-conditioned inertia "
+                   "(M(q) could not be shown regular over the tube)")
+    if "level set holding every start" in text:
+        out.append("predicted to help: --starts reference_t0 when the loop starts at the reference's t = 0 (a start "
+                   "at any phase is what failed)")
+    if any("limits" in r for r in reasons):
+        out.append("predicted to help: a reference, region or design that keeps the certified box inside the joint "
+                   "limits (see the limit reasons above)")
+    return out
+
+
 def _split_orbit(design, controller, unc, ref, bud: Budget, x0, starts, whole, max_live: int = 2):
     """The orbit argument on each half of the parameter box along every live parameter (2^L sub-boxes, L <=
     ``max_live``), each with its own orbit and sensitivities: the parameters' second-order effect in d drops
@@ -273,7 +292,30 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         search = bisect_amplitude(certifies, bud, progress_step=lambda: progress.advance(1))
         secs["amplitude search"] = time.perf_counter() - t0
         amplitude = search.amplitude
-        reasons.append(search.reason(ref.rigorous) + " (the small-gain argument)")
+        reasons.append(search.reason(ref.rigorous) + " (the small-gain argument"
+                       + (", with the whole uncertainty box)" if not unc.none else ")"))
+    if verdict is not Verdict.CERTIFIED and find_amplitude and not unc.none and ref.rigorous and not bud.spent:
+        t0 = time.perf_counter()
+
+        def certifies_unc(beta):
+            sub = Uncertainty(mass=beta * unc.mass, payload=beta * unc.payload)
+            r = small_gain(ClosedLoop(design, controller, sub), ref, H, 1.0, bud, transient=transient)
+            if not r.ok:
+                return False
+            _, lim = region_and_limits(design, ref, r.tube, loop.K, r.detail.eta_upper, r.detail.torque_upper,
+                                       region, 1.0)
+            return not lim
+
+        us = bisect_amplitude(certifies_unc, bud, steps=5, progress_step=lambda: progress.advance(1))
+        secs["uncertainty search"] = time.perf_counter() - t0
+        b = us.amplitude
+        reasons.append((f"largest certified uncertainty (the small-gain argument, the full reference): mass={b * unc.mass:.3g}"
+                        f", payload={b * unc.payload:.3g} kg ({b:.3g} of the box, bisection, {us.steps} steps"
+                        f"{'; the budget ended it early' if us.budget_spent else ''})") if b > 0 else
+                       "no part of the uncertainty box could be certified with the full reference (the small-gain "
+                       "argument)")
+    if verdict is Verdict.NOT_CERTIFIED:
+        reasons += _hints(sg, orb, reasons)
     if chosen is not None:
         res, region_out, _, rem = chosen
         tube = res.tube
