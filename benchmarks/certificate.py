@@ -42,9 +42,15 @@ def sim_worst(plant, design, ctrl, ref_fn, t_end, Ts=None, sensors="ideal", dela
     return np.max(np.abs(r.e), axis=0)
 
 
+def _shifted(fun, t, phase):
+    """The reference started ``phase`` seconds into it, on the same time axis."""
+    r = fun(t + phase)
+    return Reference(f"{r.name}+{phase:g}", t, r.q_d, r.dq_d, r.ddq_d)
+
+
 def row(label, tc, worst, seconds):
     if not tc.certified:
-        print(f"| {label} | not certified | | | {seconds:.1f} |")
+        print(f"| {label} | {tc.verdict} | | | {seconds:.1f} |")
         return
     ratio = tc.tracking_bound / np.maximum(worst, 1e-300)
     print(f"| {label} | {', '.join(f'{x:.3g}' for x in tc.tracking_bound)} | {', '.join(f'{x:.3g}' for x in worst)} "
@@ -59,13 +65,13 @@ def main() -> int:
     dp = make_design(pend, "operating_point", [20.0], [100.0])
     for spec in ("setpoint", "setpoint:1.2"):
         t0 = time.perf_counter()
-        tc = cm.certify_tracking(dp, "taylor_pd", spec, budget=20)
+        tc = cm.certify_tracking(dp, "taylor_pd", spec, budget=300)
         sec = time.perf_counter() - t0
         row(f"pendulum1 Taylor-PD, {spec}", tc, sim_worst(pend, dp, "taylor_pd",
                                                          lambda t, s=spec: make_reference(s, t, 1), 5.0), sec)
     unc = parse_uncertainty("mass=0.2,payload=0.05")
     t0 = time.perf_counter()
-    tc = cm.certify_tracking(dp, "taylor_pd", "setpoint:0.5", uncertainty=unc, budget=20)
+    tc = cm.certify_tracking(dp, "taylor_pd", "setpoint:0.5", uncertainty=unc, budget=300)
     sec = time.perf_counter() - t0
     worst = np.max([sim_worst(payload_robot(pend, [s], mp), dp, "taylor_pd",
                               lambda t: make_reference("setpoint:0.5", t, 1), 3.0)
@@ -75,12 +81,25 @@ def main() -> int:
     exo = load_robot("exo4")
     de = make_design(exo)
     t0 = time.perf_counter()
-    tc = cm.certify_tracking(de, "taylor_pd", "exo4", budget=30)
+    tc = cm.certify_tracking(de, "taylor_pd", "exo4", budget=300, starts="reference_t0")
     sec = time.perf_counter() - t0
-    row(f"exo4 Taylor-PD, reference (36) [{tc.method} certificate]", tc,
+    row(f"exo4 Taylor-PD, reference (36) from its t = 0 [{tc.method} certificate]", tc,
         sim_worst(exo, de, "taylor_pd", exo4_trajectory, 12.0), sec)
+    # every phase: starts on the reference 0..6 s into its cycle (the audit's wrong 'certified' of issue 20)
+    phases = np.linspace(0.0, 6.0, 13)[:-1]
+    worst_ph = np.max([sim_worst(exo, de, "taylor_pd", lambda t, p=p: _shifted(exo4_trajectory, t, p), 12.0)
+                       for p in phases], axis=0)
+    print(f"| exo4 Taylor-PD, (36) started at 12 phases, simulated | | {', '.join(f'{x:.3g}' for x in worst_ph)} | "
+          f"{', '.join(f'{x:.2f}' for x in worst_ph / np.maximum(tc.tracking_bound, 1e-300)) if tc.certified else '-'} "
+          "(of the t = 0 bound) | |")
+    t0 = time.perf_counter()
+    tc = cm.certify_tracking(de, "taylor_pd", "exo4", budget=300, find_amplitude=False)
+    sec = time.perf_counter() - t0
+    row("exo4 Taylor-PD, reference (36), a start at any phase (the default start set)", tc, worst_ph, sec)
+    if not tc.certified:
+        print(f"|   why | {'; '.join(r[:160] for r in tc.reasons[:2])} | | | |")
     # small gain alone, for comparison: the largest amplitude of (36) it certifies
-    tc = cm.certify_tracking(de, "taylor_pd", "exo4", budget=30, orbit=False)
+    tc = cm.certify_tracking(de, "taylor_pd", "exo4", budget=300, orbit=False)
     print(f"| exo4 Taylor-PD, reference (36), small gain only | {tc.verdict}: {tc.reasons[0][:90]}... | | | |")
     a = tc.amplitude or 0.0
     if a > 0:
@@ -105,7 +124,7 @@ def main() -> int:
               f"{', '.join(f'{x:.2f}' for x in ratio)} | {sec:.1f} |")
         assert ok and np.all(worst <= tube[:4] + ZOH), "UNSOUND"
     t0 = time.perf_counter()
-    tc = cm.certify_tracking(de, "computed_torque", "exo4", budget=30, find_amplitude=False)
+    tc = cm.certify_tracking(de, "computed_torque", "exo4", budget=300, find_amplitude=False)
     sec = time.perf_counter() - t0
     row("exo4 computed torque, reference (36), exact model", tc,
         sim_worst(exo, de, "computed_torque", exo4_trajectory, 12.0), sec)
@@ -140,7 +159,7 @@ def laws_rows(pend, dp, exo, de) -> None:
         n = robot.n
         corners = [np.array([(k >> j) & 1 for j in range(n)]) * 0.4 + 0.8 for k in range(2 ** n)]
         for law in laws:
-            tc = cm.certify_tracking(design, law, spec, uncertainty=unc, budget=10)
+            tc = cm.certify_tracking(design, law, spec, uncertainty=unc, budget=300)
             if tc.certified:
                 worst = np.max([sim_worst(payload_robot(robot, list(c), 0.0), design, law,
                                           lambda t, s=spec, n=n, nm=robot.name: make_reference(s, t, n, nm), 3.0)
@@ -184,7 +203,7 @@ def sampled_rows(pend, dp, exo, de) -> None:
         line(f"pendulum1, set-point 1.2 rad, pendulum chain (encoder, 50 rad/s filters), Ts 1 ms"
              f"{', delay' if delay else ''}", c, worst, sec)
     t0 = time.perf_counter()
-    c = certify_sampled(de, 1e-4, "exo4", 0, reference="exo4", budget=30)
+    c = certify_sampled(de, 1e-4, "exo4", 0, reference="exo4", budget=300)
     sec = time.perf_counter() - t0
     import re
 
@@ -203,7 +222,7 @@ def sampled_rows(pend, dp, exo, de) -> None:
         for delay in (0, 1):
             t0 = time.perf_counter()
             ca_ = certify_sampled(de, 1e-4, "exo4", delay, reference="exo4", amplitude=a, find_amplitude=False,
-                                  budget=30)
+                                  budget=300)
             sec = time.perf_counter() - t0
             worst = sim_worst(exo, de, "taylor_pd", scaled, 12.0, 1e-4, "exo4", delay)
             line(f"exo4, (36) scaled by {a:.3g} about O, exo4 chain (derivative 300 rad/s, low-pass 500 rad/s), "
