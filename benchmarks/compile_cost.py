@@ -26,20 +26,24 @@ from rfl_codegen.model.robot import Robot
 NAMES = ("taylor_pd", "computed_torque", "inverse_dynamics", "mass_matrix", "forward_dynamics")
 
 
-def measure(f: ca.Function, tmp: Path) -> tuple[float, int]:
+def measure(f: ca.Function, tmp: Path) -> tuple[float, float, int]:
+    """(wall s, CPU s = user + system, peak resident kB) of gcc -O2 -c on ``f`` emitted alone."""
     cg = ca.CodeGenerator(f"cc_{f.name()}", {"with_export": False, "casadi_int": "int", "casadi_real": "double",
                                             "with_header": False, "avoid_stack": False})
     cg.add(f)
     src = tmp / f"{f.name()}.c"
     src.write_text(cg.dump())
-    r = subprocess.run(["/usr/bin/time", "-f", "%e %M", "gcc", "-std=c99", "-O2", "-c", str(src), "-o",
+    r = subprocess.run(["/usr/bin/time", "-f", "%e %U %S %M", "gcc", "-std=c99", "-O2", "-c", str(src), "-o",
                         str(tmp / "x.o")], capture_output=True, text=True, check=True)
-    sec, kb = r.stderr.strip().splitlines()[-1].split()
-    return float(sec), int(kb)
+    sec, user, system, kb = r.stderr.strip().splitlines()[-1].split()
+    return float(sec), float(user) + float(system), int(kb)
 
 
 def main(ns) -> None:
-    print(f"{'n':>3} {'function':18s} {'flops':>8} {'gcc -O2 s':>10} {'peak MB':>8} {'build s':>8}", flush=True)
+    # CPU seconds are what the estimate predicts (the wall time on a free core): on a shared machine the
+    # wall time is longer by however busy the other cores are
+    print(f"{'n':>3} {'function':18s} {'flops':>8} {'gcc -O2 s':>10} {'CPU s':>8} {'peak MB':>8} {'build s':>8}",
+          flush=True)
     for n in ns:
         t0 = time.perf_counter()
         robot = Robot(random_spec(n, seed=0, kinds=("dh",), prismatic=False, name=f"chain{n}"))
@@ -49,8 +53,8 @@ def main(ns) -> None:
         build = time.perf_counter() - t0
         with tempfile.TemporaryDirectory() as tmp:
             for name in NAMES:
-                sec, kb = measure(fns[name], Path(tmp))
-                print(f"{n:3d} {name:18s} {count_ops(fns[name])['flops']:8d} {sec:10.2f} {kb / 1024:8.0f} "
+                sec, cpu, kb = measure(fns[name], Path(tmp))
+                print(f"{n:3d} {name:18s} {count_ops(fns[name])['flops']:8d} {sec:10.2f} {cpu:8.2f} {kb / 1024:8.0f} "
                       f"{build:8.1f}", flush=True)
 
 
