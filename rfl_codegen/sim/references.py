@@ -277,7 +277,9 @@ def make_reference(spec: str, t: np.ndarray, n: int, robot_name: str = "", q_l=N
     t = np.asarray(t, dtype=float)
     if not np.all(np.isfinite(t)):
         raise DesignError("--reference: the sample times must be finite")
-    return check_reference(_make_reference(spec, t, n, robot_name, q_l), spec)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # non-finite values are named below
+        ref = _make_reference(spec, t, n, robot_name, q_l)
+    return check_reference(ref, spec)
 
 
 def _make_reference(spec: str, t: np.ndarray, n: int, robot_name: str, q_l) -> Reference:
