@@ -1,5 +1,8 @@
 """Every error a user can cause: one line on stderr, exit status 2, nothing written (issue 15)."""
 
+import hashlib
+import json
+
 import pytest
 
 from rfl_codegen.cli import main
@@ -136,6 +139,12 @@ def test_empty_controller_list_and_compiler_failure(cli, tmp_path):
     assert rc == 0, err
     src = tmp_path / "o" / "pendulum1" / "rfl_pendulum1.c"
     src.write_text(src.read_text() + "\nthis is not C;\n")
+    rc, _, err = cli("crosscheck", tmp_path / "o" / "pendulum1", "--samples", "2")
+    one_line(rc, err, "rfl_pendulum1.c is not the file the manifest records")  # verified before it is built
+    mf = tmp_path / "o" / "pendulum1" / "manifest.json"
+    man = json.loads(mf.read_text())
+    man["files"]["rfl_pendulum1.c"] = hashlib.sha256(src.read_bytes()).hexdigest()
+    mf.write_text(json.dumps(man))
     rc, _, err = cli("crosscheck", tmp_path / "o" / "pendulum1", "--samples", "2")
     one_line(rc, err, "gcc failed")
     rc, _, err = cli("crosscheck", tmp_path / "o" / "pendulum1", "--seed", "-1")
