@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/opcount_scaling.py
 	$(PY) benchmarks/sim_speed.py
 	$(PY) benchmarks/sweep_speed.py
+	$(PY) benchmarks/sweep_campaign.py
 	$(PY) benchmarks/certificate.py
 	$(PY) benchmarks/exo4_readings.py
 	$(PY) benchmarks/speed.py

@@ -1,14 +1,18 @@
-"""The compiled closed loop against today's reference loop, in the same run: 100,000 steps of exo4.
+"""The compiled closed loop against the reference loop, measured the same way: 100,000 steps of exo4.
 
 10 s of trajectory (36) at dt = 0.1 ms with the exo4 sensor chain, controller every step, saturation on;
-the Python reference is ``simulate`` in mode ``python`` (the CasADi mapaccum loop) on the nominal plant,
+the Python reference is ``simulate``'s mode ``python`` (the CasADi mapaccum loop) on the nominal plant,
 the compiled loop (``rfl_codegen.sim.compiled``) runs the same plant with its parameters as run-time
-inputs (nominal values).  Set-up (emitting and compiling the C) is printed apart from the run.
-Run: .venv/bin/python benchmarks/sweep_speed.py
+inputs (nominal values).  Both sides are timed the same way: their set-up apart (the reference's
+CasADi Function and mapaccum built, the compiled loop emitted and compiled), then the run alone, best of
+``--repeat`` runs each (the ratio of the medians is printed too).  ``simulate``'s own wall time, which
+counts its set-up, is the last column.
+Run: .venv/bin/python benchmarks/sweep_speed.py [--repeat 5]
 """
 
 from __future__ import annotations
 
+import argparse
 import tempfile
 import time
 
@@ -21,10 +25,45 @@ from rfl_codegen.report.format import table
 from rfl_codegen.sim.compiled import compile_loop, nominal_params
 from rfl_codegen.sim.references import make_reference
 from rfl_codegen.sim.sensors import initial_sensor_state, preset
-from rfl_codegen.sim.simulate import SimConfig, _reference_on_grid, reference_grid, simulate
+from rfl_codegen.sim.simulate import SimConfig, _fused_step, _reference_on_grid, initial_loop_state, reference_grid, simulate
 
 
-def main():
+def reference_loop(plant, law, cfg, x0, R):
+    """simulate's python-mode loop with its set-up done: a function that runs it once and returns the record."""
+    n = plant.n
+    F, _ = _fused_step(plant, law, cfg, expand=True)
+    N = R.shape[1]
+    chunk = min(N, 1000)
+    Fc = F.mapaccum(chunk)
+    tail = F.mapaccum(N % chunk) if N % chunk else None
+    s0 = initial_loop_state(plant, cfg, x0[:n], x0[n:], R[:, 0])
+
+    def run():
+        xs = np.concatenate([x0, s0])
+        outs = []
+        for k in range(0, N, chunk):
+            FL = Fc if k + chunk <= N else tail
+            X, O = FL(xs, R[:, k : k + chunk])
+            outs.append(np.array(O))
+            xs = np.array(X)[:, -1]
+        return np.hstack(outs).T
+
+    return run
+
+
+def timed(fn, repeat):
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return out, min(ts), float(np.median(ts))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5, help="runs per side; best and median reported (default 5)")
+    args = ap.parse_args(argv)
     exo = load_robot("exo4")
     d = make_design(exo)
     cfg = SimConfig(t_end=10.0, sensors=preset("exo4"))
@@ -37,24 +76,26 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for ctrl in ("taylor_pd", "computed_torque"):
             law = controller_function(d, ctrl)
-            py = simulate(exo, law, ref, cfg)
+            py = simulate(exo, law, ref, cfg)  # simulate's own figure, set-up included
+            t0 = time.perf_counter()
+            ref_run = reference_loop(exo, law, cfg, x0, R)
+            setup_py = time.perf_counter() - t0
             t0 = time.perf_counter()
             cl = compile_loop(exo, law, cfg, f"{tmp}/{ctrl}")
-            setup = time.perf_counter() - t0
-            best = np.inf
-            for _ in range(3):
-                t0 = time.perf_counter()
-                run = cl.run(R, nominal_params(4), x0, s0, record=False)
-                best = min(best, time.perf_counter() - t0)
-            rec = cl.run(R, nominal_params(4), x0, s0, record=True)
-            diff = float(np.max(np.abs(rec.out[:, :8] - np.hstack([py.q, py.dq]))))
+            setup_c = time.perf_counter() - t0
+            rec_py, best_py, med_py = timed(ref_run, args.repeat)
+            run, best_c, med_c = timed(lambda cl=cl: cl.run(R, nominal_params(4), x0, s0, record=False), args.repeat)
             assert run.steps == steps
-            us_py, us_c = 1e6 * py.wall_time / steps, 1e6 * best / steps
-            rows.append([ctrl, steps, f"{us_py:.2f}", f"{us_c:.3f}", f"{us_py / us_c:.0f}x", f"{setup:.2f}",
-                         f"{diff:.1e}"])
-    print("exo4, trajectory (36), exo4 sensor chain, RK4 at 0.1 ms, controller every step, 100,000 steps:")
-    print(table(["controller", "steps", "reference us/step", "compiled us/step", "speed-up", "build s",
-                 "max |x_C - x_py|"], rows))
+            rec = cl.run(R, nominal_params(4), x0, s0, record=True)
+            assert np.max(np.abs(rec_py[:, :8] - np.hstack([py.q, py.dq]))) < 1e-12  # the loop simulate runs
+            diff = float(np.max(np.abs(rec.out[:, :8] - rec_py[:, :8])))
+            us = [1e6 * x / steps for x in (best_py, best_c, med_py, med_c)]
+            rows.append([ctrl, f"{us[0]:.2f}", f"{us[1]:.3f}", f"{us[0] / us[1]:.1f}x", f"{us[2] / us[3]:.1f}x",
+                         f"{setup_py:.2f}", f"{setup_c:.2f}", f"{diff:.1e}", f"{1e6 * py.wall_time / steps:.2f}"])
+    print(f"exo4, trajectory (36), exo4 sensor chain, RK4 at 0.1 ms, controller every step, {steps:,} steps; "
+          f"both loops timed alike: set-up apart, best (and median) of {args.repeat} runs:")
+    print(table(["controller", "reference us/step", "compiled us/step", "speed-up (best)", "(median)",
+                 "reference set-up s", "compiled build s", "max |x_C - x_py|", "simulate() us/step"], rows))
 
 
 if __name__ == "__main__":
