@@ -386,3 +386,133 @@ def test_option_value_double_dash_is_one_line(capsys):
         rc, out, err = run(capsys, argv)
         check_outcome(rc, out, err, argv)
         assert rc == 2 and "expected one value" in err, err
+
+
+# ---------------------------------------------------------------- issue 21: the newer files and options
+
+CSV_CELL = st.one_of(st.sampled_from(["0", "0.1", "-0.2", "nan", "inf", "-inf", "1e308", "1e7", "", "x", " 1 ", "1e-320"]),
+                     st.floats(allow_nan=True, allow_infinity=True).map(repr))
+CSV_HEADERS = st.sampled_from([["t", "q1"], ["t", "q1", "dq1"], ["t", "q1", "ddq1"], ["t", "q1", "dq1", "ddq1"],
+                               ["t", "dq1"], ["q1", "t"], ["t", "q1", "q1"], ["t", "q1", "extra"]])
+
+
+@st.composite
+def csv_reference(draw):
+    header = draw(CSV_HEADERS)
+    rows = draw(st.lists(st.lists(CSV_CELL, min_size=len(header), max_size=len(header)), min_size=0, max_size=4))
+    times = draw(st.sampled_from(["increasing", "as drawn"]))
+    if times == "increasing" and "t" in header:
+        k = header.index("t")
+        for i, r in enumerate(rows):
+            r[k] = repr(0.01 * i)
+    return header, rows
+
+
+@fast(40)
+@given(ref=csv_reference())
+@example(ref=(["t", "q1", "dq1"], [["0", "0.1", "nan"], ["1", "0.2", "0"]]))  # #21 item 3: a NaN velocity
+def test_csv_reference_works_only_when_every_value_is_finite(capsys, ref):
+    """simulate with a random CSV reference: one line and exit 2, or a run, and a run only when every
+    value of every column it reads is a finite number within 1e6 (never NaN clamped into a run)."""
+    header, rows = ref
+    with sandbox() as tmp:
+        with open(tmp / "ref.csv", "w") as fh:
+            fh.write(",".join(header) + "\n" + "".join(",".join(r) + "\n" for r in rows))
+        argv = ["simulate", "pendulum1", "--t-end", "0.02", "--dt", "1e-3", "--reference", "csv:ref.csv", "--json"]
+        rc, out, err = run(capsys, argv)
+        assert "Traceback" not in err and rc in (0, 2), (argv, err)
+        doc = json.loads(out)
+        if rc == 2:
+            assert "error" in doc and err == ""
+            return
+        read = [c for c in header if c in ("t", "q1", "dq1", "ddq1")]
+        for r in rows:
+            for c in read:
+                x = float(r[header.index(c)])
+                assert math.isfinite(x) and abs(x) <= 1e6, (header, rows)
+        assert all(math.isfinite(v) for v in doc["max_abs_e"])
+        assert written(tmp) == ["ref.csv"]
+
+
+@pytest.fixture(scope="module")
+def small_package(tmp_path_factory):
+    out = tmp_path_factory.mktemp("prop-pkg")
+    assert main(["generate", "pendulum1", "--out", str(out), "--functions", "taylor_pd"]) == 0
+    return out / "pendulum1"
+
+
+def _manifest_paths(man):
+    return [p for p in paths(man) if p[0] in ("robot", "options", "functions", "files", "generator")]
+
+
+@fast(20)
+@given(data=st.data())
+def test_mutated_manifest_check_and_crosscheck_one_line(capsys, small_package, data):
+    """A manifest with one value replaced (a string where a matrix belongs, a nested list, a huge
+    number, a wrong size): check and crosscheck end in a result (0 or 1) or one line and exit 2; a
+    crosscheck that passes had a manifest whose files and functions are the generated ones."""
+    import shutil
+
+    man = json.loads((small_package / "manifest.json").read_text())
+    path = data.draw(st.sampled_from(_manifest_paths(man)))
+    value = data.draw(st.one_of(NASTY.filter(lambda v: not (isinstance(v, float) and not math.isfinite(v))),
+                                st.just([["q", 2]]), st.just("0" * 64)))
+    doc = copy.deepcopy(man)
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    with sandbox() as tmp:
+        pkg = tmp / "pkg"
+        shutil.copytree(small_package, pkg)
+        (pkg / "manifest.json").write_text(json.dumps(doc))
+        for argv in (["check", pkg], ["crosscheck", pkg, "--samples", "3"]):
+            rc, out, err = run(capsys, argv)
+            assert "Traceback" not in err and rc in (0, 1, 2), (path, value, err)
+            if rc == 2:
+                assert len(err.strip().splitlines()) == 1, (path, value, err)
+            if argv[0] == "crosscheck" and rc == 0:  # only what does not change the checked package passes
+                assert doc["files"] == man["files"] and doc["functions"].keys() == man["functions"].keys()
+                for f in doc["functions"]:
+                    assert doc["functions"][f]["inputs"] == man["functions"][f]["inputs"], (path, value)
+
+
+SWEEP_OPT = st.one_of(OPT_TEXT, st.sampled_from(["1", "2", "0", "-3", "1048577", "99999999999", "3"]))
+
+
+@fast(12)
+@given(samples=opt("--samples", SWEEP_OPT), workers=opt("--workers", SWEEP_OPT), seed=opt("--seed", SWEEP_OPT),
+       unc=opt("--uncertainty", st.sampled_from(["mass=0.2", "mass=0.1,mass=0.2", "viscous=0.1,payload=1",
+                                                  "viscous=nan", "payload=0.1,payload=0.1", "mass=", ",,"])),
+       ref=opt("--reference", REFERENCES))
+@example(samples=[], workers=[], seed=[], unc=["--uncertainty=mass=0.1,mass=0.3"], ref=[])
+def test_sweep_options_work_or_one_line_and_nothing_written(capsys, samples, workers, seed, unc, ref):
+    argv = ["sweep", "pendulum1", "--controllers", "taylor_pd", "--t-end", "0.01", "--dt", "1e-3", "--no-certificate",
+            "--out", "out", *samples, *workers, *seed, *unc, *ref]
+    if not samples:
+        argv += ["--samples", "2"]
+    with sandbox() as tmp:
+        rc, out, err = run(capsys, argv)
+        check_outcome(rc, out, err, argv)
+        if rc == 0:
+            assert {"runs.csv", "sweep.json", "summary.json", "errors.png"} <= {p.name for p in (tmp / "out").iterdir()}
+        else:
+            assert not (tmp / "out").exists(), written(tmp)
+
+
+@fast(15)
+@given(doc=NASTY, deep=st.integers(0, 3))
+def test_any_sweep_json_is_this_sweep_or_refused(capsys, doc, deep):
+    """Whatever DIR/sweep.json holds (any JSON, nested deep, not JSON at all), a sweep into DIR is
+    refused in one line or runs; it never resumes another campaign's rows."""
+    with sandbox() as tmp:
+        (tmp / "out").mkdir()
+        text = json.dumps(doc)
+        text = {0: text, 1: "[" * 10000 + "]" * 10000, 2: text[: len(text) // 2], 3: "\udcff"}[deep]
+        (tmp / "out" / "sweep.json").write_bytes(text.encode("utf-8", "surrogateescape"))
+        (tmp / "out" / "runs.csv").write_text("sample,controller\n0,taylor_pd\n")
+        argv = ["sweep", "pendulum1", "--controllers", "taylor_pd", "--samples", "1", "--t-end", "0.01", "--dt", "1e-3",
+                "--no-certificate", "--workers", "1", "--out", "out"]
+        rc, out, err = run(capsys, argv)
+        check_outcome(rc, out, err, argv)
+        assert rc == 2 and "different sweep" in err, err
