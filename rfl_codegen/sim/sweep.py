@@ -45,6 +45,7 @@ from .simulate import SimConfig, _reference_on_grid, reference_grid
 SCHEMA = 1
 KEYS = ("mass", "payload", "viscous")
 METHODS = ("sobol", "lhs")
+MAX_SAMPLES = 2**20  # the CLI's bound too (cli.common.NUMBER_LIMITS)
 
 
 @dataclass(frozen=True)
@@ -100,6 +101,8 @@ def sample_params(n: int, unc: SweepUncertainty, samples: int, seed: int, method
 
     if samples < 1:
         raise DesignError("--samples: at least 1")
+    if samples > MAX_SAMPLES:  # before the (samples, 2n + 1) array is allocated
+        raise DesignError(f"--samples: at most {MAX_SAMPLES}, got {samples}")
     d = 2 * n + 1
     if method == "sobol":
         with warnings.catch_warnings():
