@@ -31,6 +31,7 @@ from ..model.robot import Robot
 from .build import CLibrary
 from .manifest import design_from_manifest, options_of
 
+MAX_SAMPLES = 1_000_000  # the CLI's bound too (cli.common.NUMBER_LIMITS)
 DOUBLE_RTOL = 1e-12
 FLOAT_RTOL = 5e-5
 
@@ -163,7 +164,14 @@ def compare(name: str, prec: str, r_out: np.ndarray, c_out: np.ndarray, status: 
 
 
 def crosscheck_library(lib: CLibrary, robot: Robot, samples: int = 1000, seed: int = 0) -> list[CheckRow]:
-    """Compare every function of a compiled package (called through ctypes) with the Python reference."""
+    """Compare every function of a compiled package (called through ctypes) with the Python reference.
+
+    The package's files and exported functions are verified first by the CLI
+    (:func:`~rfl_codegen.codegen.manifest.verify_package`); call it too before building ``lib``."""
+    from ..errors import RflError
+
+    if not (isinstance(samples, int) and 1 <= samples <= MAX_SAMPLES):  # before the sample arrays are allocated
+        raise RflError(f"--samples: from 1 to {MAX_SAMPLES}, got {samples}")
     man = lib.manifest
     prec = man["options"]["precision"]
     X = check_states(robot, man, samples, seed)
