@@ -3,11 +3,13 @@
 For each robot (seeded random chains n = 1..12 and the bundled robots), float build:
 ops (flops of the CasADi algorithm), host ns per call (median over 31 repeats of 20,000 calls,
 IQR in brackets), host instructions per call from valgrind --tool=callgrind (deterministic),
-Cortex-M4F instructions per call (qemu -icount shift=0, SysTick, NOP-calibrated), the cycles
-that implies at 168 MHz taking one cycle per instruction (a lower bound: loads and FPU
-divides take more), the highest loop rate, and the ratio computed torque / Taylor-PD.
+Cortex-M4F executed instructions per call (qemu -icount shift=0, SysTick, NOP-calibrated), the
+loop rate at 168 MHz if every instruction took one cycle (an upper bound: loads, FPU divides and
+wait states take more), and the ratio computed torque / Taylor-PD.  Then, for the bundled arms
+(exo4, puma560), executed instructions per call on every emulated target: Cortex-M0 (soft float),
+M4F, M7, M33.  Every qemu figure is an instruction count, not cycles (docs/performance.md).
 
-Run: .venv/bin/python benchmarks/speed.py [--robots exo4,puma560] [--no-m4f] [--markdown]
+Run: .venv/bin/python benchmarks/speed.py [--robots exo4,puma560] [--no-m4f] [--no-targets]
 """
 
 from __future__ import annotations
@@ -27,13 +29,16 @@ from rfl_codegen.codegen.bench import (  # noqa: E402
     callgrind_instructions,
     host_ns_per_call,
     m4f_instructions,
+    target_instructions,
 )
 from rfl_codegen.codegen.emit import GenOptions, generate  # noqa: E402
+from rfl_codegen.codegen.targets import TARGETS  # noqa: E402
 from rfl_codegen.control.design import make_design  # noqa: E402
 from rfl_codegen.report.format import table  # noqa: E402
 
 CTRL = ("taylor_pd", "computed_torque")
 F_CPU = 168e6
+TARGET_ROBOTS = ("exo4", "puma560")  # the per-target table (every target, both laws)
 
 
 def main():
@@ -42,11 +47,12 @@ def main():
     ap.add_argument("--precision", default="float", choices=("float", "double"))
     ap.add_argument("--no-m4f", action="store_true", help="skip the emulated Cortex-M4F")
     ap.add_argument("--fp-contract", action="store_true", help="generate with --fp-contract (fused multiply-adds)")
+    ap.add_argument("--no-targets", action="store_true", help="skip the per-target table (M0, M4F, M7, M33)")
     args = ap.parse_args()
     want = set(args.robots.split(",")) if args.robots else None
     m4f = not args.no_m4f and shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")
     cg = shutil.which("valgrind")
-    rows, ratios = [], []
+    rows, ratios, per_target = [], [], []
     with tempfile.TemporaryDirectory(prefix="rfl-bench-") as tmp:
         for label, robot, kw in scaling_robots():
             if want and label not in want:
@@ -57,6 +63,9 @@ def main():
                                             fp_contract=args.fp_contract))
             exe = build_host_bench(path, robot, d / "host", list(CTRL))
             m4 = m4f_instructions(path, robot, d / "m4f", list(CTRL)) if m4f else {}
+            if m4f and not args.no_targets and label in TARGET_ROBOTS:
+                per_target.append((label, robot.n, {t: target_instructions(path, robot, d / t, list(CTRL), target_name=t)
+                                                    for t in TARGETS}))
             if m4f and args.fp_contract:  # the fused build is the one the cross-check proves
                 from rfl_codegen.codegen.firmware import crosscheck_firmware
 
@@ -72,7 +81,7 @@ def main():
             for c in CTRL:
                 flops, med, q1, q3, ins, mi = res[c]
                 rows.append([label, robot.n, c, flops, f"{med:.1f} [{q1:.1f}-{q3:.1f}]", f"{ins:.0f}",
-                             f"{mi:.0f}" if m4f else "n/a", f"{mi:.0f}" if m4f else "n/a",
+                             f"{mi:.0f}" if m4f else "n/a",
                              f"{F_CPU / mi / 1e3:.0f}" if m4f else "n/a", f"{ratio:.2f}" if c == "computed_torque" else ""])
             ratios.append((label, robot.n, ratio))
             print(f"  measured {label}", file=sys.stderr)
@@ -80,7 +89,18 @@ def main():
     print(f"Emitted C ({args.precision}{fma}), Taylor-PD (eq. 8, factored) against computed torque (eq. 35, "
           "customised RNEA):")
     print(table(["robot", "n", "controller", "flops", "host ns/call [IQR]", "host instr (callgrind)",
-                 "M4F instr", "M4F cycles >=", "max kHz @168MHz", "CT/TPD (M4F instr)"], rows))
+                 "M4F instr (qemu)", "kHz @168MHz if 1 instr/cycle", "CT/TPD (M4F instr)"], rows))
+    if per_target:
+        print(f"\nExecuted instructions per call under qemu -icount shift=0 ({args.precision}{fma}; instructions, "
+              "not cycles: a real core adds wait states, cache misses and FPU latencies, docs/performance.md):")
+        trows = []
+        for label, n, res in per_target:
+            for c in CTRL:
+                trows.append([label, n, c] + [f"{res[t][c]:.0f}" for t in TARGETS])
+            trows.append([label, n, "CT/TPD"] + [f"{res[t]['computed_torque'] / res[t]['taylor_pd']:.2f}"
+                                                 for t in TARGETS])
+        print(table(["robot", "n", "controller"] + [f"{TARGETS[t].core} ({TARGETS[t].board})" for t in TARGETS],
+                    trows))
     what = "Cortex-M4F" if m4f else "host (callgrind)"
     print(f"\nratio computed torque / Taylor-PD in {what} instructions per call, by n (goal at n = 6: >= 5):")
     print("  " + ", ".join(f"{lab} (n={n}): {r:.2f}" for lab, n, r in ratios))

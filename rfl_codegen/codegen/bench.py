@@ -1,4 +1,5 @@
-"""Speed of the emitted C: host ns per call, callgrind instructions, Cortex-M4F instructions (qemu -icount)."""
+"""Speed of the emitted C: host ns per call, callgrind instructions, and executed instructions per call on the
+emulated Cortex-M targets (qemu -icount: instructions, not cycles; docs/performance.md)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from ..model.robot import Robot
 from .build import contract_flags, load_manifest, require, run, sources
 from .crosscheck import sample_states
 from .firmware import _fmt_row, build_firmware, run_qemu
+from .targets import DEFAULT, target
 from .templates import template_env
 
 NSTATES = 64
@@ -65,15 +67,18 @@ def callgrind_instructions(exe: Path, function: str, calls: int = 2000) -> float
     return int(m.group(1)) / calls
 
 
-def m4f_instructions(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, functions: list[str],
-                     calls: int = 200) -> dict[str, float]:
-    """Instructions per call on the emulated Cortex-M4F (qemu -icount shift=0, SysTick, NOP-calibrated)."""
+def target_instructions(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, functions: list[str],
+                        calls: int = 200, target_name: str = DEFAULT) -> dict[str, float]:
+    """Executed instructions per call on an emulated Cortex-M target (qemu -icount shift=0, SysTick,
+    NOP-calibrated; default the M4F).  Instructions, not cycles: qemu counts one per instruction
+    whatever it costs on a real core (wait states, caches, FPU and divide latencies)."""
     pkg_dir = Path(pkg_dir)
     man = load_manifest(pkg_dir)
     ctx = _context(man, robot, functions)
-    main = template_env().get_template("firmware/bench_main.c.jinja2").render(ncalls=calls, **ctx)
-    elf = build_firmware(pkg_dir, build_dir, main, name="bench")
-    out = run_qemu(elf, icount=True)
+    main = template_env().get_template("firmware/bench_main.c.jinja2").render(ncalls=calls, core=target(target_name).core,
+                                                                              **ctx)
+    elf = build_firmware(pkg_dir, build_dir, main, name="bench", target_name=target_name)
+    out = run_qemu(elf, icount=True, target_name=target_name)
     res = {}
     for line in out.splitlines():
         parts = line.split()
@@ -82,4 +87,10 @@ def m4f_instructions(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, f
     return res
 
 
-__all__ = ["build_host_bench", "callgrind_instructions", "host_ns_per_call", "m4f_instructions"]
+def m4f_instructions(pkg_dir: str | Path, robot: Robot, build_dir: str | Path, functions: list[str],
+                     calls: int = 200) -> dict[str, float]:
+    """:func:`target_instructions` on the Cortex-M4F."""
+    return target_instructions(pkg_dir, robot, build_dir, functions, calls, "cortex-m4")
+
+
+__all__ = ["build_host_bench", "callgrind_instructions", "host_ns_per_call", "m4f_instructions", "target_instructions"]
