@@ -124,3 +124,42 @@ def test_positive_definiteness_of_ill_conditioned_boxes_and_refusal_of_indefinit
     assert not ok[0]
     lam = np.linalg.eigvalsh(S + np.diag([0, 0, -2e-4]))
     assert lam[0] < 0  # the refused box does hold an indefinite matrix
+
+
+# ------------------------------------------------------------------ the inertia solve of the closed loop
+
+
+@pytest.mark.parametrize("seed,friction,unc", [(4, False, "mass=0.2,payload=0.3"), (6, True, "mass=0.1")])
+def test_closed_loop_solve_contains_every_plant_over_a_box(seed, friction, unc):
+    """ClosedLoop.solve (q, dq and the parameters as generators; with Coulomb friction rho - h entrywise) contains
+    M^-1 [A_hat - M, rho - h] of plants at vertices and random points of the parameter box, over a box of q, dq."""
+    from rfl_codegen.certify.closed_loop import ClosedLoop
+    from rfl_codegen.control.design import make_design
+    from rfl_codegen.model.random import random_spec
+    from rfl_codegen.model.robot import Robot
+    from rfl_codegen.model.uncertain import parse_uncertainty
+
+    robot = Robot(random_spec(3, seed=seed, prismatic=False, friction=friction))
+    n = 3
+    d = make_design(robot, np.zeros(n), omega=[10.0, 12.0, 15.0])
+    loop = ClosedLoop(d, "taylor_pd", parse_uncertainty(unc))
+    assert not loop.M_depends[0]  # the first joint's position never enters M (fixed base), read from the graph
+    rng = np.random.default_rng(seed)
+    plo, phi = loop.par_box
+    for _ in range(3):
+        q0, dq0 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+        wq, wdq = rng.uniform(0.005, 0.05, n), rng.uniform(0.01, 0.2, n)
+        xl, xh = loop.solve((q0 - wq)[:, None], (q0 + wq)[:, None], (dq0 - wdq)[:, None], (dq0 + wdq)[:, None])
+        assert np.isfinite(xl).all(), "not enclosed on a small box of a random chain"
+        for i in range(60):
+            s = rng.random(plo.size)
+            p = plo + ((s < 0.5) if i % 2 else s) * (phi - plo)
+            sq = (2 * rng.integers(0, 2, n) - 1) if i % 3 == 0 else rng.uniform(-1, 1, n)
+            q, dq = q0 + sq * wq, dq0 + rng.uniform(-1, 1, n) * wdq
+            M = np.array(loop.f_M.numeric(np.concatenate([q, p]))).reshape(n, n).T
+            D = np.array(loop.f_D.numeric(np.concatenate([q, p]))).reshape(n, n).T
+            r = np.array(loop.f_r.numeric(np.concatenate([q, dq, p]))).ravel()
+            X = np.linalg.solve(M, np.column_stack([D, r]))
+            assert np.all(xl[0] <= X) and np.all(X <= xh[0]), "unsound: a plant's M^-1 [A_hat - M, rho - h] is outside"
+    st = loop.stats
+    assert st.boxes >= 3 and st.regular == st.boxes and st.positive_definite == st.boxes

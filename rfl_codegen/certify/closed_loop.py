@@ -242,6 +242,84 @@ class ClosedLoop:
         return xl, xh
 
     def _solve_boxes(self, ql, qh, dql, dqh, plo, phi, extra):
+        """One :func:`~.interval.linalg.isolve_affine` per box, with the deviations of q, dq (from the box centre)
+        and of the parameters (from their midpoint) as its generators: by the mean-value theorem applied entry by
+        entry, M(q, p) = M(c, p_c) + sum_k (q_k - c_k) dM/dq_k(xi, p_c) + sum_j (p_j - p_c,j) M_j(q) with the
+        derivatives enclosed over the box (CasADi's exact Jacobian in intervals), and the same for
+        [A_hat - M, rho - h].  (M is linear in p and rho - h affine, checked at construction.)  So x = M^-1 b keeps
+        its first-order dependence on each joint and parameter, which boxes of M and b entry by entry lose.
+        Falls back to entrywise enclosures where a graph is not smooth (Coulomb friction in rho - h)."""
+        n = self.n
+        K = ql.shape[1]
+        P = plo.shape[0]
+        pm = 0.5 * (plo + phi)
+        cq, cdq = 0.5 * (ql + qh), 0.5 * (dql + dqh)
+        wq = iv.up(np.maximum(qh - cq, cq - ql))
+        wdq = iv.up(np.maximum(dqh - cdq, cdq - dql))
+        dp = iv.up(np.maximum(phi - pm, pm - plo))
+
+        def both(f, lo, hi, c):
+            """(value at the box, value at c, Jacobian over the box (n_in, n_out, K)) or None if not smooth."""
+            if f.both is None:
+                return None
+            bl, bh = f.both.eval_raw(np.hstack([lo, c]), np.hstack([hi, c]))
+            p_, m_ = f.n_out, f.n_in
+            J = (bl[p_:, :K].reshape(m_, p_, K), bh[p_:, :K].reshape(m_, p_, K))
+            return (bl[:p_, :K], bh[:p_, :K]), (bl[:p_, K:], bh[:p_, K:]), J
+
+        def mat(x, lead=()):
+            return x.T.reshape(*lead, K, n, n)  # (.., n*n, K) column-major -> (.., K, col, row)
+
+        zM = (np.vstack([ql, pm]), np.vstack([qh, pm]), np.vstack([cq, pm]))
+        zr = (np.vstack([ql, dql, pm]), np.vstack([qh, dqh, pm]), np.vstack([cq, cdq, pm]))
+        eM, eD, er = both(self.f_M, *zM), both(self.f_D, *zM), both(self.f_r, *zr)
+        if eM is None or eD is None:
+            return self._solve_boxes_entrywise(ql, qh, dql, dqh, plo, phi, extra)
+        G = 2 * n + P
+        w = np.vstack([wq, wdq, dp]).T  # (K, G)
+        # M and A_hat - M: value at the centre, generators dM/dq_k (k < n), none for dq, M_j for the parameters
+        M0 = [mat(x).transpose(0, 2, 1) for x in eM[1]]  # (K, n, n) rows, cols
+        D0 = [mat(x).transpose(0, 2, 1) for x in eD[1]]
+        Mg = [np.zeros((K, G, n, n)) for _ in range(2)]
+        Dg = [np.zeros((K, G, n, n)) for _ in range(2)]
+        for t in range(2):
+            JM = eM[2][t].transpose(2, 0, 1).reshape(K, n + P, n, n).transpose(0, 1, 3, 2)  # (K, in, row, col)
+            JD = eD[2][t].transpose(2, 0, 1).reshape(K, n + P, n, n).transpose(0, 1, 3, 2)
+            Mg[t][:, :n], Mg[t][:, 2 * n:] = JM[:, :n], JM[:, n:]
+            Dg[t][:, :n], Dg[t][:, 2 * n:] = JD[:, :n], JD[:, n:]
+        # rho - h: the mean-value form where smooth, else its natural enclosure (only the parameters as generators)
+        rg = [np.zeros((K, G, n)) for _ in range(2)]
+        if er is not None:
+            r0 = list(er[1])
+            for t in range(2):
+                rg[t][:] = er[2][t].transpose(2, 0, 1)
+        else:
+            r0 = list(self.f_r.enclose(zr[0], zr[1])[:2])
+            if P:
+                Jl, Jh = self.f_rpar.enclose(np.vstack([ql, dql]), np.vstack([qh, dqh]))[:2]
+                rg[0][:, 2 * n:] = Jl.T.reshape(K, P, n)
+                rg[1][:, 2 * n:] = Jh.T.reshape(K, P, n)
+        r0 = [iv.down(r0[0] - extra), iv.up(r0[1] + extra)]
+        B0 = [np.concatenate([D0[t], r0[t].T[:, :, None]], axis=2) for t in range(2)]
+        Bg = [np.concatenate([Dg[t], rg[t][:, :, :, None]], axis=3) for t in range(2)]
+        # drop the generators that are zero everywhere (a joint M, A_hat - M and rho - h do not depend on)
+        live = np.any(w > 0, axis=0) & (np.any(Mg[0] != 0, axis=(0, 2, 3)) | np.any(Mg[1] != 0, axis=(0, 2, 3))
+                                        | np.any(Bg[0] != 0, axis=(0, 2, 3)) | np.any(Bg[1] != 0, axis=(0, 2, 3)))
+        idx = np.flatnonzero(live)
+        res = isolve_affine(M0[0], M0[1], B0[0], B0[1], Mg[0][:, idx], Mg[1][:, idx], Bg[0][:, idx], Bg[1][:, idx],
+                            delta=w[:, idx])
+        share = np.zeros((K, 1 + P))
+        full = np.zeros((K, G))
+        full[:, idx] = res.share[:, 1:]
+        share[:, 0] = np.maximum(res.share[:, 0], full[:, :2 * n].sum(axis=1))
+        share[:, 1:] = full[:, 2 * n:]
+        res.share = share
+        # M(c, p_c) positive definite (proved) and every M of the box regular (the test above): the plants' M(q, p)
+        # form a connected set of symmetric matrices none of which is singular, so all are positive definite
+        pd, _, _ = ispd(*M0)
+        return res, pd & res.ok
+
+    def _solve_boxes_entrywise(self, ql, qh, dql, dqh, plo, phi, extra):
         n = self.n
         K = ql.shape[1]
         P = plo.shape[0]

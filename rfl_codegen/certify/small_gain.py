@@ -146,14 +146,16 @@ def small_gain(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha: 
                 continue
         b = eta_bound(loop, ref, T, alpha, budget=0.5 * budget.left())  # refining slabs: half of what is left
         if not b.finite:
+            its.append({"assumed": [float(x) for x in T], "enclosed": False, "slabs": b.slabs,
+                        "inertia_boxes": b.inertia, "seconds": b.seconds})
             if k > 0 and np.any(H @ b.eta_lower + x0 >= T):
                 return result(Outcome.OPEN, _sampled_gain_reason(H @ b.eta_lower + x0, T, growing=False))
             ib = b.inertia or {}
             grew = ""
-            if any("bound" in it for it in its):
+            if any("bound" in it for it in its[:-1]):
                 last = [it for it in its if "bound" in it][-1]
                 g = float(np.max(np.asarray(last["bound"]) / np.maximum(np.asarray(last["assumed"]), 1e-300)))
-                grew = (f", after the tube grew for {len(its)} iteration(s) to {_fmt(T[:n])} rad (last enclosed step: "
+                grew = (f", after the tube grew for {len(its) - 1} iteration(s) to {_fmt(T[:n])} rad (last enclosed step: "
                         f"bound / assumed = {g:.3g}): no self-consistent region, the loop gain of the argument is not "
                         "below 1")
             return result(Outcome.OPEN, "the closed loop could not be enclosed over the region (M(q) not shown "
