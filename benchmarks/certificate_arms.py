@@ -159,7 +159,7 @@ def main(argv=None) -> int:
                     bound = tc.tracking_bound
                     ok = bool(np.all(worst <= bound + ZOH))
                     unsound |= not ok
-                    ratio = fmt(bound / np.maximum(worst, 1e-300))
+                    ratio = fmt(bound / worst) if np.all(worst > 1e-9) else "(no error to compare)"
                     cell = fmt(bound) + ("" if ok else " UNSOUND")
                     verdict = "certified"
                 else:

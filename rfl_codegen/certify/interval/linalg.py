@@ -1,15 +1,21 @@
-"""Interval matrix products and an enclosure of the solution set of M X = B, batched over boxes.
+"""Interval linear algebra for the inertia matrix over a box: products, solves, eigenvalue bounds, batched.
 
-A symbolic L D L' solve evaluated in intervals loses the correlation between
-M's entries at every pivot and blows up (exo4: the natural enclosure of
-M(q)^-1 A is 0.5 wide on a 1e-3 rad box while M itself is 1e-3 wide, and
-unbounded on a 1e-2 box).  Here M is enclosed first (tight: its entries are
-trigonometric polynomials) and the system is solved by the preconditioned
-residual form (Krawczyk, Hansen): with C ~ mid(M)^-1 and G = I - C [M],
-beta = ||G||_inf < 1 gives ||x||_inf <= ||C b||_inf / (1 - beta) and x in
-C b + G [-X, X], refined once by x in C b + G x.  Every operation rounds
-outward (the kernels of :mod:`.ops`); ``beta >= 1`` returns NaN (not
-enclosed).
+A symbolic L D L' solve evaluated in intervals loses the correlation between M's entries at every pivot and
+blows up (exo4: 0.5 wide on a 1e-3 rad box where M is 1e-3 wide), and a real arm's inertia is badly scaled
+(wrist entries 1e-4..1e-5 of the shoulder's), which defeats ``||I - C [M]||_inf < 1``.  Here (docs/interval.md,
+"Interval linear algebra"):
+
+- :func:`isolve_affine` encloses M^-1 B for M = M0 + sum_j d_j M_j, B = B0 + sum_j d_j B_j (the generators:
+  deviations of the configuration and of the plant's parameters): preconditioning by the midpoint's inverse,
+  an H-matrix test (a verified u > 0 with (I - |E|) u > 0: scale-invariant), the componentwise
+  Hansen-Bliek-Rohn / Neumaier bound and Krawczyk sweeps that keep each generator's first-order effect;
+- :func:`isolve` is its case without generators (an interval matrix and right-hand side);
+- :func:`isym_eig` bounds the eigenvalues of every symmetric matrix of an interval matrix (Weyl, and the
+  midpoint's float eigendecomposition verified through Ostrowski's theorem);
+- :func:`ispd` proves positive definiteness whatever the conditioning (congruence with chol(mid)^-1);
+- :func:`isolve_param` is the older norm-wise solve with PSD parts (kept for its callers and tests).
+
+Every operation rounds outward (the kernels of :mod:`.ops`); what is not proved is returned as NaN.
 """
 
 from __future__ import annotations
