@@ -247,14 +247,9 @@ def reference_from_args(args, design) -> str:
 def reference_label(spec: str, args=None) -> str:
     """``spec`` for text output: a set-point's values at 4 digits, and "(the operating point)" when it was the
     default (``args.reference`` not given)."""
-    if spec == "setpoint":
-        spec = "setpoint (pi/4 on every joint)"
-    elif spec.startswith("setpoint:"):
-        try:
-            vals = [float(x) for x in spec.split(":", 1)[1].split(",")]
-            spec = "setpoint:" + ",".join(f"{v:.4g}" for v in vals)
-        except ValueError:
-            pass
+    from ..report.format import describe_reference
+
+    spec = describe_reference(spec)
     if args is not None and not getattr(args, "reference", None):
         spec += " (the operating point)"
     return spec

@@ -131,7 +131,7 @@ def cmd_simulate(args):
         f"{robot.name}: {args.controller} tracking {ref_text} for {args.t_end:g} s ({mode}, dt {args.dt:g} s, "
         f"Ts {cfg.Ts or cfg.dt:g} s, sensors {args.sensors}{', one-period delay' if cfg.delay else ''}, "
         f"{plant_desc})",
-        f"MSE (k = {args.k:g}, {win}):   " + "  ".join(f"{x:.4g}" for x in m),
+        f"MSE [rad^2] (k = {args.k:g}, {win}):   " + "  ".join(f"{x:.4g}" for x in m),
         f"mean |tau| [N m] ({win}): " + "  ".join(f"{x:.4g}" for x in u),
         "max |e| [rad]:             " + "  ".join(f"{x:.4g}" for x in payload["max_abs_e"]),
         f"saturated {100 * payload['saturated_fraction']:.1f}% of periods; wall time {res.wall_time:.2f} s",

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 PANELS = ("q", "e", "tau")
+LIMIT_GID = "rfl-limit"  # the dashed limit lines (the legend's "limits" entry only when one is drawn)
 _PANEL_TITLE = {"q": "position q and reference q_d", "e": "error e = q_d - q", "tau": "applied torque tau"}
 
 
@@ -61,7 +62,7 @@ def _limit_lines(ax, lim, data_lo: float, data_hi: float) -> str:
     off = []
     for v in lim:
         if data_lo - 1.0 * span <= v <= data_hi + 1.0 * span:
-            ax.axhline(v, color="tab:red", ls="--", lw=0.9, alpha=0.8)
+            ax.axhline(v, color="tab:red", ls="--", lw=0.9, alpha=0.8, gid=LIMIT_GID)
         else:
             off.append(v)
     if not off:
@@ -132,8 +133,8 @@ def plot_runs(path, runs, title: str, robot=None, joints=None, panels=PANELS, dp
         ax.set_xlabel("t [s]", fontsize=8)
     handles, labels = axes[0, 0].get_legend_handles_labels()
     if "q" not in panels:  # the other panels have no reference line: label the runs there
-        handles, labels = axes[0, 0].get_lines(), [r.label for r in runs]
-    if (any(info.torque) and "tau" in panels) or (any(info.position) and "q" in panels):
+        handles, labels = axes[0, 0].get_lines()[: len(runs)], [r.label for r in runs]  # not the zero/limit lines
+    if any(ln.get_gid() == LIMIT_GID for ax in axes.flat for ln in ax.get_lines()):
         from matplotlib.lines import Line2D
 
         handles = list(handles) + [Line2D([], [], color="tab:red", ls="--", lw=0.9)]

@@ -256,7 +256,7 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
            "whose inertias A22, A44 are 2-3x smaller than the published ones, need less torque here.", "",
            "![Fig. 4](fig4_exo4_tracking.png)", ""]
     _bars(out / "fig5_exo4_mae.png", [EXO_LABEL[c] for c in rm], [mean_abs(r.tau, r.t, last=4.0) for r in rm.values()],
-          "Fig. 5: mean |tau| per joint, last 4 s (plant mass +20%)")
+          "Fig. 5: mean |tau| per joint, last 4 s (plant mass +20%)", joint_names=exo.joint_names)
     md += ["![Fig. 5](fig5_exo4_mae.png)", ""]
 
     # ------------------------------------------------- the certificate

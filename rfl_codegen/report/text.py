@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .format import fmt_num, matrix, table, vector
+from .format import eigenvalues, fmt_num, matrix, table, vector
 
 UNITS = {
     "revolute": ("rad", "rad/s", "N m"),
@@ -107,8 +107,8 @@ def analysis_text(g, rb, c) -> str:
 
     lines = [gains_text(g), ""]
     ev = c.eig_AK
-    lines.append(f"closed loop A_K eigenvalues: {', '.join(f'{z.real:.4g}{z.imag:+.4g}j' for z in ev)}")
-    lines.append(f"open loop A_2 eigenvalues:   {', '.join(f'{z.real:.4g}{z.imag:+.4g}j' for z in c.eig_A2)}")
+    lines.append(f"closed loop A_K eigenvalues: {eigenvalues(ev)}")
+    lines.append(f"open loop A_2 eigenvalues:   {eigenvalues(c.eig_A2)}")
     lines.append(f"rank of controllability matrix (13): {c.ctrb_rank} of {2 * c.n};"
                  f" observability matrix (26): {c.obsv_rank} of {2 * c.n}")
     lines.append("")
@@ -275,7 +275,7 @@ def tracking_text(tc, sampled, cert, gains) -> str:
         lines.append("")
         lines.append("section 4 of the paper (closed loop A_K with input xi = [0; -eta]):")
         ev = cert.eig_AK
-        lines.append(f"  A_K eigenvalues: {', '.join(f'{z.real:.4g}{z.imag:+.4g}j' for z in ev)}")
+        lines.append(f"  A_K eigenvalues: {eigenvalues(ev)}")
         lines.append(f"  rank of controllability matrix (13): {cert.ctrb_rank} of {2 * cert.n};"
                      f" observability matrix (26): {cert.obsv_rank} of {2 * cert.n}")
         lines.append(f"  Theorem 1 (Q = I): decay rate gamma1/2 = {fmt_num(cert.gamma1 / 2, 4)} 1/s (valid)")

@@ -547,13 +547,13 @@ def summary(res: SweepResult, certs: dict[str, dict] | None = None) -> dict:
 
 
 def summary_text(res: SweepResult, summ: dict) -> str:
-    from ..report.format import table
+    from ..report.format import describe_reference, table
 
     sp = res.spec
     j = sp.joints
     unc = SweepUncertainty(**sp.uncertainty)
     lines = [f"sweep {sp.robot}: {sp.samples} samples ({sp.method}, seed {sp.seed}) x {len(sp.controllers)} "
-             f"controller(s), reference {sp.reference}, sensors {sp.sensors}, {sp.t_end:g} s at dt {sp.dt:g}",
+             f"controller(s), reference {describe_reference(sp.reference)}, sensors {sp.sensors}, {sp.t_end:g} s at dt {sp.dt:g}",
              f"uncertainty: link masses +-{100 * unc.mass:g}%, payload 0..{unc.payload:g} kg, "
              f"extra viscous 0..{unc.viscous:g} N m s/rad per joint",
              f"{res.ran} run(s) in {res.wall_time:.1f} s ({res.where}; {res.cpu_time:.1f} CPU s, "
@@ -566,8 +566,8 @@ def summary_text(res: SweepResult, summ: dict) -> str:
                          f"{d['max_e_p95'][k]:.3g}" if d["max_e_p95"] else "-", f"{d['max_e_worst'][k]:.3g}",
                          cert_cell(d, k), f"{d['mse_median'][k]:.3g}" if d["mse_median"] else "-",
                          f"{d['peak_tau_worst'][k]:.3g}"])
-    lines.append(table(["controller", "joint", "max|e| median", "p95", "worst", "certified bound", "MSE median",
-                        "peak |tau|"], rows))
+    lines.append(table(["controller", "joint", "max|e| median [rad]", "p95 [rad]", "worst [rad]", "certified bound [rad]",
+                        "MSE median [rad^2]", "peak |tau| [N m]"], rows))
     lines.append("")
     for c, d in summ.items():
         s = (f"{c}: {d['runs']} runs, {d['diverged']} diverged, saturated {d['t_saturated_mean']:.3g} s on average, "
@@ -629,11 +629,14 @@ def plot(res: SweepResult, summ: dict, path: str | Path) -> Path:
                     fontsize=8)
         ax.set_title(sp.joints[k])
         if k == 0:
-            ax.set_ylabel("max |e| over the run")
+            ax.set_ylabel("max |e_j| over the run [rad]")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="lower right")
+    from ..report.format import describe_reference
+
     unc = SweepUncertainty(**sp.uncertainty)
-    fig.suptitle(f"{sp.robot}: max |e| over {sp.samples} sampled plants, reference {sp.reference}, sensors {sp.sensors}\n"
+    fig.suptitle(f"{sp.robot}: max |e_j| over {sp.samples} sampled plants, reference {describe_reference(sp.reference)}, "
+                 f"sensors {sp.sensors}\n"
                  f"mass +-{100 * unc.mass:g}%, payload <= {unc.payload:g} kg, extra viscous <= {unc.viscous:g} N m s/rad",
                  fontsize=9)
     uncert = [c for c in sp.controllers if (summ.get(c, {}).get("certificate") or {"bound": 0})["bound"] is None]
