@@ -7,6 +7,7 @@ import numpy as np
 from ..control.registry import described
 from ..errors import RflError
 from .common import (
+    REFERENCE_HELP,
     add_design_opts,
     design_from_args,
     emit,
@@ -14,14 +15,10 @@ from .common import (
     json_opt,
     load_robot_arg,
     progress_opt,
+    reference_from_args,
     robot_arg,
     show_progress,
 )
-
-
-def _default_reference(design) -> str:
-    """A set-point at the operating point: regulation at O."""
-    return "setpoint:" + ",".join(repr(float(x)) for x in design.lin.point.q_l)
 
 
 def _starts(args, e0, de0) -> str | None:
@@ -56,7 +53,7 @@ def cmd_analyze(args):
         for k, v in keyvals(args.region, "--region", ("q", "dq", "ddq"), "q=0.1,dq=0.5,ddq=2").items():
             finite_values(floats(v.replace(":", ","), f"--region {k}"), f"--region {k}")
     user_region = parse_region(args.region, robot.n) if args.region else None
-    reference = args.reference or _default_reference(design)
+    reference = reference_from_args(args, design)  # the default every command shares: a set-point at O
     e0 = floats(args.e0, "--e0") if args.e0 else None
     de0 = floats(args.de0, "--de0") if args.de0 else None
     from .. import progress
@@ -125,8 +122,7 @@ def register(add) -> None:
     add_design_opts(p, model=False)  # each controller is certified on its own linear model: --controller
     p.add_argument("--controller", default="taylor_pd",
                    help=f"one of {described()} (default taylor_pd, eq. 8)")
-    p.add_argument("--reference", help="exo4 (36), setpoint[:v,...], duffing (34), csv:FILE "
-                                       "(default: a set-point at the operating point)")
+    p.add_argument("--reference", help=REFERENCE_HELP)
     p.add_argument("--uncertainty", help="plant parameter box: mass=REL (each link's mass, first and second "
                                          "moments scaled by its own factor in [1-REL, 1+REL]), payload=KG "
                                          "(a point mass up to KG at the tip)")
