@@ -75,3 +75,28 @@ def test_cli_crosscheck_target(packages, tmp_path):
     assert {x["target"] for x in doc["results"]} == {"cortex-m0"}
     r = subprocess.run([*cli, "crosscheck", str(tmp_path), "--target", "cortex-m9"], capture_output=True, text=True)
     assert r.returncode == 2 and "cortex-m9" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_footprint_per_target_in_the_manifest_and_on_the_terminal(tmp_path):
+    """generate --footprint measures every target; the terminal table prints the manifest's figures."""
+    need_tool("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm")
+    r = subprocess.run([sys.executable, "-m", "rfl_codegen", "generate", "pendulum1", "--out", str(tmp_path),
+                        "--precision", "float", "--footprint"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    fp = json.loads((tmp_path / "pendulum1" / "manifest.json").read_text())["footprint"]
+    assert set(fp["targets"]) == set(TARGETS)
+    assert fp["targets"]["cortex-m4"]["functions"] == {k: {"code_bytes": f["code_bytes"], "stack_bytes": f["stack_bytes"]}
+                                                       for k, f in fp["functions"].items()}
+    head = next(ln for ln in r.stdout.splitlines() if "cortex-m0" in ln)
+    columns = [c.strip() for c in head.strip().strip("|").split("|")]
+    assert columns[1:] == list(TARGETS)
+    for t, d in fp["targets"].items():
+        assert d["ram_bytes"] >= fp["static_work_bytes"] and d["flash_bytes"] > 0, t
+        for name, f in d["functions"].items():
+            assert f["code_bytes"] > 0 and f["stack_bytes"] > 0, (t, name)
+            row = next(ln for ln in r.stdout.splitlines() if ln.startswith(f"| {name} code / stack"))
+            cells = [c.strip() for c in row.strip("|").split("|")]
+            assert cells[columns.index(t)] == f"{f['code_bytes']} / {f['stack_bytes']}"
+    # Thumb-1 without an FPU: more code for the same law than the M4F's Thumb-2 with vmul/vadd
+    tpd = {t: d["functions"]["taylor_pd"]["code_bytes"] for t, d in fp["targets"].items()}
+    assert tpd["cortex-m0"] > tpd["cortex-m4"]

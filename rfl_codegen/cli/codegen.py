@@ -74,6 +74,10 @@ def cmd_generate(args):
         ops = f["ops"]
         lines.append(f"  {f['c_name']:32s} {ops['flops']:6d} flops ({ops['mul']} mul, {ops['add']} add, "
                      f"{ops['div']} div, {ops['trig']} trig)")
+    if pkg.manifest.get("footprint"):
+        from ..codegen.firmware import footprint_text
+
+        lines.append(footprint_text(pkg.manifest["footprint"]))
     payload = {"robot": robot.name, "path": str(path), "manifest": str(Path(path) / "manifest.json"),
                "files": sorted(pkg.files),
                "functions": [{"function": name, "c_name": f["c_name"], **f["ops"]}
@@ -193,7 +197,8 @@ def register(add) -> None:
                         "package): its box as header macros and the status OUT_OF_REGION of that controller")
     p.add_argument("--no-cse", action="store_true", help="do not apply CasADi's common-subexpression elimination")
     p.add_argument("--footprint", action="store_true",
-                   help="measure Cortex-M4F flash/RAM/stack with arm-none-eabi-gcc into the manifest")
+                   help="measure flash, RAM and worst-case stack per function on each Cortex-M target "
+                        "(M0, M4F, M7, M33) with arm-none-eabi-gcc: printed, and into the manifest")
     json_opt(p)
 
     p = add("check", cmd_check, "Exit 1, naming the files, if generated output is stale against spec and generator.")

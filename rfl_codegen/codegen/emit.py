@@ -29,7 +29,7 @@ from ..errors import GenerationError
 from .casadi_c import casadi_code
 from .cformat import c_comment, c_identifier, c_literal
 from .constants import constant_macros
-from .firmware import measure_footprint
+from .firmware import measure_footprints
 from .manifest import is_bundled, manifest_bytes, source_ref
 from .opcount import count_ops
 from .options import PLANT_FUNCTIONS, CompileCostWarning, GenOptions, compile_cost, compile_warning
@@ -303,11 +303,12 @@ def render_package(design: Design, opts: GenOptions | None = None, source: str |
 
 
 def with_footprint(pkg: Package, footprint: dict | None = None) -> Package:
-    """``pkg`` with its Cortex-M4F footprint in the manifest: measured from the rendered files
-    (arm-none-eabi-gcc), or ``footprint`` as given (e.g. kept from an earlier manifest)."""
+    """``pkg`` with its footprint in the manifest (the Cortex-M4F's, and per target under ``targets``):
+    measured from the rendered files (arm-none-eabi-gcc), or ``footprint`` as given (e.g. kept from an
+    earlier manifest)."""
     files = {k: v for k, v in pkg.files.items() if k != "manifest.json"}
     manifest = dict(pkg.manifest)
-    manifest["footprint"] = footprint if footprint is not None else measure_footprint(files, manifest)
+    manifest["footprint"] = footprint if footprint is not None else measure_footprints(files, manifest)
     files["manifest.json"] = manifest_bytes(manifest)
     return replace(pkg, files=files, manifest=manifest)
 

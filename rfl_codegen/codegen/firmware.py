@@ -276,5 +276,48 @@ def measure_footprint(files: dict[str, bytes], manifest: dict, target_name: str 
     }
 
 
-__all__ = ["ARM_CC", "QEMU", "build_firmware", "crosscheck_firmware", "measure_footprint", "parse_output",
-           "render_vectors_main", "run_qemu", "run_sanitized"]
+def measure_footprints(files: dict[str, bytes], manifest: dict) -> dict:
+    """:func:`measure_footprint` on the Cortex-M4F (the manifest's ``footprint``, as before), with
+    ``targets``: per target of :data:`~rfl_codegen.codegen.targets.TARGETS` its flags, flash (text +
+    data of the two objects), RAM (data + bss: the static work area and the constants' copies) and
+    per function code and worst-case stack bytes."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .targets import TARGETS
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        got = dict(zip(TARGETS, pool.map(lambda t: measure_footprint(files, manifest, t), TARGETS)))
+    out = dict(got[DEFAULT])
+    out["targets"] = {
+        t: {"flags": fp["flags"],
+            "flash_bytes": sum(o["text"] + o["data"] for o in fp["objects"].values()),
+            "ram_bytes": sum(o["data"] + o["bss"] for o in fp["objects"].values()),
+            "functions": {k: {"code_bytes": f["code_bytes"], "stack_bytes": f["stack_bytes"]}
+                          for k, f in fp["functions"].items()}}
+        for t, fp in got.items()}
+    return out
+
+
+def footprint_text(fp: dict) -> str:
+    """The footprint of a manifest as terminal lines: per target flash and RAM, then code and worst-case
+    stack bytes per function and target (the C library's frames, e.g. sinf, not counted)."""
+    from ..report.format import table
+
+    tg = fp.get("targets") or {DEFAULT: {"flash_bytes": sum(o["text"] + o["data"] for o in fp["objects"].values()),
+                                         "ram_bytes": sum(o["data"] + o["bss"] for o in fp["objects"].values()),
+                                         "functions": fp["functions"]}}
+    from .targets import TARGETS
+
+    names = [t for t in TARGETS if t in tg] + sorted(t for t in tg if t not in TARGETS)  # the manifest sorts keys
+    rows = [["flash (text+data)", *[tg[t]["flash_bytes"] for t in names]],
+            ["RAM (data+bss)", *[tg[t]["ram_bytes"] for t in names]]]
+    for fn in tg[names[0]]["functions"]:
+        rows.append([f"{fn} code / stack", *[f"{tg[t]['functions'][fn]['code_bytes']} / "
+                                            f"{tg[t]['functions'][fn]['stack_bytes']}" for t in names]])
+    return (f"footprint, bytes ({fp['compiler']} -O2; code and stack without the C library's: sinf, cosf and "
+            "the M0's software float; stack: the worst path from the entry point):\n"
+            + table(["", *names], rows, "l" + "r" * len(names)))
+
+
+__all__ = ["ARM_CC", "QEMU", "build_firmware", "crosscheck_firmware", "footprint_text", "measure_footprint",
+           "measure_footprints", "parse_output", "render_vectors_main", "run_qemu", "run_sanitized"]
