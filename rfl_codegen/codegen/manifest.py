@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
 from pathlib import Path
@@ -94,7 +95,57 @@ def validate_manifest(man, where) -> dict:
     for c, g in man.get("gains", {}).items():
         if not isinstance(g, dict):
             raise bad(f"gains.{c}", _TABLE)
+        for k in ("Kp", "Kd"):
+            if k in g and not _matrix(g[k]):
+                raise RflError(f"{where}: not a package manifest: gains.{c}.{k} must be a matrix (a list of rows of "
+                               "finite numbers)")
+    _check_request(man, where)
     return man
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _matrix(x) -> bool:
+    return (isinstance(x, list) and len(x) > 0 and all(isinstance(r, list) and len(r) == len(x[0]) and
+                                                        all(_number(v) for v in r) for r in x))
+
+
+def _check_request(man: dict, where) -> None:
+    """The fields design_from_manifest and options_of read, each of its type (a string where a list of
+    numbers belongs was a ValueError traceback in crosscheck)."""
+    opts, robot = man["options"], man["robot"]
+
+    def fail(key, kind):
+        return RflError(f"{where}: not a package manifest: {key} must be {kind}")
+
+    at = opts.get("at")
+    if at is not None and not isinstance(at, str) and not (isinstance(at, list) and all(_number(v) for v in at)):
+        raise fail("options.at", "a configuration name or a list of finite numbers")
+    for k in ("lambda1", "lambda2", "omega"):
+        v = opts.get(k)
+        if v is not None and not _number(v) and not (isinstance(v, list) and all(_number(x) for x in v)):
+            raise fail(f"options.{k}", "a finite number or a list of them")
+    for k in ("runtime_params", "saturate", "cse", "footprint", "fp_contract", "plant"):
+        if opts.get(k) is not None and not isinstance(opts[k], bool):
+            raise fail(f"options.{k}", "true or false")
+    for k in ("param_form", "prefix"):
+        if opts.get(k) is not None and not isinstance(opts[k], str):
+            raise fail(f"options.{k}", "a string")
+    source = man.get("design", {}).get("source", "lambdas")
+    if source not in ("lambdas", "given"):
+        raise fail("design.source", '"lambdas" or "given"')
+    if source == "given":
+        for c, g in man.get("gains", {}).items():
+            if not (_matrix(g.get("Kp")) and _matrix(g.get("Kd"))):
+                raise fail(f"gains.{c}.Kp and Kd", "matrices (a design of given gains)")
+    if robot.get("bundled") is not None and not isinstance(robot["bundled"], bool):
+        raise fail("robot.bundled", "true or false")
+    for k in ("base", "tip"):
+        v = (robot.get("chain") or {}).get(k)
+        if v is not None and not isinstance(v, str):
+            raise fail(f"robot.chain.{k}", "a link name (a string)")
 
 
 _DECL = re.compile(r"^\s*int\s+([A-Za-z_]\w*)\s*\(([^)]*)\)\s*;", re.M)
