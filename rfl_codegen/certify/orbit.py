@@ -31,7 +31,7 @@ error the nonlinear loop actually makes and proves how far the true error can be
 
    on the region, then V' + lam V <= sum_k mu_k d_k^2 <= lam (with sum_k mu_k dbar_k^2 = lam): V <=
    max(V(0), 1) for all time, and |xi_j| <= sqrt(2 gamma_j max(V(0), 1)), gamma_j >= (X^-1)_jj.
-   (s, S, g, mu, gamma) come from a semidefinite program (cvxpy, Clarabel) on sampled data; the LMI
+   (s, S, g, mu, gamma) come from a semidefinite program (Clarabel) on sampled data; the LMI
    and the gamma bounds are then *verified* on every slab: the LMI is affine in the data, the data
    has a centred form in (t, xi, xi'), so over a slab it is a centre matrix plus a perturbation
    bounded entrywise by R, and lambda_max(centre) + ||R||_2 < 0 proves it (Weyl).
@@ -160,6 +160,23 @@ def verify_negative(fun, enc: DataEnclosure):
     return top + rn + 1e-10 * (np.sqrt((C * C).sum(axis=(1, 2))) + np.sqrt((R * R).sum(axis=(1, 2))))
 
 
+def _svec(A: np.ndarray) -> np.ndarray:
+    """Clarabel's PSD-triangle vector of a symmetric matrix: the upper triangle by columns, off-diagonals times
+    sqrt(2) (so that inner products are kept)."""
+    d = A.shape[-1]
+    iu, ju = np.triu_indices(d)
+    order = np.lexsort((iu, ju))  # column-major
+    iu, ju = iu[order], ju[order]
+    scale = np.where(iu == ju, 1.0, math.sqrt(2.0))
+    return A[..., iu, ju] * scale
+
+
+def _affine_columns(fun, nv: int):
+    """fun(x) affine in x (nv,): its value at 0 and the change per unit of each variable (numpy arrays)."""
+    f0 = fun(np.zeros(nv))
+    return f0, [fun(np.eye(nv)[i]) - f0 for i in range(nv)]
+
+
 def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=()):
     """(S, g, mu, gamma, s) minimising weights . gamma on sampled data, or None.
 
@@ -168,46 +185,87 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=()):
     (in the program's scaled units) and the inertia there, each constrained to V(x0) = 1/2 x0^T X(M) x0
     <= 1 / (1 + margin), so that the level set V <= 1 holds the starts (every phase of a periodic
     reference); V(t0) is then verified rigorously over the slabs (``_start_level``), never taken from here.
-    """
-    import cvxpy as cp
 
-    S = cp.Variable((n, n), symmetric=True)
-    g = cp.Variable()
-    s = cp.Variable(nonneg=True)
-    mu = cp.Variable(n, nonneg=True)
-    gam = cp.Variable(2 * n)
-    I = np.eye(n)
+    The program goes to Clarabel in its own conic form (every constraint is affine in the variables, so its
+    columns are the matrices' changes per unit of each variable): building it through a modelling layer took
+    90% of the certificate's time.  Nothing of the solution is trusted: the LMI, the gamma bounds and the
+    level are verified afterwards.
+    """
+    import clarabel
+    import scipy.sparse as sp
+
+    iu, ju = np.triu_indices(n)
+    nS = iu.size
+    # x = [S (upper triangle), g, s, mu (n), gamma (2n)]
+    i_g, i_s, i_mu, i_gam = nS, nS + 1, nS + 2, nS + 2 + n
+    nv = i_gam + 2 * n
     lam_s = lam * (1.0 + margin)
-    cons = []
+
+    def unpack(x):
+        S = np.zeros((n, n))
+        S[iu, ju] = x[:nS]
+        S[ju, iu] = x[:nS]
+        return S, x[i_g], x[i_s], x[i_mu:i_gam], x[i_gam:]
+
+    rows_A, rhs, cones = [], [], []
+
+    def psd(fun):
+        """fun(x) >= 0 (a symmetric matrix affine in x): s = b - A x with s = svec(fun(x))."""
+        f0, cols = _affine_columns(fun, nv)
+        rows_A.append(-np.stack([_svec(c) for c in cols], axis=1))
+        rhs.append(_svec(f0))
+        cones.append(clarabel.PSDTriangleConeT(f0.shape[0]))
+
+    def nonneg(fun):
+        """fun(x) >= 0 componentwise (affine in x)."""
+        f0, cols = _affine_columns(lambda x: np.atleast_1d(fun(x)), nv)
+        rows_A.append(-np.stack(cols, axis=1))
+        rhs.append(f0)
+        cones.append(clarabel.NonnegativeConeT(f0.size))
+
     for v in samples:
         M, Md, KP, KD = split_data(v, n)
-        X = cp.bmat([[S, g * M], [g * M, s * M]])
-        Pee = -g * _sym(KP)
-        Ped = (S + g * Md - g * KD - s * KP.T) / 2
-        Pdd = s * (0.5 * Md - _sym(KD)) + g * M
-        Pxx = cp.bmat([[Pee, Ped], [Ped.T, Pdd]]) + X * (lam_s / 2)
-        Pxw = cp.vstack([g * (I / 2), s * (I / 2)])
-        Lm = cp.bmat([[Pxx, Pxw], [Pxw.T, -cp.diag(mu) / (1.0 + margin)]])
-        cons.append((Lm + Lm.T) / 2 << 0)
-        Xs = (X + X.T) / 2
+
+        def neg_lmi(x, M=M, Md=Md, KP=KP, KD=KD):
+            S, g, s_, mu, _ = unpack(x)
+            return -lmi_matrix(M, Md, KP, KD, S, g, mu / (1.0 + margin), s_, lam_s)
+
+        psd(neg_lmi)
         for j in range(2 * n):
-            u = np.zeros((2 * n, 1))
-            u[j] = 1.0
-            cons.append(cp.bmat([[Xs, cp.Constant(u)], [cp.Constant(u.T), cp.reshape(gam[j], (1, 1), order="F")]]) >> 0)
-    cons.append(mu @ ((np.asarray(dbar) * (1.0 + margin)) ** 2) <= lam)
+            def bord(x, M=M, j=j):
+                S, g, s_, _, gam = unpack(x)
+                u = np.zeros((2 * n, 1))
+                u[j] = 1.0
+                return _sym(np.block([[_X(M, S, g, s_), u], [u.T, np.array([[gam[j]]])]]))
+
+            psd(bord)
+    w = (np.asarray(dbar, dtype=float) * (1.0 + margin)) ** 2
+    nonneg(lambda x: np.concatenate([[lam - w @ unpack(x)[3], unpack(x)[2]], unpack(x)[3]]))
     for x0, M in starts:
-        e, de = x0[:n], x0[n:]
-        v0 = 0.5 * (e @ S @ e + 2.0 * g * float(e @ M @ de) + s * float(de @ M @ de))
-        cons.append(v0 <= 1.0 / (1.0 + margin))
-    prob = cp.Problem(cp.Minimize(weights @ gam), cons)
+        e, de = np.asarray(x0[:n]), np.asarray(x0[n:])
+
+        def v0(x, e=e, de=de, M=M):
+            S, g, s_, _, _ = unpack(x)
+            return 1.0 / (1.0 + margin) - 0.5 * (e @ S @ e + 2.0 * g * float(e @ M @ de) + s_ * float(de @ M @ de))
+
+        nonneg(v0)
+    A = sp.csc_matrix(np.vstack(rows_A))
+    b = np.concatenate(rhs)
+    q = np.zeros(nv)
+    q[i_gam:] = weights
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
     try:
-        prob.solve(solver="CLARABEL")
+        sol = clarabel.DefaultSolver(sp.csc_matrix((nv, nv)), q, A, b, cones, settings).solve()
     except Exception:  # noqa: BLE001 - a failed solve is a reported fact, never a certificate
         return None
-    if prob.status not in ("optimal", "optimal_inaccurate") or S.value is None:  # verified afterwards
+    if str(sol.status) not in ("Solved", "AlmostSolved"):  # verified afterwards either way
         return None
-    return (np.asarray(S.value), float(g.value), np.maximum(np.asarray(mu.value), 0.0), np.asarray(gam.value),
-            float(s.value))
+    x = np.asarray(sol.x, dtype=float)
+    if not np.all(np.isfinite(x)):
+        return None
+    S, g, s_, mu, gam = unpack(x)
+    return S, float(g), np.maximum(mu, 0.0), gam, float(max(s_, 0.0))
 
 
 def _X(M, S, g, s):
@@ -267,7 +325,7 @@ class Orbit:
 
 
 def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fast: float = 1e-3,
-                  h_slow: float = 1e-2, budget: Budget | None = None, live=None) -> Orbit | None:
+                  h_slow: float = 1e-2, budget: Budget | None = None, live=None, h_mid: float = 5e-3) -> Orbit | None:
     """Integrate the loop at parameters ``par`` from a start on the reference until periodic (or at rest);
     None if it does not settle.  ``live`` (indices of parameters): integrate the forward sensitivities to them too.
 
@@ -350,7 +408,12 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         return None
     t_b = max(t_b, 0.05)
     settle = float(np.max(gap[grid >= t_b])) if np.any(grid >= t_b) else 0.0
-    kt = np.linspace(0.0, t_b, int(math.ceil(t_b / h_fast)) + 1)
+    # knots h_fast apart while the start's transient is fast (the first t_fast), h_mid apart after it: the
+    # settling tail is smooth, and e_s is only a guess (its defect is in d)
+    t_fast = min(t_b, 0.2)
+    kt = np.linspace(0.0, t_fast, int(math.ceil(t_fast / h_fast)) + 1)
+    if t_b > t_fast:
+        kt = np.concatenate([kt, np.linspace(t_fast, t_b, int(math.ceil((t_b - t_fast) / h_mid)) + 1)[1:]])
     if Pd:
         kp = np.linspace(t_b, t_b + Pd, int(math.ceil(Pd / h_slow)) + 1)
         ts = np.concatenate([kt, kp[1:]])
@@ -560,9 +623,9 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
         return OrbitResult(Outcome.NOT_APPLICABLE,
                            "the reference is known only on samples (the orbit certificate needs its closed form)")
     try:
-        import cvxpy  # noqa: F401
+        import clarabel  # noqa: F401
     except ImportError:
-        return OrbitResult(Outcome.NOT_APPLICABLE, "the orbit certificate needs cvxpy (pip install cvxpy)")
+        return OrbitResult(Outcome.NOT_APPLICABLE, "the orbit certificate needs clarabel (pip install clarabel)")
     if starts == "box" and x0_box is None:
         raise ValueError("certify_orbit: starts='box' needs x0_box")
     loop = OrbitLoop(design, name, unc, ref, par_box)
