@@ -3,6 +3,7 @@ deviation record of docs/misra.md (the template code: nothing at all), and the p
 CasADi's body changes no floating-point operation: the package built with the unmodified C gives
 bit-identical outputs on the cross-check states, host and emulated Cortex-M, double and float."""
 
+import os
 import re
 import subprocess
 import sys
@@ -20,6 +21,8 @@ from rfl_codegen.codegen.misra import run_misra
 from rfl_codegen.control.design import make_design
 
 from .conftest import need_tool
+from .test_combinations import ALL
+from .test_combinations import options as combination
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "misra.md"
 # option sets (robot, GenOptions): both precisions, every function kind, saturation, run-time parameters
@@ -78,6 +81,17 @@ def test_no_finding_outside_the_record(packages, case):
     pkg = packages[case]
     findings = run_misra(pkg)
     assert _unrecorded(findings, load_manifest(pkg)["robot"]["prefix"]) == []
+
+
+@pytest.mark.skipif(os.environ.get("RFL_MISRA_ALL") != "1", reason="every option combination: RFL_MISRA_ALL=1 "
+                    "(96 packages, about 10 minutes)")
+@pytest.mark.parametrize("bits", ALL)
+def test_every_option_combination(tmp_path, bits):
+    """The 96 combinations of tests/test_combinations.py (precision, saturate, run-time parameters, CSE,
+    function list, fp-contract): no finding outside the record."""
+    need_tool("cppcheck")
+    pkg = generate(make_design(load_robot("exo4")), tmp_path, combination(bits))[1]
+    assert _unrecorded(run_misra(pkg), "rfl_exo4") == []
 
 
 def test_region_package(tmp_path):
