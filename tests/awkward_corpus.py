@@ -42,6 +42,10 @@ FILES = {
     "design_nan.toml": "robot = 'pendulum1'\n[design]\nat = [nan]\n",
     "design_long.toml": "robot = '" + "p" * 5000 + ".toml'\n",
     "empty.toml": "",
+    # URDF files
+    "deep.urdf": "<robot name='r'>" + "<link name='a'>" * 500 + "</link>" * 500 + "</robot>",
+    "long.urdf": "<robot name='r'><link name='" + "l" * 5000 + "'/></robot>",
+    "latin1.urdf": b"<robot name='\xe9'><link name='a'/></robot>",
 }
 
 
@@ -120,6 +124,11 @@ CASES: list[tuple[list[str], str]] = [
     (["info", "{d}/design_long.toml"], "a string of"),
     (["info", "{d}/empty.toml"], "empty.toml"),
     (["info", "{d}/none.toml"], "file not found"),
+    (["info", "{d}/deep.urdf"], "nested deeper than"),
+    (["info", "{d}/long.urdf"], "a value of 5000 characters"),
+    (["info", "{d}/latin1.urdf"], "malformed URDF"),
+    (["info", "{d}/none.urdf"], "file not found"),
+    (["info", "{d}"], "is a folder, not a file"),
     (["check", "{d}/pkg_deep"], "nested deeper than"),
     (["crosscheck", "{d}/pkg_list", "--samples", "1"], "not a package manifest"),
     (["crosscheck", "{d}/pkg_types", "--samples", "1"], "must be a list of [name, size] pairs"),

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from .._version import __version__
 from ..errors import SpecError
-from .spec import RobotSpec, read_source
+from .spec import RobotSpec
 
 CACHE_FORMAT = 1  # bump when the lowering in model/urdf.py changes what it produces
 
@@ -95,7 +95,10 @@ def load_urdf_spec_cached(path: str | Path, base: str | None = None, tip: str | 
     stores the result.  Only successful loads are stored.
     """
     source = str(path)
-    data = read_source(path, source, "URDF")
+    from ..validate import read_bytes
+
+    # a regular file of at most 16 MiB (a FIFO or a device would block): the shared file limits
+    data = read_bytes(path, source, err=lambda reason: SpecError(source, "", reason))
     key = urdf_key(data, base, tip)
     entry = _entry_path(key)
     from .urdf_lowered import spec_from_lowered

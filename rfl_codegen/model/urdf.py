@@ -140,6 +140,22 @@ class _Body:
         return c, 0.5 * (Ic + Ic.T)
 
 
+def _check_xml_limits(source: str, root) -> None:
+    """Elements nested at most :data:`~rfl_codegen.validate.MAX_DEPTH` deep (a URDF needs 3), no attribute
+    longer than :data:`~rfl_codegen.validate.MAX_STRING`: the shared file limits (docs/cli.md, input policy)."""
+    from ..validate import MAX_DEPTH, MAX_STRING
+
+    stack = [(root, 0)]
+    while stack:
+        el, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise SpecError(source, "", f"nested deeper than {MAX_DEPTH} levels (at <{el.tag}>)")
+        for k, v in el.attrib.items():
+            if len(v) > MAX_STRING:
+                raise SpecError(source, f"<{el.tag} {k}>", f"a value of {len(v)} characters (at most {MAX_STRING})")
+        stack.extend((c, depth + 1) for c in el)
+
+
 def load_urdf_spec(path: str | Path, base: str | None = None, tip: str | None = None) -> RobotSpec:
     """Parse a URDF file and lower the chain from ``base`` to ``tip`` to a validated RobotSpec.
 
@@ -170,12 +186,9 @@ def lower_urdf(path: str | Path, base: str | None = None, tip: str | None = None
     """
     source = str(path)
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise SpecError(source, "", "file not found") from None
-    except OSError as exc:
-        raise SpecError(source, "", f"cannot read: {exc.strerror}") from None
+    from ..validate import read_bytes
+
+    data = read_bytes(p, source, err=lambda reason: SpecError(source, "", reason))  # a regular file of <= 16 MiB
     # the standard library's XML parser (broken XML refused with its line), then the joints and inertials
     # (rfl_codegen.model.urdf_read: no mesh is read)
     import xml.etree.ElementTree as ET
@@ -184,6 +197,7 @@ def lower_urdf(path: str | Path, base: str | None = None, tip: str | None = None
         root = ET.fromstring(data)
     except ET.ParseError as exc:
         raise SpecError(source, "", f"malformed URDF: {exc}") from None
+    _check_xml_limits(source, root)
     _check_numeric_attributes(source, root)
     robot = read_urdf(source, root)
     links = {lk.name: lk for lk in robot.links}
