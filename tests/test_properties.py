@@ -411,6 +411,7 @@ def csv_reference(draw):
 @fast(40)
 @given(ref=csv_reference())
 @example(ref=(["t", "q1", "dq1"], [["0", "0.1", "nan"], ["1", "0.2", "0"]]))  # #21 item 3: a NaN velocity
+@example(ref=(["t", "q1"], [["1000001.0", "0"]]))  # a late sample time is a time, not a joint value
 def test_csv_reference_works_only_when_every_value_is_finite(capsys, ref):
     """simulate with a random CSV reference: one line and exit 2, or a run, and a run only when every
     value of every column it reads is a finite number within 1e6 (never NaN clamped into a run)."""
@@ -429,7 +430,7 @@ def test_csv_reference_works_only_when_every_value_is_finite(capsys, ref):
         for r in rows:
             for c in read:
                 x = float(r[header.index(c)])
-                assert math.isfinite(x) and abs(x) <= 1e6, (header, rows)
+                assert math.isfinite(x) and (c == "t" or abs(x) <= 1e6), (header, rows)  # t: any finite time
         assert all(math.isfinite(v) for v in doc["max_abs_e"])
         assert written(tmp) == ["ref.csv"]
 
