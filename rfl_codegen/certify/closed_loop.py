@@ -138,15 +138,16 @@ class ClosedLoop:
         q, dq, par, Mt, h, Ahat, rho = parts.q, parts.dq, parts.par, parts.M, parts.h, parts.Ahat, parts.rho
         self.K = parts.K
         self.par_box = parts.par_box
-        self.f_parts = self.f_rpar = None
+        self._lazy: dict = {}
         if ud is not None:
             # the inertia and the torques are affine in the parameters (checked): solve with the parameters as
             # generators (interval.linalg.isolve_affine), M = M(q, p_c) + sum_j (p_j - p_c,j) M_j(q)
             r_par = ca.jacobian(rho - h, par)
             if ca.depends_on(ca.jacobian(ca.vec(Mt), par), par) or ca.depends_on(r_par, par):
                 raise ValueError("the plant's inertia or torques are not affine in its parameters")
-            self.f_parts = CentredForm(ca.Function("M_parts", [q], [ca.vertcat(*[ca.vec(Mj) for Mj in ud.M_parts(q)])]))
-            self.f_rpar = CentredForm(ca.Function("rho_minus_h_par", [q, dq], [ca.vec(r_par)]))
+            # only the entrywise fallback (a graph that is not smooth) needs these: built on first use
+            self._lazy["parts"] = lambda: ca.Function("M_parts", [q], [ca.vertcat(*[ca.vec(Mj) for Mj in ud.M_parts(q)])])
+            self._lazy["rpar"] = lambda: ca.Function("rho_minus_h_par", [q, dq], [ca.vec(r_par)])
         self.f_M = CentredForm(ca.Function("M_plant", [q, par], [ca.vec(Mt)]))
         self.f_D = CentredForm(ca.Function("Ahat_minus_M", [q, par], [ca.vec(Ahat - Mt)]))
         self.f_r = CentredForm(ca.Function("rho_minus_h", [q, dq, par], [rho - h]))
@@ -191,6 +192,24 @@ class ClosedLoop:
         zh = np.vstack([qdh, dqdh, ddh, np.repeat(Te, K, axis=1), np.repeat(Tde, K, axis=1)])
         ul, uh = self.f_u.enclose(zl, zh)[:2]
         return el.T, eh.T, ul, uh
+
+    def _centred(self, key: str):
+        f = self._lazy.get(key)
+        if f is None:
+            return None
+        if not isinstance(f, CentredForm):
+            f = self._lazy[key] = CentredForm(f())
+        return f
+
+    @property
+    def f_parts(self):
+        """The parts M_j(q) of M = sum_j p_j M_j, stacked (None without uncertainty)."""
+        return self._centred("parts")
+
+    @property
+    def f_rpar(self):
+        """d(rho - h)/dp (vec, column-major) as a function of (q, dq) (None without uncertainty)."""
+        return self._centred("rpar")
 
     def solve(self, ql, qh, dql, dqh, r_extra=None, max_boxes: int | None = None):
         """Enclose X = M^-1 [A_hat - M, rho - h] over q in [ql, qh], dq in [dql, dqh] ((n, K) boxes) and the

@@ -142,7 +142,9 @@ def small_gain(loop: ClosedLoop, ref: ReferenceEnclosure, H: np.ndarray, alpha: 
                 its.append({"assumed": [float(x) for x in T], "sampled_bound": [float(x) for x in guess]})
                 if np.any(guess > 10.0) or len(its) >= max_iter:
                     return result(Outcome.OPEN, _sampled_gain_reason(guess, T, growing=True))
-                T = np.maximum(T, guess) * (1.0 + inflate) + 1e-12
+                # a component the sampled values already violate (often one the enclosure showed ~0) is
+                # doubled past them: 15% steps took 30 iterations on the UR5 under mass=0.01
+                T = np.maximum(T * (1.0 + inflate), np.where(guess >= T, 2.0 * guess, 0.0)) + 1e-12
                 continue
         b = eta_bound(loop, ref, T, alpha, budget=0.5 * budget.left())  # refining slabs: half of what is left
         if not b.finite:
