@@ -273,7 +273,7 @@ def test_user_region_is_checked_not_trusted():
     p = load_robot("pendulum1")
     d = make_design(p, "operating_point", [20.0], [100.0])
     tc = certify_tracking(d, "taylor_pd", "setpoint", region=make_region(1, q=0.1), budget=5)
-    assert tc.verdict == "not certified" and any("--region" in r for r in tc.reasons)
+    assert tc.verdict == "not certified" and any("the user's region" in r for r in tc.reasons), tc.reasons
     tc = certify_tracking(d, "taylor_pd", "setpoint", region=make_region(1, q=1.0, dq=1.0, ddq=10.0), budget=5)
     assert tc.certified
 

@@ -260,7 +260,10 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     alternatives = []
     if cands:
         emin = np.min([c[0].tube[:n] for c in cands], axis=0)
-        score = [(bool(c[2]), float(np.sum(c[0].tube[:n] / np.maximum(emin, 1e-300)))) for c in cands]
+        # the tightest (sum over joints of bound / the smallest bound), the small-gain one on a near tie (within
+        # 2% per joint on average: its eta bound also feeds the section-4 analysis)
+        score = [(bool(c[2]), float(np.sum(c[0].tube[:n] / np.maximum(emin, 1e-300)))
+                  - (0.02 * n if c[3]["method"] == "small gain" else 0.0)) for c in cands]
         order = sorted(range(len(cands)), key=lambda i: score[i])
         chosen = cands[order[0]]
         alternatives = [{"method": cands[i][3]["method"], "tracking_bound": cands[i][0].tube[:n].tolist(),
@@ -319,6 +322,8 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     if chosen is not None:
         res, region_out, _, rem = chosen
         tube = res.tube
+        if sg.ok and rem["eta_norm_upper"] is None:  # small gain holds too: its rigorous eta bound, for section 4
+            rem["eta_norm_upper"] = float(np.linalg.norm(sg.detail.eta_upper))
         note = rem.pop("note", None)
         if note:
             notes.append(note)
