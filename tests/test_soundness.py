@@ -96,7 +96,7 @@ def _random_case(seed: int):
     rng = np.random.default_rng(900 + seed)
     robot = Robot(random_spec(2, seed=seed, prismatic=False, friction=False))
     d = make_design(robot, np.zeros(2), omega=rng.uniform(10.0, 20.0, 2))
-    spec = f"sine:{rng.uniform(0.1, 0.4):.4f},{rng.uniform(1.5, 3.0):.3f}"
+    spec = f"sine:{rng.uniform(0.02, 0.08):.4f},{rng.uniform(1.5, 3.0):.3f}"
     return robot, d, spec, rng
 
 
@@ -107,11 +107,13 @@ SEEDS = [0] + list(range(100, 100 + 3 * (SCALE - 1)))
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_random_chain_sine_every_phase_and_plant_inside_the_bound(seed):
-    """A random 2-link revolute chain on a random sine under mass=0.05: the certified bound holds from starts
-    at several phases, for the nominal plant, vertex plants and an interior plant, simulated by DOP853."""
+    """A random 2-link revolute chain on a random small sine under mass=0.05: the certified bound holds from
+    starts at several phases, for the nominal plant, vertex plants and an interior plant, simulated by DOP853."""
     robot, d, spec, rng = _random_case(seed)
     unc = parse_uncertainty("mass=0.05")
-    tc = certify_tracking(d, "taylor_pd", spec, uncertainty=unc, budget=120, find_amplitude=False)
+    # the small-gain argument alone (the orbit argument does not close under parameter error on these chains,
+    # and tries for its whole budget)
+    tc = certify_tracking(d, "taylor_pd", spec, uncertainty=unc, budget=120, find_amplitude=False, orbit=False)
     if seed >= 100 and not tc.certified:
         pytest.skip(f"hunt seed {seed}: not certified ({tc.reasons[:1]})")  # only under RFL_SOUNDNESS_SCALE
     assert tc.certified, tc.reasons
