@@ -51,6 +51,25 @@ def _fail(where: str, err):
     return err if err is not None else (lambda reason: RflError(f"{where}: {reason}"))
 
 
+GAIN_LIMITS = {"lambda1": 2e4, "lambda2": 1e8, "omega": 1e4}
+"""Largest Lambda1 (1/s), Lambda2 (1/s^2) and natural frequency w (rad/s, Lambda1 = 2w, Lambda2 = w^2): a
+bandwidth of 1.6 kHz is beyond any manipulator's actuators, and larger values break the analysis's
+numerics (a LinAlgError at Lambda2 = 1e12, a loop reported not Hurwitz at 1e300)."""
+
+
+def gain_values(values, what: str, key: str):
+    """``values`` (Lambda1, Lambda2 or w entries) if each is at most :data:`GAIN_LIMITS` ``[key]`` in
+    magnitude (positivity is the design's check); else one line naming the limit."""
+    import numpy as np
+
+    limit = GAIN_LIMITS[key]
+    a = np.asarray(values, dtype=float).reshape(-1)
+    big = ~(np.abs(a) <= limit)  # NaN too: the design names it, but it is refused here first
+    if big.any():
+        raise RflError(f"{what}: {a[big][0]:g} is beyond any manipulator's bandwidth (at most {limit:g})")
+    return values
+
+
 def read_bytes(path: str | Path, where: str, limit: int = MAX_FILE_BYTES, err=None) -> bytes:
     """The bytes of ``path``, or ``err`` in one line naming ``where``.
 
@@ -228,6 +247,6 @@ def usable_cpus() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-__all__ = ["MAX_ABS_VALUE", "MAX_CSV_BYTES", "MAX_DEPTH", "MAX_FILE_BYTES", "MAX_ITEMS", "MAX_STRING", "bounded_float",
-           "bounded_int", "check_tree", "decode", "finite_values", "keyvals", "load_json", "parse_json", "parse_toml",
-           "read_bytes", "sha256_file", "usable_cpus"]
+__all__ = ["GAIN_LIMITS", "MAX_ABS_VALUE", "MAX_CSV_BYTES", "MAX_DEPTH", "MAX_FILE_BYTES", "MAX_ITEMS", "MAX_STRING",
+           "bounded_float", "bounded_int", "check_tree", "decode", "finite_values", "gain_values", "keyvals", "load_json",
+           "parse_json", "parse_toml", "read_bytes", "sha256_file", "usable_cpus"]

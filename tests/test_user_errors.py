@@ -48,7 +48,8 @@ def arm(tmp_path, gravity="-9.81", mass="1.0", joint="j1"):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["exo4", "--precision", "float", "--lambda1", "10", "--lambda2", "1e300"], "does not fit a C float"),
+    (["exo4", "--precision", "float", "--lambda1", "10", "--lambda2", "1e300"], "--lambda2: 1e+300 is beyond any"),
+    (["exo4", "--omega", "1e6"], "--omega: 1e+06 is beyond any manipulator's bandwidth (at most 10000)"),
     (["ARM:-1e308", "--precision", "float", "--lambda1", "10", "--lambda2", "100"], "check the spec"),
     (["ARM:-1e308", "--lambda1", "10", "--lambda2", "100"], "overflowed the C double"),
 ])

@@ -185,15 +185,19 @@ def add_design_opts(p: argparse.ArgumentParser, *, model: bool = True, lambdas: 
 
 
 def lambda_options(args) -> tuple[list | None, list | None, list | None]:
-    """(lambda1, lambda2, omega) as given on the command line, checked; all None if none was given."""
+    """(lambda1, lambda2, omega) as given on the command line, checked (each at most
+    :data:`~rfl_codegen.validate.GAIN_LIMITS`); all None if none was given."""
+    from ..validate import gain_values
+
     if args.omega is not None:
         if args.lambda1 is not None or args.lambda2 is not None:
             raise RflError("give either --omega or --lambda1/--lambda2, not both")
-        return None, None, floats(args.omega, "--omega")
+        return None, None, gain_values(floats(args.omega, "--omega"), "--omega", "omega")
     if (args.lambda1 is None) != (args.lambda2 is None):
         raise RflError("--lambda1 and --lambda2 go together")
     if args.lambda1 is not None:
-        return floats(args.lambda1, "--lambda1"), floats(args.lambda2, "--lambda2"), None
+        return (gain_values(floats(args.lambda1, "--lambda1"), "--lambda1", "lambda1"),
+                gain_values(floats(args.lambda2, "--lambda2"), "--lambda2", "lambda2"), None)
     return None, None, None
 
 

@@ -120,9 +120,15 @@ def _positive(ctx: _Ctx, value, path: str, n: int) -> tuple[float, ...]:
         vals = vals * n
     if len(vals) != n:
         raise ctx.fail(path, f"needs 1 or {n} values, got {len(vals)}")
+    from ..validate import GAIN_LIMITS
+
+    limit = GAIN_LIMITS[path.split(".")[-1]]
     for i, x in enumerate(vals):
+        where = f"{path}[{i}]" if isinstance(value, list) else path
         if not x > 0:
-            raise ctx.fail(f"{path}[{i}]" if isinstance(value, list) else path, f"must be > 0, got {x:g}")
+            raise ctx.fail(where, f"must be > 0, got {x:g}")
+        if x > limit:
+            raise ctx.fail(where, f"{x:g} is beyond any manipulator's bandwidth (at most {limit:g})")
     return vals
 
 
