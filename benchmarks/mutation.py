@@ -141,9 +141,10 @@ def mutmut(args) -> int:
     env.pop("PYTHONPATH", None)
     mm = [str(Path(PY).parent / "mutmut")]
     t0 = time.perf_counter()
-    cmd = mm + ["run", "--max-children", str(args.jobs)]
-    print("running", " ".join(cmd), "in", work, flush=True)
-    subprocess.run(cmd, cwd=work, env=env)
+    if not args.report_only:
+        cmd = mm + ["run", "--max-children", str(args.jobs)]
+        print("running", " ".join(cmd), "in", work, flush=True)
+        subprocess.run(cmd, cwd=work, env=env)
     res = subprocess.run(mm + ["results", "--all", "true"], cwd=work, env=env, capture_output=True, text=True)
     per = defaultdict(lambda: defaultdict(int))
     surviving = defaultdict(list)
@@ -184,6 +185,7 @@ def main(argv=None) -> int:
     m.add_argument("--tests", help="comma-separated test files (default: the certificate's)")
     m.add_argument("--jobs", type=int, default=2)
     m.add_argument("--workdir", help="where the copy and mutmut's state live (reused: mutmut resumes)")
+    m.add_argument("--report-only", action="store_true", help="print the rates of a --workdir's results, run nothing")
     args = ap.parse_args(argv)
     return edits(args) if args.what == "edits" else mutmut(args)
 
