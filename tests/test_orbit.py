@@ -1,4 +1,4 @@
-"""The orbit certificate (control/orbit.py): its pieces against independent checks, and its bound against simulation."""
+"""The orbit certificate (certify/orbit.py): its pieces against independent checks, and its bound against simulation."""
 
 from __future__ import annotations
 
@@ -17,6 +17,8 @@ from rfl_codegen.sim.references import make_reference
 from rfl_codegen.sim.sensors import preset
 from rfl_codegen.sim.simulate import SimConfig, reference_grid, simulate
 
+from .oracle import TOL, Loop
+
 
 def _sim_worst(robot, design, ctrl, spec, t_end):
     cfg = SimConfig(t_end=t_end, sensors=preset("ideal"), saturate=False)
@@ -24,6 +26,20 @@ def _sim_worst(robot, design, ctrl, spec, t_end):
     cfg.q0, cfg.dq0 = ref.q_d[0].copy(), ref.dq_d[0].copy()
     r = simulate(robot, controller_function(design, ctrl), ref, cfg)
     return np.max(np.abs(r.e), axis=0)
+
+
+def _assert_phases_inside(loop, period, res, k=4):
+    """DOP853 runs of the continuous loop from starts on the reference at k phases (k = 1: t = 0 only) stay inside
+    the bound, with no allowance but the integration's; the bound's rigorous part xi is not negligible against
+    that allowance."""
+    assert np.all(res.xi_bound[:loop.n] > 1e3 * TOL)
+    worst = np.zeros(loop.n)
+    for t0 in np.linspace(0.0, period, k, endpoint=False):
+        we, wde = loop.worst(t0, 2.0 * period)
+        assert np.all(we <= res.tracking_bound + TOL), f"unsound: start at t0 = {t0} reaches {we} > {res.tracking_bound}"
+        assert np.all(wde <= res.velocity_bound + TOL), f"unsound: |de| from t0 = {t0}: {wde} > {res.velocity_bound}"
+        worst = np.maximum(worst, we)
+    return worst
 
 
 def test_hermite_pieces_join_with_two_continuous_derivatives():
@@ -102,8 +118,13 @@ def test_pendulum_sine_orbit_certificate_holds_in_simulation():
     assert res.ok, res.reason
     worst = _sim_worst(pend, d, "taylor_pd", spec, 6.0)
     assert np.all(worst <= res.tracking_bound + 1e-5)  # 1e-5: the simulation's 0.1 ms zero-order hold
-    assert np.all(res.tracking_bound <= 1.5 * worst)
     assert np.all(res.es_max[:1] <= res.tracking_bound)
+    # the continuous loop itself (DOP853, no zero-order hold, no allowance beyond the integration's), started
+    # on the reference at several phases: the default start set claims every one
+    assert res.starts == "reference"
+    phases = _assert_phases_inside(Loop(pend, d, "taylor_pd", spec), 2.0, res)
+    # tight: the every-phase bound is 2.1x the worst phase (it was 1.005x when only the start at t = 0 was covered)
+    assert np.all(res.tracking_bound <= 2.5 * phases)
 
 
 def test_exo4_reference_36_is_certified_within_10x_of_the_simulated_error():
@@ -161,8 +182,12 @@ def test_orbit_soundness_on_random_robots_tracking_a_large_sine(seed):
     robot = Robot(random_spec(2, seed=seed))
     d = make_design(robot, np.zeros(2), omega=rng.uniform(10.0, 20.0, 2))
     spec = f"sine:{rng.uniform(0.3, 0.6):.4f},{rng.uniform(1.5, 3.0):.3f}"
-    res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure(spec, d, 6.0), budget=120)
+    # the start at t = 0: the every-phase start set (the default) does not close on these chains since dee2878
+    # ("no self-consistent tube: the bound grows with the tube it assumes" after 400 s on seed 0)
+    res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure(spec, d, 6.0), budget=120,
+                           starts="reference_t0")
     assert res.ok, res.reason
     worst = _sim_worst(robot, d, "taylor_pd", spec, 6.0)
     assert np.all(worst <= res.tracking_bound + 1e-5)
     assert np.all(res.tracking_bound <= 1.5 * worst + 1e-4)
+    _assert_phases_inside(Loop(robot, d, "taylor_pd", spec), float(spec.split(",")[1]), res, k=1)
