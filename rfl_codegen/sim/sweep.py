@@ -21,7 +21,6 @@ scheduler address, on a Dask distributed cluster.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import csv
 import hashlib
 import json
 import math
@@ -41,6 +40,7 @@ from .compiled import CompiledLoop, LoopSource, loop_source
 from .references import make_reference
 from .sensors import initial_sensor_state, preset
 from .simulate import SimConfig, _reference_on_grid, reference_grid
+from .sweep_io import fmt, lock, probe_scheduler, read_rows, same_sweep, write_rows
 
 SCHEMA = 1
 KEYS = ("mass", "payload", "viscous")
@@ -203,56 +203,6 @@ def _pool_batch(batch):
     return run_batch(_CTX, batch)
 
 
-# ------------------------------------------------------------------ results file
-
-
-def _fmt(x) -> str:
-    if isinstance(x, str):
-        return x
-    if isinstance(x, (int, np.integer)):
-        return str(int(x))
-    return repr(float(x))
-
-
-INT_COLUMNS = ("sample", "periods", "diverged")
-"""Columns written as integers, fresh or resumed (issue 21: a resumed file had ``12.0`` where a fresh one has ``12``)."""
-
-
-def read_rows(path: Path, cols: list[str]) -> list[list]:
-    """The complete rows of a results file (a torn or malformed line is dropped), each value of the
-    type a fresh run gives it: the :data:`INT_COLUMNS` int, the controller str, the rest float."""
-    rows = []
-    if not path.exists():
-        return rows
-    with open(path, newline="") as fh:
-        text = fh.read()
-    lines = text.splitlines(keepends=True)
-    for k, line in enumerate(csv.reader(lines)):
-        if k == 0:
-            if line != cols:
-                raise DesignError(f"{path}: not this sweep's results file (other columns)")
-            continue
-        if len(line) != len(cols) or not lines[k].endswith("\n"):
-            continue
-        try:
-            row = [v if c == "controller" else int(v) if c in INT_COLUMNS else float(v) for c, v in zip(cols, line)]
-        except ValueError:
-            continue
-        rows.append(row)
-    return rows
-
-
-def _write_rows(path: Path, cols: list[str], rows: list[list]) -> None:
-    tmp = path.with_suffix(".csv.tmp")
-    with open(tmp, "w", newline="") as fh:
-        fh.write(",".join(cols) + "\n")
-        for r in rows:
-            fh.write(",".join(_fmt(v) for v in r) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 # ------------------------------------------------------------------ the campaign
 
 
@@ -293,43 +243,12 @@ def connect(scheduler: str, timeout: float = 5.0):
     if not ok:
         raise DesignError(f"--scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
     if u.scheme == "tcp":
-        _probe_scheduler(scheduler, u.hostname, u.port, timeout)
+        probe_scheduler(scheduler, u.hostname, u.port, timeout)
     try:
         return Client(scheduler, timeout=f"{timeout}s")
     except Exception as exc:  # whatever answers there is not trusted: one line, never a traceback
         raise DesignError(f"--scheduler: cannot reach {scheduler} ({type(exc).__name__}: "
                           f"{str(exc).splitlines()[0] if str(exc) else 'timed out'})") from None
-
-
-def _probe_scheduler(scheduler: str, host: str, port: int, timeout: float) -> None:
-    """A Dask scheduler sends its handshake as soon as a connection opens: an 8-byte little-endian
-    length, then that many bytes (some tens).  Something else (an HTTP server, a silent port) is one
-    line within ``timeout`` seconds, not a hang or a multi-exabyte allocation in Dask's reader."""
-    import socket
-    import struct
-
-    head = None
-    try:
-        with socket.create_connection((host, port), timeout=timeout) as sock:
-            sock.settimeout(timeout)
-            head = b""
-            deadline = time.monotonic() + timeout
-            while len(head) < 8 and time.monotonic() < deadline:
-                chunk = sock.recv(8 - len(head))
-                if not chunk:
-                    break
-                head += chunk
-    except TimeoutError:
-        if head is None:
-            raise DesignError(f"--scheduler: cannot reach {scheduler} (no connection within {timeout:g} s)") from None
-    except OSError as exc:
-        raise DesignError(f"--scheduler: cannot reach {scheduler} ({exc.strerror or exc})") from None
-    if len(head) < 8:
-        raise DesignError(f"--scheduler: {scheduler} sent no Dask handshake within {timeout:g} s: not a Dask "
-                          "scheduler")
-    if not 0 < struct.unpack("<Q", head)[0] < 2**20:
-        raise DesignError(f"--scheduler: {scheduler} does not speak Dask's protocol (it sent {head!r}): not a Dask "
-                          "scheduler")
 
 
 def _spec_digest(robot) -> str:
@@ -390,56 +309,24 @@ def run_sweep(spec: SweepSpec, P: np.ndarray, ctx: Context, out_dir: str | Path,
     out = Path(out_dir)
     cols = columns(spec.joints)
     definition = spec.as_dict()
-    _same_sweep(out / "sweep.json", definition, out)
+    same_sweep(out / "sweep.json", definition, out)
     out.mkdir(parents=True, exist_ok=True)
-    lock = _lock(out)
+    held = lock(out)
     try:
         return _run_locked(spec, P, ctx, out, cols, definition, workers, client, progress_bar, batch_size)
     finally:
-        lock.close()
-
-
-def _same_sweep(json_path: Path, definition: dict, out: Path) -> None:
-    """Refuse a folder whose sweep.json is another campaign's (or not a sweep.json at all)."""
-    from ..errors import RflError
-    from ..validate import load_json
-
-    if not json_path.exists():
-        return
-    try:
-        old = load_json(json_path)
-    except RflError:
-        old = None
-    if old != json.loads(json.dumps(definition)):
-        raise DesignError(f"{out}: holds a different sweep (its sweep.json differs); use another --out")
-
-
-def _lock(out: Path):
-    """An exclusive lock on ``out/.sweep.lock`` for this process, or one line if another sweep holds it
-    (two sweeps into one folder would both run every row)."""
-    fh = open(out / ".sweep.lock", "a+")
-    try:
-        import fcntl
-    except ImportError:  # no POSIX locks (Windows): no protection, as before
-        return fh
-    try:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        fh.close()
-        raise DesignError(f"{out}: another sweep is running into this folder; wait for it to finish (it "
-                          "resumes from its rows) or use another --out") from None
-    return fh
+        held.close()
 
 
 def _run_locked(spec, P, ctx, out, cols, definition, workers, client, progress_bar, batch_size) -> SweepResult:
     csv_path, json_path = out / "runs.csv", out / "sweep.json"
-    _same_sweep(json_path, definition, out)  # again, now that no other sweep can write it
+    same_sweep(json_path, definition, out)  # again, now that no other sweep can write it
     done = [r for r in read_rows(csv_path, cols) if 0 <= r[0] < spec.samples and r[1] in spec.controllers
             and r[2 : 2 + P.shape[1]] == P[r[0]].tolist()]  # a row of other parameters is run again
     done = list({(r[0], r[1]): r for r in reversed(done)}.values())[::-1]  # a row written twice counts once
     seen = {(r[0], r[1]) for r in done}
     json_path.write_text(json.dumps(definition, indent=1) + "\n")
-    _write_rows(csv_path, cols, done)
+    write_rows(csv_path, cols, done)
     todo = [(i, c, P[i].tolist()) for c in spec.controllers for i in range(spec.samples) if (i, c) not in seen]
     t0 = time.perf_counter()
     nworkers = workers or os.cpu_count() or 1
@@ -455,7 +342,7 @@ def _run_locked(spec, P, ctx, out, cols, definition, workers, client, progress_b
             res, c = res_cpu
             cpu += c
             for r in res:
-                fh.write(",".join(_fmt(v) for v in r) + "\n")
+                fh.write(",".join(fmt(v) for v in r) + "\n")
             fh.flush()
             rows.extend(res)
             bar.update(len(res))
