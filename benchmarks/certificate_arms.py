@@ -122,8 +122,9 @@ def main(argv=None) -> int:
     ap.add_argument("--interior", type=int, default=8, help="Sobol interior plants per uncertain row (default 8)")
     ap.add_argument("--t-end", type=float, default=3.0, help="simulated seconds per plant (default 3)")
     args = ap.parse_args(argv)
-    cases = {"puma560": ["", "mass=0.1"], "ur5": ["", "mass=0.1"], "planar3": ["", "mass=0.05"],
-             "panda": ["", "mass=0.1"]}
+    # the acceptance rows of issue 20 (mass=0.1, planar3 0.05) and a smaller box that the small-gain argument does close
+    cases = {"puma560": ["", "mass=0.02", "mass=0.1"], "ur5": ["", "mass=0.01", "mass=0.1"],
+             "planar3": ["", "mass=0.01", "mass=0.05"], "panda": ["", "mass=0.01", "mass=0.1"]}
     b0 = baseline()
     print(f"baseline workload: {b0:.2f} s; arguments: {'small gain and orbit (analyze)' if args.analyze else 'small gain'}"
           f", budget {args.budget:g} s")
