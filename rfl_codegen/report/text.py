@@ -270,7 +270,8 @@ def tracking_text(tc, sampled, cert, gains) -> str:
     if sampled is not None:
         lines.append("")
         lines.append(f"sampled remainder over the same box around O: xi_bar = {fmt_num(sampled.xi_bar, 5)} "
-                     f"[{sampled.label}]")
+                     f"[{sampled.label}] from {sampled.samples} points (--samples rounded up to a power of 2, "
+                     "where a Sobol sequence is balanced, plus the box's corners when there are at most 2^12)")
     if cert is not None:
         lines.append("")
         lines.append("section 4 of the paper (closed loop A_K with input xi = [0; -eta]):")
