@@ -325,7 +325,7 @@ class Orbit:
 
 
 def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fast: float = 1e-3,
-                  h_slow: float = 1e-2, budget: Budget | None = None, live=None, h_mid: float = 5e-3) -> Orbit | None:
+                  h_slow: float = 1e-2, budget: Budget | None = None, live=None, h_mid: float = 1e-3) -> Orbit | None:
     """Integrate the loop at parameters ``par`` from a start on the reference until periodic (or at rest);
     None if it does not settle.  ``live`` (indices of parameters): integrate the forward sensitivities to them too.
 

@@ -224,7 +224,10 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                               "value; lower = largest |eta| at sampled points"))))
     # 2. the orbit argument, within what is left of the budget
     orb = None
-    if orbit and ref.rigorous and not bud.spent:
+    # the orbit argument to tighten a bound small gain already proves: only up to 4 joints (its interval programs
+    # grow as n^4, and one step on a 6-joint arm runs minutes past any budget check)
+    tighten = not sg.ok or n <= 4
+    if orbit and ref.rigorous and not bud.spent and tighten:
         t0 = time.perf_counter()
         orb = certify_orbit(design, controller, unc, ref, 1.0, budget=bud, x0_box=x0, starts=starts)
         split = None
