@@ -322,6 +322,11 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                        "argument)")
     if verdict is Verdict.NOT_CERTIFIED:
         reasons += _hints(sg, orb, reasons)
+    st = loop.stats.as_dict()
+    if st.get("boxes"):
+        notes.append(f"inertia M(q) over the boxes of the small-gain argument: {st['boxes']} boxes solved "
+                     f"({st['regular']} shown regular, M proved positive definite on {st['positive_definite']}, "
+                     f"{st.get('bisections', 0)} bisections)")
     if chosen is not None:
         res, region_out, _, rem = chosen
         tube = res.tube
