@@ -7,11 +7,16 @@ The whole pipeline as flat functions on plain objects (docs/api.md)::
     robot = rfl.load_robot("exo4")                      # Robot
     lin = rfl.linearize(robot, "operating_point")       # Linearization, eq. (6)
     gains = rfl.design_gains(lin, omega=30)             # Gains, section 3
-    cert = rfl.certify(gains, xi_bar=0.5)               # Certificate, section 4
+    cert = rfl.section4(gains, xi_bar=0.5)              # Certificate: the paper's section 4 analysis
+    tc = rfl.certify_tracking(design, "taylor_pd", "exo4")  # TrackingCertificate: a guaranteed bound
     design = rfl.make_design(robot, omega=30)           # Design: every controller
     pkg, path = rfl.generate(design, "build/gen")       # C package
     run = rfl.simulate(design, "taylor_pd", "sine", 2.0)  # SimResult
     sys = rfl.closed_loop_ss(gains)                     # python-control StateSpace
+
+``rfl.certify`` is the certificate package (:mod:`rfl_codegen.certify`), whose face
+``certify_tracking``, ``certify_sampled``, ``TrackingCertificate`` and ``CertifiedRegion`` are
+also here; the paper's section-4 analysis is ``rfl.section4`` (``control.stability.certify``).
 
 Everything but the errors is imported on first use (``import rfl_codegen``
 stays fast; CasADi, SciPy and python-control load when needed).
@@ -37,7 +42,11 @@ _LAZY = {
     "Gains": ".control.gains",
     "design_gains": ".control.gains",
     "Certificate": ".control.stability",
-    "certify": ".control.stability",
+    "section4": ".control.stability:certify",
+    "certify_tracking": ".certify",
+    "certify_sampled": ".certify",
+    "TrackingCertificate": ".certify",
+    "CertifiedRegion": ".certify",
     "CONTROLLERS": ".control.registry",
     "Design": ".control.design",
     "make_design": ".control.design",
@@ -57,6 +66,7 @@ __all__ = [
     "BuildError",
     "CONTROLLERS",
     "Certificate",
+    "CertifiedRegion",
     "Design",
     "DesignError",
     "GenOptions",
@@ -71,9 +81,12 @@ __all__ = [
     "SimConfig",
     "SimResult",
     "SpecError",
+    "TrackingCertificate",
     "__version__",
     "bundled_robots",
     "certify",
+    "certify_sampled",
+    "certify_tracking",
     "closed_loop_ss",
     "controller_function",
     "design_gains",
@@ -85,15 +98,19 @@ __all__ = [
     "load_spec",
     "make_design",
     "make_reference",
+    "section4",
     "simulate",
 ]
 
 
 def __getattr__(name: str):
     mod = _LAZY.get(name)
+    if name == "certify":  # the subpackage (a function of that name could not coexist with it)
+        return importlib.import_module(".certify", __name__)
     if mod is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(mod, __name__), name)
+    mod, _, attr = mod.partition(":")
+    value = getattr(importlib.import_module(mod, __name__), attr or name)
     globals()[name] = value  # next access is a plain lookup
     return value
 

@@ -13,7 +13,7 @@ import pytest
 import rfl_codegen as rfl
 
 ROOT = Path(__file__).resolve().parents[1]
-PIPELINE = ["load_robot", "linearize", "design_gains", "certify", "make_design", "given_design", "generate",
+PIPELINE = ["load_robot", "linearize", "design_gains", "section4", "certify_tracking", "make_design", "given_design", "generate",
             "simulate", "linear_model_ss", "closed_loop_ss"]
 
 
@@ -62,7 +62,7 @@ def test_reprs_are_short(exo):
     robot, lin, gains = exo
     design = rfl.make_design(robot)
     run = rfl.simulate(design, "taylor_pd", "sine", 0.05)
-    cert = rfl.certify(gains, xi_bar=0.5)
+    cert = rfl.section4(gains, xi_bar=0.5)
     assert repr(cert).startswith("Certificate(n=4, gamma1=") and f"{cert.mu_ultimate:.4g}" in repr(cert)
     for obj in (robot, robot.spec, lin, lin.point, gains, design, run, cert):
         text = repr(obj)
