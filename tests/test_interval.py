@@ -324,3 +324,25 @@ def test_result_as_dict_and_repr():
     assert "MaxAbsBound(upper" in repr(res) and len(repr(res)) < 300
     with pytest.raises(AttributeError):
         res.boxes = 0  # frozen
+
+
+POW_CASES = [(c, box) for c in (3, 4, 5, -1, -2, -3, 0.5, 2.5, -0.5, -1.5)
+             for box in ((0.3, 2.0), (-2.0, -0.3), (-1.5, 2.0), (0.0, 1.7), (1.25, 1.25))
+             if (float(c).is_integer() or box[0] >= 0) and not (c < 0 and box[0] <= 0 <= box[1])]
+
+
+@pytest.mark.parametrize("c,box", POW_CASES)
+def test_constant_power_is_contained_and_tight(c, box):
+    """x ** c (integer and fractional, positive and negative c) over boxes on each side of 0, across it and at a
+    point (ops.pow_const itself: CasADi may rewrite x ** 3 as x * x ** 2, which is wider across 0): the enclosure
+    contains the exact range (the grid includes the endpoints and 0) and exceeds it by a few ulps only, so an
+    enclosure that is too narrow (unsound) or needlessly wide fails."""
+    lo, hi = box
+    el, eh = (float(np.asarray(v).reshape(-1)[0]) for v in iv.pow_const(np.array([lo]), np.array([hi]), c))
+    xs = np.unique(np.r_[np.linspace(lo, hi, 2001), [0.0] if lo <= 0.0 <= hi else []])
+    with np.errstate(divide="ignore"):
+        vals = np.power(xs, float(c))
+    vmin, vmax = float(vals.min()), float(vals.max())
+    assert el <= vmin and vmax <= eh, f"unsound: x**{c} on {box}: [{el}, {eh}] excludes [{vmin}, {vmax}]"
+    tol = 1e-12 * max(1.0, abs(vmin), abs(vmax))
+    assert el >= vmin - tol and eh <= vmax + tol, f"x**{c} on {box}: [{el}, {eh}] is wider than [{vmin}, {vmax}]"
