@@ -97,7 +97,11 @@ def test_factored_savings_on_the_bundled_arms():
         d = make_design(load_robot(rn))
         got[rn] = (count_ops(controller_function(d, "taylor_pd"))["mul"],
                    count_ops(controller_function(d, "taylor_pd", law="direct"))["mul"])
-    assert got == {"exo4": (22, 36), "puma560": (36, 64)}
+        g = d.gains["taylor_pd"]
+        saved = int(np.count_nonzero(g.Kp) + np.count_nonzero(g.Kd)) - 2 * d.robot.n
+        assert got[rn][1] - got[rn][0] == saved, (rn, got[rn], saved)
+    # puma560 at its design point (qn with the shoulder 5 deg inside its limit): B and D fill in more than at qn
+    assert got == {"exo4": (22, 36), "puma560": (43, 79)}
 
 
 def test_given_gains_stay_direct():
