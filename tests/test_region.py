@@ -93,11 +93,18 @@ def test_status_equals_the_python_predicate(packages, tmp_path, prec):
     # NaN: ERR_INPUT and zero torque before any region test
     s, (tau,) = lib.call("taylor_pd", [np.nan], X["dq"][0], X["q_d"][0], X["dq_d"][0], X["ddq_d"][0])
     assert s == -1 and tau[0] == 0
-    # the status is informational: the same tau inside and outside
-    x = [X[k][0] for k in ("q", "dq", "q_d", "dq_d", "ddq_d")]
-    s_out, (t_out,) = lib.call("taylor_pd", *x)
-    s_u1, (t_u1,) = lib.call("u1", *x)
-    assert s_u1 == 0 and np.isfinite(t_out).all()
+    # the status is informational: inside and outside the region, tau is the law's (the Python reference's)
+    from rfl_codegen.control.design import make_design
+    from rfl_codegen.control.laws import controller_function
+
+    law = controller_function(make_design(robot), "taylor_pd")
+    tol = 1e-12 if prec == "double" else 5e-5
+    for i in (int(np.flatnonzero(want == 0)[0]), int(np.flatnonzero(want == OUT_OF_REGION)[0])):
+        x = [X[k][i] for k in ("q", "dq", "q_d", "dq_d", "ddq_d")]
+        s_i, (t_i,) = lib.call("taylor_pd", *x)
+        ref = np.array(law(*x)).ravel()
+        assert (s_i & OUT_OF_REGION) == want[i]
+        assert np.allclose(t_i, ref, rtol=tol, atol=tol), (i, t_i, ref)
 
 
 def test_check_rebuilds_and_sees_a_changed_file(packages, analysis, tmp_path):
