@@ -43,8 +43,13 @@ def test_sine_closed_form_matches_the_samples():
     assert symbolic_reference("sine:0", 4, q_l=q_l).period is None  # amplitude 0: a constant
 
 
-def test_sine_fits_a_seven_joint_arm_and_tracks(tmp_path):
+def test_sine_fits_a_seven_joint_arm_and_tracks(tmp_path, monkeypatch):
     """The Panda-sized case of the issue: n = 7, from the reference's start, with a plot a user would keep."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     from rfl_codegen.model.random import random_spec
     from rfl_codegen.model.robot import Robot
     from rfl_codegen.report.plots import plot_runs
@@ -55,8 +60,15 @@ def test_sine_fits_a_seven_joint_arm_and_tracks(tmp_path):
     res = [rfl.simulate(design, c, "sine:0.1,2", 0.5) for c in ("taylor_pd", "u1")]
     assert np.max(np.abs(res[0].e)) < 0.05 and res[0].e.shape == (5000, 7)
     png = tmp_path / "arm7.png"
+    figs = []
+    monkeypatch.setattr(plt, "close", lambda fig: figs.append(fig))
     plot_runs(png, [Run("Taylor-PD (8)", res[0]), Run("u1", res[1])], "a 7-joint arm on sine:0.1,2")
-    assert png.stat().st_size > 30_000
+    (fig,) = figs
+    # one row of panels per joint, each named, with both runs drawn on the error panels
+    rows = [ax.get_ylabel().split("\n")[0] for ax in fig.axes[:21:3]]
+    assert rows == robot.joint_names, rows
+    assert all(len(ax.get_lines()) >= 2 for ax in fig.axes[1:21:3])
+    assert png.stat().st_size > 0
 
 
 def test_plot_layout_names_joints_and_keeps_legend_clear(tmp_path, monkeypatch):

@@ -1,7 +1,6 @@
 """rfl-codegen sweep: sampling, determinism over worker counts and a Dask cluster, resume, the certificate, bad input."""
 
 import json
-import math
 import subprocess
 import sys
 
@@ -140,4 +139,3 @@ def test_cli_bad_input_one_line_exit_2_nothing_written(tmp_path, args, msg):
     rc, so, se = _cli("sweep", "pendulum1", "--samples", "4", "--t-end", "0.1", "--out", str(out), *args)
     assert rc == 2 and msg in se and len(se.strip().splitlines()) == 1 and so == "", se
     assert not out.exists()
-    assert math.isfinite(len(se))
