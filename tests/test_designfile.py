@@ -5,7 +5,6 @@ import json
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -90,18 +89,22 @@ def test_cache_off_and_unwritable(tmp_path, monkeypatch):
     assert cache.cache_dir() == tmp_path / "xdg" / "rfl_codegen"
 
 
-def test_cached_urdf_loads_faster(tmp_path, cache_dir):
-    """The CLI on a URDF: the first command lowers the file (importing yourdfpy), later ones read the cache."""
+def test_cached_urdf_is_written_once_and_read_back(tmp_path, cache_dir):
+    """The CLI on a URDF: the first command lowers the file into the cache, later ones read it (the entry is not
+    rewritten) and answer the same.  (Its speed is a benchmark's business, not a test's: since the URDF reader is
+    the project's own, lowering is already fast.)"""
     p = write(tmp_path, URDF_TREE)
     env = dict(__import__("os").environ, RFL_CACHE_DIR=str(cache_dir))
-    times = []
+    outs, stamps = [], []
     for _ in range(2):
-        t0 = time.perf_counter()
         rc, out, err = run("info", str(p), "--tip", "tool", "--json", env=env)
-        times.append(time.perf_counter() - t0)
         assert rc == 0, err
-    assert json.loads(out)["n"] == 2
-    assert times[1] < times[0], times
+        outs.append(out)
+        entries = sorted(f for f in cache_dir.rglob("*") if f.is_file())
+        assert entries, "the first command wrote no cache entry"
+        stamps.append({f: f.stat().st_mtime_ns for f in entries})
+    assert json.loads(outs[1])["n"] == 2 and outs[0] == outs[1]
+    assert stamps[0] == stamps[1], "the second command rewrote the cache instead of reading it"
 
 
 # ------------------------------------------------------------------ design files
