@@ -2,7 +2,7 @@
 
 :class:`ClosedLoop` encloses the remainder eta of the tracking-error dynamics (the paper's
 A^-1 eps_f at the loop's own acceleration) and the torque; :class:`ReferenceEnclosure` encloses a
-reference over time slabs.  :mod:`.certificate` turns them into a guaranteed error bound.
+reference over time slabs.  :mod:`.small_gain` and :mod:`.orbit` turn them into a guaranteed error bound.
 """
 
 from __future__ import annotations

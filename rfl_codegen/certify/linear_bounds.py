@@ -1,6 +1,6 @@
 """Rigorous bounds on the linear part of the loop: L1 gains, transients, a Lyapunov decay rate.
 
-Used by :mod:`.certificate`: the error of the closed loop is the response of the designed loop
+Used by :mod:`.small_gain`: the error of the closed loop is the response of the designed loop
 x' = A_K x + E u to the remainder, so its per-joint bound is the L1 gain of e^{A_K s} E times a
 bound on the remainder, and a start off the reference adds sup_t |e^{A_K t}| |x(0)|.
 """

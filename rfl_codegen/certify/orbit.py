@@ -1,6 +1,6 @@
 """The orbit certificate: a validated enclosure of the loop's own trajectory, proved with an energy function.
 
-The small-gain certificate (:mod:`.certificate`) bounds the error by the worst response of the
+The small-gain certificate (:mod:`.small_gain`) bounds the error by the worst response of the
 *designed* loop to a bounded remainder.  Along the exoskeleton's reference (36) the loop the robot runs
 has up to 23x different gains from the designed one (N = M(q)^-1 A has eigenvalues 0.23-5.4), and no
 tube closes.  This certificate does not ask the designed loop to explain the error: it computes the

@@ -28,7 +28,7 @@ certificate"):
   the l1 norm of the discrete impulse response (:func:`l1_discrete`: summed in floating point with a
   relative margin and a Lyapunov tail bound) times the input bounds; between the samples the error is a
   convex combination of the sample values plus Ts^2/8 max|a| + Ts^2/2 max|w| (de: + Ts max|w|).
-* **Self-consistency**, as in :func:`~.certificate.certify_tracking`: assume tubes on the error (all t)
+* **Self-consistency**, as in :func:`~.tracking.certify_tracking`: assume tubes on the error (all t)
   and on the measured error (at the samples), enclose eta over them (interval arithmetic, the machinery
   of :class:`~.closed_loop.ClosedLoop`), and if the resulting bounds lie strictly inside the tubes they
   hold for all time (the first time either were reached, the bound, which depends on the past only,
@@ -158,7 +158,7 @@ class _Remainder:
 
 @dataclass
 class SampledCertificate(TrackingCertificate):
-    """:class:`~.certificate.TrackingCertificate` of the sampled-data loop, with the loop it is for."""
+    """:class:`~.result.TrackingCertificate` of the sampled-data loop, with the loop it is for."""
 
     loop: dict = field(default_factory=dict)
 
@@ -242,7 +242,7 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
                     amplitude: float = 1.0) -> SampledCertificate:
     """Certify the sampled-data loop: controller period ``Ts``, the sensor chain ``sensors`` (a preset name
     of :mod:`rfl_codegen.sim.sensors` or a SensorConfig) and ``delay`` (0 or 1 period), as ``simulate``
-    runs it.  The other parameters are those of :func:`~.certificate.certify_tracking`; ``slabs`` time
+    runs it.  The other parameters are those of :func:`~.tracking.certify_tracking`; ``slabs`` time
     slabs cut the reference's period; ``amplitude`` scales the reference's deviation from O (the
     bisection for the largest certifiable one then runs below it).  The verdict, reasons and bounds have
     the same meaning; the bounds hold for all t (between the samples too) from a start on the reference.
