@@ -83,9 +83,9 @@ def test_no_finding_outside_the_record(packages, case):
     assert _unrecorded(findings, load_manifest(pkg)["robot"]["prefix"]) == []
 
 
-@pytest.mark.skipif(os.environ.get("RFL_MISRA_ALL") != "1", reason="every option combination: RFL_MISRA_ALL=1 "
-                    "(96 packages, about 10 minutes)")
-@pytest.mark.parametrize("bits", ALL)
+# every combination with RFL_MISRA_ALL=1 (96 packages, about 10 minutes); by default two spread over them, so
+# that nothing is skipped (CI turns a skip into a failure) and the suite stays short
+@pytest.mark.parametrize("bits", ALL if os.environ.get("RFL_MISRA_ALL") == "1" else ALL[::48])
 def test_every_option_combination(tmp_path, bits):
     """The 96 combinations of tests/test_combinations.py (precision, saturate, run-time parameters, CSE,
     function list, fp-contract): no finding outside the record."""
