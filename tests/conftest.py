@@ -10,8 +10,6 @@ REQUIRE = os.environ.get("RFL_REQUIRE_TOOLCHAINS") == "1"
 # provide; each entry says why.  Everything else CI installs (.ci/run, the test extra), so it must run.
 ALLOWED_SKIPS = {
     "ptrace not permitted": "a container without CAP_SYS_PTRACE cannot run strace; no package provides it",
-    "root writes into read-only folders": "CI runs as root, which bypasses the mode bits this test relies on "
-                                          "(to run it, tests/test_writes.py must drop privileges)",
     "hunt seed": "RFL_SOUNDNESS_SCALE hunts: extra random seeds that do not certify (never in CI's default set)",
 }
 

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -178,15 +179,76 @@ def test_read_only_package_folder(tmp_path, monkeypatch):
         generate(make_design(load_robot("pendulum1")), tmp_path, GenOptions(precision="float"))
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_read_only_out_folder_cli(tmp_path):
-    _, pkg = generate(make_design(load_robot("pendulum1")), tmp_path)
-    os.chmod(tmp_path, 0o555)
+NOBODY = 65534  # Debian's nobody:nogroup
+
+
+def _tree(root: Path) -> dict:
+    """Every entry under ``root``: (st_mode, bytes or link target), by relative path."""
+    out = {}
+    for dirpath, dirs, files in os.walk(root):
+        for name in dirs + files:
+            p = Path(dirpath) / name
+            st = p.lstat()
+            body = os.readlink(p) if p.is_symlink() else (p.read_bytes() if p.is_file() else None)
+            out[str(p.relative_to(root))] = (st.st_mode, body)
+    return out
+
+
+def _as_unprivileged():
+    """The command prefix that runs a command as an unprivileged user, whose mode bits bind (as root: nobody
+    through util-linux's setpriv, so CI, which runs as root, tests the real thing); [] when not root."""
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("setpriv") is None:
+        pytest.fail("missing tool: setpriv (util-linux), needed to drop root's privileges for this test")
+    pre = ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups", "--inh-caps=-all"]
+    probe = subprocess.run([*pre, sys.executable, "-c", "import os, rfl_codegen.cli; print(os.geteuid())"],
+                           capture_output=True, text=True, env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
+    assert probe.returncode == 0 and probe.stdout.split() == [str(NOBODY)], (
+        f"user {NOBODY} cannot run {sys.executable} with rfl_codegen (the repo and the venv must be readable "
+        f"by others): {probe.stderr.strip()[-300:]}")
+    return pre
+
+
+@pytest.mark.parametrize("locked", ["out", "package"])
+def test_read_only_folder_cli_as_unprivileged_user(locked):
+    """generate into a folder whose mode bits forbid writing it, as a user those bits bind (root runs the CLI
+    as nobody): one line, status 2, and nothing changed anywhere the user could write: the package and the
+    folder around it, its home and its TMPDIR hold exactly what they held before."""
+    pre = _as_unprivileged()
+    work, mpl = Path(tempfile.mkdtemp(prefix="rfl-ro-")), Path(tempfile.mkdtemp(prefix="rfl-ro-mpl-"))
     try:
-        rc, _, err = cli("generate", "pendulum1", "--out", tmp_path, "--precision", "float")
+        out, home, tmp = work / "out", work / "home", work / "tmp"
+        for d in (out, home, tmp):
+            d.mkdir()
+        _, pkg = generate(make_design(load_robot("pendulum1")), out)
+        (pkg / "notes.txt").write_text("mine")
+        # the user owns (so may write) everything but the locked folder, which is r-x to all
+        if pre:
+            os.chown(mpl, NOBODY, NOBODY)
+            for dirpath, dirs, files in os.walk(work):
+                for name in [".", *dirs, *files]:
+                    os.lchown(Path(dirpath) / name, NOBODY, NOBODY)
+        locked_dir = out if locked == "out" else pkg
+        if pre:
+            for p in [locked_dir, *locked_dir.iterdir()]:
+                os.lchown(p, 0, 0)
+        os.chmod(locked_dir, 0o555)
+        before = _tree(work)
+        # matplotlib's font cache goes to a folder of its own, not watched
+        env = {**os.environ, "HOME": str(home), "TMPDIR": str(tmp), "RFL_CACHE_DIR": str(tmp / "cache"),
+               "MPLCONFIGDIR": str(mpl), "PYTHONDONTWRITEBYTECODE": "1"}
+        r = subprocess.run([*pre, *CLI, "generate", "pendulum1", "--out", str(out), "--precision", "float"],
+                           capture_output=True, text=True, env=env)
+        after = _tree(work)
+        assert after == before, (f"written as uid {os.geteuid() if not pre else NOBODY}: "
+                                 f"{sorted(set(after) ^ set(before)) or [k for k in after if after[k] != before[k]]}")
+        one_line_error(r.returncode, r.stderr, "not writable" if locked == "out" else "is read-only")
     finally:
-        os.chmod(tmp_path, 0o755)
-    one_line_error(rc, err, "not writable")
+        for dirpath, _dirs, _ in os.walk(work):
+            os.chmod(dirpath, 0o755)
+        shutil.rmtree(work, ignore_errors=True)
+        shutil.rmtree(mpl, ignore_errors=True)
 
 
 # ------------------------------------------------------------------ check and manifests
