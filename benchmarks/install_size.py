@@ -3,6 +3,8 @@
 Makes a venv in a temporary folder, installs the committed tree (``git archive HEAD``, so what a user's
 ``pip install .`` of a clone gets; ``--worktree`` installs the working tree instead), and prints its
 size on disk (as ``du -sm``), the number of packages and the largest ones, against the goal of 600 MB.
+Then, in that venv, the runtime works without the optional extras (``plots``: matplotlib; ``control``:
+python-control): ``generate`` writes a package, and ``simulate --plot`` is refused in one line naming the extra.
 It downloads nothing the machine's pip configuration does not give it; it takes a few minutes.
 Run: .venv/bin/python benchmarks/install_size.py [--worktree] [--keep DIR]
 """
@@ -34,6 +36,22 @@ def disk_mb(path: Path) -> float:
             seen.add((st.st_dev, st.st_ino))
             total += st.st_blocks * 512
     return total / 2**20
+
+
+def runtime_without_extras(venv: Path, names: set[str], tmp: Path) -> bool:
+    """The optional extras are not installed, ``generate`` works without them and ``simulate --plot`` says
+    which extra it needs (one line, exit 2); prints what it found, returns whether all of that holds."""
+    extras = sorted(names & {"matplotlib", "control"})
+    cli = str(venv / "bin" / "rfl-codegen")
+    gen = subprocess.run([cli, "generate", "pendulum1", "--out", str(tmp / "gen")], capture_output=True, text=True)
+    plot = subprocess.run([cli, "simulate", "pendulum1", "--t-end", "0.01", "--plot", str(tmp / "run.png")],
+                          capture_output=True, text=True)
+    ok_gen = gen.returncode == 0 and (tmp / "gen" / "pendulum1" / "manifest.json").exists()
+    ok_plot = plot.returncode == 2 and len(plot.stderr.splitlines()) == 1 and "rfl_codegen[plots]" in plot.stderr
+    print(f"optional extras installed: {', '.join(extras) or 'none'}; generate without them: "
+          f"{'ok' if ok_gen else 'FAILED ' + gen.stderr[-500:]}; simulate --plot without matplotlib: "
+          f"{'exit 2, ' + plot.stderr.strip() if ok_plot else 'FAILED ' + plot.stderr[-500:]}")
+    return not extras and ok_gen and ok_plot
 
 
 def main(argv=None) -> int:
@@ -75,7 +93,7 @@ def main(argv=None) -> int:
               f"(goal <= {GOAL_MB} MB: {'met' if total <= GOAL_MB else 'NOT met'})")
         print("largest: " + ", ".join(f"{k} {v:.0f}" for k, v in big) + " (MB)")
         print(f"setuptools/pip warnings at install: {len(warnings)}" + "".join(f"\n  {w}" for w in warnings[:5]))
-        return 0
+        return 0 if runtime_without_extras(venv, {p["name"].lower() for p in pkgs}, tmp) else 1
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -51,6 +51,9 @@ def check_sim_args(args) -> None:
     if kind != "csv" and rest and not all(np.isfinite(floats(rest, "--reference"))):
         raise RflError(f"--reference: values must be finite, got {args.reference!r}")
     if args.plot:
+        from ..report.plots import require_matplotlib
+
+        require_matplotlib("--plot")  # the plots extra: one line before the run, not a traceback after it
         writable_file(args.plot, "--plot", PLOT_FORMATS)
     if getattr(args, "csv", None):
         writable_file(args.csv, "--csv")
@@ -181,7 +184,9 @@ def _write_csv(path, series: dict, names) -> None:
 
 def cmd_reproduce(args):
     from ..fsatomic import writable_folder
+    from ..report.plots import require_matplotlib
 
+    require_matplotlib("reproduce (its figures)")
     writable_folder(args.out, "--out")
     from .. import progress
     from ..report.reproduce import reproduce

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from pathlib import Path
 
 from ..control.registry import CONTROLLERS
@@ -46,6 +47,19 @@ def _finite_positive(x, what, allow_none=False):
         raise RflError(f"{what}: must be a finite number > 0, got {x}")
 
 
+def _figure_needs() -> str | None:
+    """None when errors.png can be drawn; else why not (matplotlib is the plots extra), also warned on stderr
+    before the campaign: the campaign's results do not need it, so the sweep runs and says so."""
+    from ..report.plots import require_matplotlib
+
+    try:
+        require_matplotlib("errors.png")
+    except RflError as exc:
+        print(f"rfl-codegen: warning: {exc}; the sweep runs without its figure", file=sys.stderr)
+        return str(exc)
+    return None
+
+
 def cmd_sweep(args):
     from ..sim import sweep as sw
     from ..sim import sweep_certs
@@ -70,6 +84,7 @@ def cmd_sweep(args):
                          ("--window", args.window, True), ("--cert-budget", args.cert_budget, False)):
         _finite_positive(x, what, opt)
     out = _check_out(args.out)
+    no_figure = _figure_needs()
     robot = load_robot_arg(args)
     design = design_from_args(args, robot)
     client = sw.connect(args.scheduler) if args.scheduler else None
@@ -96,11 +111,12 @@ def cmd_sweep(args):
     from ..report.format import dumps
 
     (out / "summary.json").write_text(dumps({"schema": sw.SCHEMA, "sweep": spec.as_dict(), "summary": summ}) + "\n")
-    fig = sw.plot(res, summ, out / "errors.png")
+    fig = None if no_figure else sw.plot(res, summ, out / "errors.png")
+    fig_text = f"not drawn ({no_figure})" if no_figure else str(fig)
     text = sw.summary_text(res, summ) + "".join(f"\nworst run of {c}, reproduced: {cmd}" for c, cmd in worst.items())
-    text += f"\nresults: {out / 'runs.csv'}; figure: {fig}"
+    text += f"\nresults: {out / 'runs.csv'}; figure: {fig_text}"
     payload = {"robot": spec.robot, "joints": spec.joints, "sweep": spec.as_dict(), "summary": summ,
-               "runs_csv": str(out / "runs.csv"), "figure": str(fig), "runs": len(res.rows), "ran": res.ran,
+               "runs_csv": str(out / "runs.csv"), "figure": fig and str(fig), "runs": len(res.rows), "ran": res.ran,
                "wall_time_s": res.wall_time, "cpu_time_s": res.cpu_time, "where": res.where}
     emit(args, payload, text)
     return 0

@@ -7,7 +7,8 @@
   with ``x = [e; de]`` (``e = q_d - q``) and the input ``eta``, the model error
   per unit inertia (``eta = A^-1 eps_f`` in section 4), output the whole state.
 
-States, inputs and outputs are named after the joints, e.g. ``e[elbow]``.
+States, inputs and outputs are named after the joints, e.g. ``e[elbow]``.  python-control is an optional
+extra (``pip install 'rfl_codegen[control]'``; it pulls matplotlib): without it both raise one RflError.
 """
 
 from __future__ import annotations
@@ -17,6 +18,18 @@ import numpy as np
 from .gains import Gains
 from .linearize import Linearization
 from .stability import closed_loop_matrix, open_loop_matrices
+
+
+def _control(what: str):
+    """python-control, or RflError naming ``what`` and the extra that installs it."""
+    try:
+        import control
+    except ImportError:
+        from ..errors import RflError
+
+        raise RflError(f"{what} returns a python-control system, and python-control is not installed: "
+                       "pip install 'rfl_codegen[control]'") from None
+    return control
 
 
 def _names(robot, prefix: str) -> list[str]:
@@ -38,7 +51,7 @@ def linear_model_ss(lin: Linearization):
         ``q_r[j]``, ``dq_r[j]``, inputs ``u_r[j]`` (torque minus B0).  Its poles are the
         eigenvalues of A_2.
     """
-    import control
+    control = _control("linear_model_ss")
 
     A2, B2 = open_loop_matrices(lin.A, lin.B, lin.D)
     nx = A2.shape[0]
@@ -67,7 +80,7 @@ def closed_loop_ss(gains, controller: str = "taylor_pd"):
         Lambdas, the roots of ``s^2 + Lambda1 s + Lambda2``); its DC gain from eta to e is
         ``-(Kp + B)^-1 A`` (``-Lambda2^-1`` for gains from Lambdas).
     """
-    import control
+    control = _control("closed_loop_ss")
 
     g = gains if isinstance(gains, Gains) else _design_gains(gains, controller)
     L = g.lin

@@ -116,10 +116,10 @@ def ackermann(A2: np.ndarray, B2: np.ndarray, poly: np.ndarray) -> np.ndarray:
     ``poly`` holds the monic characteristic polynomial's coefficients,
     highest power first.
     """
-    import control  # python-control's ctrb: [B2, A2 B2, ...]; acker wants poles, not the polynomial
-
     nx = A2.shape[0]
-    ctrb = control.ctrb(A2, B2)
+    # the controllability matrix [B2, A2 B2, ...] (python-control's ctrb; not imported: it is an optional extra
+    # and imports matplotlib, and generate for n = 1 comes here)
+    ctrb = np.hstack([np.linalg.matrix_power(A2, k) @ B2 for k in range(nx)])
     phi = np.zeros_like(A2)
     for c in poly:
         phi = phi @ A2 + c * np.eye(nx)

@@ -44,7 +44,22 @@ class JointInfo:
         return "m" if self.prismatic[j] else "rad"
 
 
-def _pyplot():
+PLOTS_EXTRA = "pip install 'rfl_codegen[plots]'"  # matplotlib is an optional extra, imported only to draw
+
+
+def require_matplotlib(what: str) -> None:
+    """RflError naming ``what`` (e.g. ``"--plot"``) and the extra to install when matplotlib is not installed:
+    the CLI calls it before any work, so a missing extra costs one line, not a run and a traceback."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        from ..errors import RflError
+
+        raise RflError(f"{what} needs matplotlib, which is not installed: {PLOTS_EXTRA}") from None
+
+
+def pyplot(what: str = "a figure"):
+    require_matplotlib(what)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -91,7 +106,7 @@ def plot_runs(path, runs, title: str, robot=None, joints=None, panels=PANELS, dp
         Columns, from ``"q"``, ``"e"``, ``"tau"``.
     dpi : int
     """
-    plt = _pyplot()
+    plt = pyplot()
     r0 = runs[0].result
     n = r0.q.shape[1]
     info = JointInfo.of(robot if robot is not None else getattr(r0, "plant", None), n)
@@ -168,7 +183,7 @@ def plot_bars(path, labels, values, title: str, joint_names=None, ylabel: str = 
     ylabel : str
     dpi : int
     """
-    plt = _pyplot()
+    plt = pyplot()
     values = np.asarray(values, dtype=float)
     n = values.shape[1]
     names = list(joint_names) if joint_names is not None else [f"joint {j + 1}" for j in range(n)]
@@ -190,4 +205,4 @@ def plot_bars(path, labels, values, title: str, joint_names=None, ylabel: str = 
     plt.close(fig)
 
 
-__all__ = ["PANELS", "JointInfo", "plot_bars", "plot_runs"]
+__all__ = ["PANELS", "PLOTS_EXTRA", "JointInfo", "plot_bars", "plot_runs", "pyplot", "require_matplotlib"]

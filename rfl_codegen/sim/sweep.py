@@ -484,11 +484,10 @@ def cert_cell(d: dict, k: int) -> str:
 
 def plot(res: SweepResult, summ: dict, path: str | Path) -> Path:
     """Per joint: the distribution of max |e_j| over the runs for each controller (log scale), with the
-    certificate's bound as a dashed line where there is one."""
-    import matplotlib
+    certificate's bound as a dashed line where there is one (needs matplotlib, the ``plots`` extra)."""
+    from ..report.plots import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot("the sweep's figure")
 
     sp = res.spec
     n = len(sp.joints)
