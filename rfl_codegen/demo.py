@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     print()
     print(f"Cross-check of the compiled C against the Python reference ({args.samples} seeded states on the host"
           f"{', 50 on the emulated Cortex-M4F' if fw else '; no arm-none-eabi-gcc/qemu: Cortex-M4F skipped'}):")
-    print(table(["robot", "precision", "function", "max rel err host", "max rel err M4F", "tol", "result"], rows,
+    print(table(["robot", "precision", "function", "max rel err host", "max rel err M4F", "rel tol", "result"], rows,
                 "lllrrrl"))
     print()
     print("Operation counts of the emitted controllers (CasADi algorithm; equal to the counts parsed from the C):")

@@ -115,6 +115,27 @@ def cmd_check(args):
     return 1 if stale_any else 0
 
 
+CROSSCHECK_LEGEND = ("rel err = max |C - Python| / max(|Python|, median |Python| over the samples), dimensionless; "
+                     "it passes when rel err <= rel tol and no bad status (a status the C API does not document, or a wrong "
+                     "out-of-region bit)\nabs err = max |C - Python|, in the output's unit")
+_UNITS = {"tau": ("N m", "N"), "G": ("N m", "N"), "Cdq": ("N m", "N"), "ddq": ("rad/s^2", "m/s^2"),
+          "M": ("kg m^2", "kg")}
+
+
+def output_unit(name: str, prismatic: list[bool]) -> str:
+    """The SI unit of a package function's output ``name`` (tau, G, Cdq, ddq, M) on joints of these types:
+    revolute (N m, rad/s^2, kg m^2), prismatic (N, m/s^2, kg), both (each, comma-separated; M's mixed
+    entries in kg m too); "" for a name it does not know."""
+    if name not in _UNITS:
+        return ""
+    rev, pri = _UNITS[name]
+    if not any(prismatic):
+        return rev
+    if all(prismatic):
+        return pri
+    return "kg m^2, kg m, kg" if name == "M" else f"{rev}, {pri}"
+
+
 def cmd_crosscheck(args):
     from ..codegen.build import CLibrary, compile_shared, load_manifest
     from ..codegen.crosscheck import crosscheck_library
@@ -140,17 +161,20 @@ def cmd_crosscheck(args):
 
                 rows = crosscheck_firmware(pkg_dir, robot, tmp, samples=args.samples, seed=args.seed,
                                            progress=show_progress(args), target_name=args.target)
+        prismatic = [j.type == "prismatic" for j in robot.spec.joints]
         for r in rows:
             failed |= not r.ok
+            out_name = man["functions"][r.function]["outputs"][0][0]
             rows_out.append([man["robot"]["name"], r.function, r.precision, args.target, r.samples,
-                             f"{r.max_abs:.3e}", f"{r.max_rel:.3e}", f"{r.tol:.0e}", r.bad_status,
-                             "ok" if r.ok else "FAIL"])
+                             f"{r.max_rel:.3e}", f"{r.tol:.0e}", f"{r.max_abs:.3e}", output_unit(out_name, prismatic),
+                             r.bad_status, "ok" if r.ok else "FAIL"])
             results.append({"robot": man["robot"]["name"], "path": str(pkg_dir), "function": r.function,
                             "precision": r.precision, "target": args.target, "samples": r.samples,
                             "max_abs": r.max_abs, "max_rel": r.max_rel, "tol": r.tol, "bad_status": r.bad_status,
                             "ok": bool(r.ok)})
-    text = table(["robot", "function", "precision", "target", "samples", "max abs err", "max rel err", "tol",
-                  "bad status", "result"], rows_out, "lllllrrrrl")
+    # the tolerance beside the error it judges (the relative one); the absolute error, for information, in its unit
+    text = table(["robot", "function", "precision", "target", "samples", "max rel err [-]", "rel tol [-]",
+                  "max abs err", "unit", "bad status", "result"], rows_out, "lllllrrrlrl") + "\n" + CROSSCHECK_LEGEND
     emit(args, {"ok": not failed, "target": args.target, "seed": args.seed, "results": results}, text)
     return 1 if failed else 0
 
@@ -224,4 +248,5 @@ def register(add) -> None:
     json_opt(p)
 
 
-__all__ = ["cmd_check", "cmd_crosscheck", "cmd_generate", "cmd_opcount", "find_packages", "register"]
+__all__ = ["CROSSCHECK_LEGEND", "cmd_check", "cmd_crosscheck", "cmd_generate", "cmd_opcount", "find_packages",
+           "output_unit", "register"]
