@@ -3,8 +3,10 @@
 
 For a seeded random DH chain of n revolute joints, every function is emitted alone
 (CasADi codegen with the options of emit.py) and compiled with ``gcc -std=c99 -O2 -c``
-under ``/usr/bin/time``: wall seconds and peak resident memory, beside the flops of
-the manifest's op count.  Usage: python benchmarks/compile_cost.py [N ...] (default 6 10 15 20 30).
+under ``/usr/bin/time``: wall seconds, CPU seconds (user + system: what the estimate is fitted to) and
+peak resident memory, beside the flops of the manifest's op count.  Usage:
+python benchmarks/compile_cost.py [N ...] (default 6 10 15 20 25 30, the calibration's; about 15 CPU
+minutes, most of it n = 25 and 30).  The ratios of the last calibration are in docs/performance.md.
 """
 
 from __future__ import annotations
@@ -59,4 +61,4 @@ def main(ns) -> None:
 
 
 if __name__ == "__main__":
-    main([int(a) for a in sys.argv[1:]] or [6, 10, 15, 20, 30])
+    main([int(a) for a in sys.argv[1:]] or [6, 10, 15, 20, 25, 30])

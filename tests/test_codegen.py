@@ -423,13 +423,15 @@ def test_sample_states_within_limits():
 
 def test_compile_cost_warning(tmp_path, monkeypatch, capsys):
     """The estimate from the op counts (calibrated in options.py by benchmarks/compile_cost.py): a 30-joint
-    forward dynamics (80 000 flops, 56 s measured) warns, the controllers alone at n = 30 do not."""
+    forward dynamics (80 000 flops, 186 CPU s measured) warns, the controllers alone at n = 30 do not."""
     from rfl_codegen.cli import main
     from rfl_codegen.codegen import options
     from rfl_codegen.codegen.options import CompileCostWarning, compile_cost, compile_warning
 
     c = compile_cost({"forward_dynamics": 80000, "mass_matrix": 75403})
-    assert 50 < c["seconds"] < 150 and 600 < c["megabytes"] < 1800 and c["largest"] == "forward_dynamics"
+    # within 1.5x of the 186 + 102 CPU s measured with options.py's calibration, and of the 1155 MB peak
+    assert 288 / 1.5 < c["seconds"] < 288 * 1.5 and 1155 / 1.5 < c["megabytes"] < 1155 * 1.5
+    assert c["largest"] == "forward_dynamics"
     assert "forward_dynamics, 80000 flops" in compile_warning({"forward_dynamics": 80000, "taylor_pd": 3825})
     assert compile_warning({"computed_torque": 6533, "taylor_pd": 3825, "u1": 3000, "u2": 3000, "u3": 3500}) is None
     monkeypatch.setattr(options, "COMPILE_WARN_S", 0.0)

@@ -205,22 +205,23 @@ class GenOptions:
 
 
 # Compile cost of the emitted C from the op count, calibrated by `python benchmarks/compile_cost.py
-# 6 10 15 20 25 30` (gcc 12.2 -std=c99 -O2 -c, one function emitted alone, seeded random DH chains,
-# on the development machine, 2 cores, 2026-12-14): wall seconds and peak resident memory of each of
-# taylor_pd, computed_torque, inverse_dynamics, mass_matrix and forward_dynamics.  Least squares in
-# log space over the 25 functions of 1000 flops or more: seconds = 5.1e-5 flops^1.2 and
-# megabytes = 30 + 6.1e-3 flops^1.05, each measurement within a factor 1.5 of it.  Measured points:
-#   n = 10 forward_dynamics    8488 flops   2.6 s   104 MB
-#   n = 20 forward_dynamics   34042 flops  17.9 s   379 MB
-#   n = 30 mass_matrix        75403 flops  31.9 s   911 MB
-#   n = 30 forward_dynamics   80000 flops  56.1 s  1156 MB (the fit says 39 s, 870 MB)
-#   n = 30 computed_torque     6533 flops   1.4 s    91 MB
-# The whole rfl_chain30_casadi.c of that 30-joint chain in one gcc -O2 -c: --functions all 95.9 s and
-# 1216 MB measured (estimate 85 s, 888 MB); the default, the controllers only, 2.4 s and 105 MB
-# (estimate 5.1 s, 82 MB).
-COMPILE_S = (5.1e-5, 1.2)
+# 6 10 15 20 25 30` (gcc 12.2 -std=c99 -O2 -c, one function emitted alone, seeded random DH chains, on the
+# development machine, 2 cores, 2026-12-16, at load average 5-7): CPU seconds (user + system) and peak
+# resident memory of each of taylor_pd, computed_torque, inverse_dynamics, mass_matrix and forward_dynamics.
+# Least squares in log space over the 30 functions: seconds = 0.15 + 1.0e-4 flops^1.25 (0.15 s: gcc's start,
+# once per file), each measurement within 0.77-1.38x of it; megabytes = 30 + 6.1e-3 flops^1.05 (the fit of
+# 2026-12-14, 0.8-1.3x of these peaks).  Measured points (docs/performance.md has all 30):
+#   n = 10 forward_dynamics    8488 flops    8.2 s   104 MB (estimate 8.3 s)
+#   n = 20 forward_dynamics   34042 flops   58.0 s   380 MB (46 s)
+#   n = 30 mass_matrix        75403 flops  102.5 s   911 MB (125 s)
+#   n = 30 forward_dynamics   80000 flops  185.6 s  1155 MB (135 s, 1.38x)
+#   n = 30 computed_torque     5568 flops    5.4 s    86 MB (5.0 s)
+# The same functions took 3.3-3.8x fewer seconds on 2026-12-14 (wall seconds on a quieter machine: n = 30
+# forward_dynamics 56 s, mass_matrix 32 s): on this shared machine the time per flop moves that much with
+# the load, the exponent (1.2-1.25) does not.
+COMPILE_S = (0.15, 1.0e-4, 1.25)
 COMPILE_MB = (30.0, 6.1e-3, 1.05)
-COMPILE_WARN_S = 30.0  # generate warns above this estimate (the whole n = 30 plant: about 80 s)
+COMPILE_WARN_S = 30.0  # generate warns above this estimate (n = 30's mass matrix and forward dynamics: 260 s)
 COMPILE_WARN_MB = 1000.0
 
 
@@ -233,12 +234,13 @@ def compile_cost(flops: dict[str, int]) -> dict:
 
     Returns ``{"seconds", "megabytes", "largest"}``: the seconds add up over the functions, the
     peak memory is that of the largest function (GCC optimises one function at a time); see
-    :data:`COMPILE_S` for the calibration (a factor 1.5 either way).
+    :data:`COMPILE_S` for the calibration (within 1.5x of the CPU seconds it was fitted to; the
+    machine's load moves the time per flop by more).
     """
     largest = max(flops, key=lambda k: (flops[k], k)) if flops else None
-    a, p = COMPILE_S
+    start, a, p = COMPILE_S
     base, b, q = COMPILE_MB
-    return {"seconds": round(sum(a * f ** p for f in flops.values()), 1),
+    return {"seconds": round(start + sum(a * f ** p for f in flops.values()), 1),
             "megabytes": round(base + b * (flops[largest] if largest else 0) ** q),
             "largest": largest}
 
