@@ -31,13 +31,14 @@ def test_the_key_follows_what_the_certificate_depends_on():
     d = make_design(load_robot("pendulum1"))
     s = _spec(d)
     k = sc.cache_key(d, s, "taylor_pd", 10.0)
-    # the same certificate: other samples, seed, sensors, duration, extra viscous friction
-    for same in (dict(samples=99, seed=3), dict(sensors="pendulum"), dict(t_end=5.0),
-                 dict(uncertainty={"mass": 0.05, "payload": 0.0, "viscous": 0.1})):
+    # the same certificate: other samples, seed, sensors, duration
+    for same in (dict(samples=99, seed=3), dict(sensors="pendulum"), dict(t_end=5.0)):
         assert sc.cache_key(d, _spec(d, **same), "taylor_pd", 10.0) == k
     # another certificate: reference, box, controller, budget, operating point, the robot's model
     others = [sc.cache_key(d, _spec(d, reference="setpoint:0.6"), "taylor_pd", 10.0),
               sc.cache_key(d, _spec(d, uncertainty={"mass": 0.1, "payload": 0.0, "viscous": 0.0}), "taylor_pd", 10.0),
+              # the extra viscous friction is a parameter of the certificate (issue 20 item 3)
+              sc.cache_key(d, _spec(d, uncertainty={"mass": 0.05, "payload": 0.0, "viscous": 0.1}), "taylor_pd", 10.0),
               sc.cache_key(d, s, "computed_torque", 10.0), sc.cache_key(d, s, "taylor_pd", 20.0),
               sc.cache_key(make_design(d.robot, [0.2]), s, "taylor_pd", 10.0)]
     r2 = load_robot("pendulum1")

@@ -71,7 +71,7 @@ def law_parts(design: Design, name: str, unc: Uncertainty) -> LawParts:
         h = dyn.f_Cdq(q, dq) + dyn.f_G(q) + dyn.friction_of(dq)
         par_box = (np.zeros(0), np.zeros(0))
     else:
-        ud = UncertainDynamics(robot)
+        ud = UncertainDynamics(robot, friction=unc.viscous > 0)
         par = ud.params
         Mt = ud.M(q)
         h = ud.h(q, dq)

@@ -304,7 +304,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         t0 = time.perf_counter()
 
         def certifies_unc(beta):
-            sub = Uncertainty(mass=beta * unc.mass, payload=beta * unc.payload)
+            sub = unc.scaled(beta)
             r = small_gain(ClosedLoop(design, controller, sub), ref, H, 1.0, bud, transient=transient)
             if not r.ok:
                 return False
@@ -315,8 +315,8 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         us = bisect_amplitude(certifies_unc, bud, steps=5, progress_step=lambda: progress.advance(1))
         secs["uncertainty search"] = time.perf_counter() - t0
         b = us.amplitude
-        reasons.append((f"largest certified uncertainty (the small-gain argument, the full reference): mass={b * unc.mass:.3g}"
-                        f", payload={b * unc.payload:.3g} kg ({b:.3g} of the box, bisection, {us.steps} steps"
+        reasons.append((f"largest certified uncertainty (the small-gain argument, the full reference): "
+                        f"{unc.scaled(b)} ({b:.3g} of the box, bisection, {us.steps} steps"
                         f"{'; the budget ended it early' if us.budget_spent else ''})") if b > 0 else
                        "no part of the uncertainty box could be certified with the full reference (the small-gain "
                        "argument)")

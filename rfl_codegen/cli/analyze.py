@@ -125,7 +125,8 @@ def register(add) -> None:
     p.add_argument("--reference", help=REFERENCE_HELP)
     p.add_argument("--uncertainty", help="plant parameter box: mass=REL (each link's mass, first and second "
                                          "moments scaled by its own factor in [1-REL, 1+REL]), payload=KG "
-                                         "(a point mass up to KG at the tip)")
+                                         "(a point mass up to KG at the tip), viscous=C (an extra viscous friction "
+                                         "in [0, C] N m s/rad added to each joint's, independently; as for sweep)")
     p.add_argument("--region", help="a box around O to check the certified region against: q=..,dq=..,ddq=.. "
                                     "(a:b:c per joint); checked, not trusted")
     p.add_argument("--e0", help="a start off the reference: |e(0)| per joint, rad (one value or n; default 0)")

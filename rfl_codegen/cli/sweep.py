@@ -170,7 +170,7 @@ def register(add) -> None:
     g.add_argument("--scheduler", help="tcp://HOST:PORT of a Dask distributed scheduler (pip install "
                                        "'rfl_codegen[cluster]')")
     p.add_argument("--no-certificate", action="store_true",
-                   help="skip the tracking certificate for the mass and payload box (certify_tracking)")
+                   help="skip the tracking certificate for the uncertainty box (certify_tracking)")
     p.add_argument("--cert-budget", type=float, default=10.0, help="seconds per controller for the certificate "
                                                                     "(default 10)")
     progress_opt(p)

@@ -58,13 +58,12 @@ class SweepUncertainty:
     viscous: float = 0.0
 
     def __post_init__(self):
-        Uncertainty(self.mass, self.payload)  # the shared checks
-        if not (math.isfinite(self.viscous) and self.viscous >= 0.0):
-            raise DesignError(f"--uncertainty: viscous must be a finite friction >= 0 N m s/rad, got {self.viscous:g}")
+        Uncertainty(self.mass, self.payload, self.viscous)  # the shared checks
 
     @property
     def certified_part(self) -> Uncertainty:
-        return Uncertainty(self.mass, self.payload)
+        """The box the certificates judge: all of it (friction is a parameter of the certificates too)."""
+        return Uncertainty(self.mass, self.payload, self.viscous)
 
 
 def parse_sweep_uncertainty(text: str | None) -> SweepUncertainty:
@@ -378,7 +377,7 @@ def _run_locked(spec, P, ctx, out, cols, definition, workers, client, progress_b
 
 
 def certificate_bounds(design, spec: SweepSpec, budget: float = 30.0) -> dict[str, dict]:
-    """Per controller: the tracking certificate for the sweep's mass and payload box and reference
+    """Per controller: the tracking certificate for the sweep's box (mass, payload, viscous) and reference
     (``certify_tracking``), as ``{"verdict", "bound" (per joint or None), "reasons", "notes"}``."""
     from ..certify import certify_tracking
     from ..errors import RflError
@@ -394,8 +393,6 @@ def certificate_bounds(design, spec: SweepSpec, budget: float = 30.0) -> dict[st
             continue
         bound = tc.tracking_bound.tolist() if (tc.certified and tc.tracking_bound is not None) else None
         notes = list(tc.notes)
-        if unc.viscous > 0:
-            notes.append("the extra viscous friction is outside the certificate's uncertainty (mass, payload)")
         if spec.sensors != "ideal":
             notes.append(f"the {spec.sensors} sensor chain and sampling at Ts are outside the certificate")
         out[c] = {"verdict": tc.verdict, "bound": bound, "reasons": list(tc.reasons), "notes": notes}

@@ -6,7 +6,7 @@
 seconds each) share the machine with the runs instead of waiting for them; :meth:`Pending.result`
 collects them and stores each in the cache.  The key covers everything the certificate depends on: the
 robot's whole spec, the operating point and Lambdas (the gains), the controller, the reference, the
-mass and payload box, the time budget and the package version.  Only definite verdicts are stored
+uncertainty box (mass, payload, viscous), the time budget and the package version.  Only definite verdicts are stored
 ("certified", "not certified"): a "budget spent" depends on how busy the machine was.  A resumed or repeated campaign, or the
 same box under other sensors or another seed, reuses the entry; an edited spec is a new one.
 
@@ -43,7 +43,8 @@ def cache_key(design, spec, controller: str, budget: float) -> str:
              "q_l": [repr(float(x)) for x in np.asarray(design.q_l).reshape(-1)],
              "lambda1": None if design.lambda1 is None else np.asarray(design.lambda1, dtype=float).tolist(),
              "lambda2": None if design.lambda2 is None else np.asarray(design.lambda2, dtype=float).tolist(),
-             "reference": spec.reference, "mass": unc.mass, "payload": unc.payload, "budget": float(budget)}
+             "reference": spec.reference, "mass": unc.mass, "payload": unc.payload,
+             "viscous": unc.viscous, "budget": float(budget)}
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=repr).encode()).hexdigest()
 
 
@@ -94,10 +95,10 @@ def _one(design, spec, controller: str, budget: float) -> dict:
 
     from .sweep import SweepUncertainty, certificate_bounds
 
-    # the notes on viscous friction and sensors depend on the sweep, not on the certificate: leave them out
+    # the note on sensors depends on the sweep, not on the certificate: leave it out
     u = SweepUncertainty(**spec.uncertainty)
     bare = replace(spec, controllers=[controller], sensors="ideal",
-                   uncertainty={"mass": u.mass, "payload": u.payload, "viscous": 0.0})
+                   uncertainty={"mass": u.mass, "payload": u.payload, "viscous": u.viscous})
     return certificate_bounds(design, bare, budget=budget)[controller]
 
 
@@ -111,11 +112,7 @@ def _child(conn, design, spec, controller, budget):
 
 
 def _sweep_notes(spec) -> list[str]:
-    from .sweep import SweepUncertainty
-
     notes = []
-    if SweepUncertainty(**spec.uncertainty).viscous > 0:
-        notes.append("the extra viscous friction is outside the certificate's uncertainty (mass, payload)")
     if spec.sensors != "ideal":
         notes.append(f"the {spec.sensors} sensor chain and sampling at Ts are outside the certificate")
     return notes
@@ -177,7 +174,7 @@ class Pending:
 
 
 def start(design, spec, budget: float, concurrent: bool = True) -> Pending:
-    """Begin the certificates of ``spec``'s controllers for its mass and payload box and reference."""
+    """Begin the certificates of ``spec``'s controllers for its uncertainty box (mass, payload, viscous) and reference."""
     return Pending(design, spec, budget, concurrent)
 
 
