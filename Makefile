@@ -19,9 +19,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(PY) -m rfl_codegen.demo
 
-## test: the whole suite (compilers and emulators skip unless RFL_REQUIRE_TOOLCHAINS=1)
+## test: the whole suite on every core (PYTEST_ARGS="" runs it serially; compilers and emulators skip unless RFL_REQUIRE_TOOLCHAINS=1)
+PYTEST_ARGS ?= -n auto --dist loadgroup
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 ## generate: regenerate the committed output in generated/
 generate: $(STAMP)

@@ -78,3 +78,18 @@ def pytest_make_collect_report(collector):
         if not _allowed(reason):
             rep.outcome = "failed"
             rep.longrepr = f"module skipped under RFL_REQUIRE_TOOLCHAINS=1 (CI provides this; install it): {reason}"
+
+
+@pytest.fixture(scope="session")
+def exo4_paper_certificate():
+    """The orbit certificate of the paper's run (Taylor-PD on exo4's bundled design, reference (36), exact plant,
+    started at t = 0): 85 CPU s, computed once per test process for the tests that check it (tests/test_orbit.py)
+    and use it (tests/test_sim.py's reproduce report).  Those tests are in the xdist group ``exo4_certificate``,
+    which ``make test`` (``--dist loadgroup``) keeps on one worker."""
+    from rfl_codegen import load_robot
+    from rfl_codegen.certify.tracking import certify_tracking
+    from rfl_codegen.control.design import make_design
+
+    d = make_design(load_robot("exo4"))
+    # the budget is a safety cap (CPU seconds under RFL_BUDGET_CLOCK=cpu): about 45-85 s here
+    return d, certify_tracking(d, "taylor_pd", "exo4", budget=400, starts="reference_t0", find_amplitude=False)

@@ -24,7 +24,9 @@ ALL = os.environ.get("RFL_DOCS_EXAMPLES") == "all"
 # minutes each on this machine: run with RFL_DOCS_EXAMPLES=all
 SLOW = (
     "analyze pendulum1 --reference setpoint:0.5 --uncertainty mass=0.2",  # 45 CPU s of interval bounds
-    "analyze exo4 --reference exo4 --json",  # the orbit certificate
+    # the orbit certificate of the paper's run (85 CPU s): tests/test_orbit.py proves the same certificate and
+    # checks it against simulation
+    "analyze exo4 --reference exo4 --starts reference_t0",
     "analyze exo4 --reference exo4 --ts 1e-4",  # the sampled-data certificate on (36)
     "analyze exo4 --reference exo4 --uncertainty mass=0.2",  # not certified: the amplitude search
     "simulate examples/panda.rfl.toml",  # 10 s of a 7-joint arm in the Python loop

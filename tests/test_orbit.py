@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -9,7 +11,6 @@ import pytest
 from rfl_codegen import load_robot
 from rfl_codegen.certify import orbit as om
 from rfl_codegen.certify.closed_loop import ReferenceEnclosure
-from rfl_codegen.certify.tracking import certify_tracking
 from rfl_codegen.control.design import make_design
 from rfl_codegen.control.laws import controller_function
 from rfl_codegen.model.uncertain import Uncertainty
@@ -127,13 +128,13 @@ def test_pendulum_sine_orbit_certificate_holds_in_simulation():
     assert np.all(res.tracking_bound <= 2.5 * phases)
 
 
-def test_exo4_reference_36_is_certified_within_10x_of_the_simulated_error():
+@pytest.mark.xdist_group("exo4_certificate")
+def test_exo4_reference_36_is_certified_within_10x_of_the_simulated_error(exo4_paper_certificate):
     """Issue 12's acceptance: exo4, its bundled design and reference (36), on the corrected model."""
     exo = load_robot("exo4")
-    d = make_design(exo)
     # the paper's run starts on the reference at its t = 0; the default start set (any phase) is not certified
-    # for exo4 on (36) (docs/stability.md, "Start sets"). The budget is a safety cap: about 45-85 s of CPU here.
-    tc = certify_tracking(d, "taylor_pd", "exo4", budget=400, starts="reference_t0", find_amplitude=False)
+    # for exo4 on (36) (docs/stability.md, "Start sets"). tests/conftest.py computes it.
+    d, tc = exo4_paper_certificate
     assert tc.certified, tc.reasons
     assert tc.starts.kind == "reference_t0" and "t = 0 only" in tc.starts.describe()
     assert tc.method == "orbit"
@@ -174,7 +175,12 @@ def test_orbit_data_is_exact_at_a_point():
     assert isinstance(loop.num_d, ca.Function)
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+# seed 0 in CI (its bound is 1.56x the simulated worst: the tightness check bites); seed 1 (certified, 100 CPU s)
+# with RFL_SOUNDNESS_SCALE >= 2
+LARGE_SINE_SEEDS = [0] + ([1] if max(1, int(os.environ.get("RFL_SOUNDNESS_SCALE", "1"))) > 1 else [])
+
+
+@pytest.mark.parametrize("seed", LARGE_SINE_SEEDS)
 def test_orbit_soundness_on_random_robots_tracking_a_large_sine(seed):
     """Random 2-link chains on a sine large enough that the inertia varies: certified means the simulated
     nonlinear loop stays inside, and the bound is within 1.5x of it."""

@@ -1,5 +1,6 @@
 """Closed-loop simulation: integrator, hold, sensors, references, SIL against Python, the report."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -198,13 +199,19 @@ def test_simulate_cli_json_and_errors(tmp_path):
         assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
 
 
-def test_reproduce_report(tmp_path):
+@pytest.mark.xdist_group("exo4_certificate")
+def test_reproduce_report(tmp_path, exo4_paper_certificate):
     from rfl_codegen import progress
     from rfl_codegen.cli.sim import REPRODUCE_RUNS
     from rfl_codegen.report.reproduce import reproduce
 
+    d, tc = exo4_paper_certificate  # the report's certificate, computed once for this and tests/test_orbit.py
+    with pytest.raises(ValueError, match="not the report's"):  # one of another start set: refused, nothing written
+        reproduce(tmp_path / "x", t_pend=0.1, t_set=0.1, t_exo=0.1, certificate=dataclasses.replace(
+            tc, starts=dataclasses.replace(tc.starts, kind="reference")))
+    assert not (tmp_path / "x").exists()
     with progress.ambient(REPRODUCE_RUNS, "reproduce", flag=False) as bar:
-        path = reproduce(tmp_path, t_pend=3.0, t_set=3.0, t_exo=13.0)
+        path = reproduce(tmp_path, t_pend=3.0, t_set=3.0, t_exo=13.0, certificate=tc)
     assert bar.n == pytest.approx(REPRODUCE_RUNS)  # the progress bar's length is the number of simulations
     text = path.read_text()
     for needle in ("Table 1", "Table 2", "Table 3", "Table 6", "Table 7", "Fig. 2(a)", "Fig. 4", "Fig. 5",
