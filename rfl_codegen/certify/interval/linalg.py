@@ -245,8 +245,11 @@ def isolve_affine(M0lo, M0hi, B0lo, B0hi, Mjlo=None, Mjhi=None, Bjlo=None, Bjhi=
             r = iv.down(w - iv.up(_mm_up(Emag, w) + xi))
             if np.all(r[ok] >= 0):
                 break
-            t = np.nanmax(np.maximum(-r, 0.0) / gs, axis=1, keepdims=True)  # (K, 1, p)
-            t = np.nan_to_num(t, nan=0.0, posinf=0.0)
+            # the largest over the rows where g > 0 (np.nanmax's value, without its warning on a box where no
+            # row has g > 0: there t = 0, and the box is already not ok)
+            q = np.maximum(-r, 0.0) / gs
+            t = np.max(np.where(np.isnan(q), -np.inf, q), axis=1, keepdims=True)  # (K, 1, p)
+            t = np.nan_to_num(t, nan=0.0, posinf=0.0, neginf=0.0)
             w = iv.up(w + iv.up(2.0 * t * uu + 2.0 * _TINY))
         r = iv.down(w - iv.up(_mm_up(Emag, w) + xi))
         ok &= np.all(r >= 0, axis=(1, 2)) & np.isfinite(w).all(axis=(1, 2))
