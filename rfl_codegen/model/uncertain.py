@@ -15,7 +15,7 @@ friction c_j in [0, 0.05] N m s/rad added to each joint j's, independently:
 the same meaning as ``simulate --plant`` and ``sweep --uncertainty``
 (``scaled_robot`` is the special case of one common s).  Friction is linear in
 c, as the inertial terms are in s and m_p, so the certificates treat c as
-three more generators of the same affine parameter box.
+n more generators of the same affine parameter box.
 """
 
 from __future__ import annotations
@@ -171,12 +171,10 @@ class UncertainDynamics:
     @cached_property
     def f_tau(self) -> ca.Function:
         d = self.robot.dynamics
-        tau = self.tau_rb(d.q, d.dq, d.ddq) + d.friction
-        if self.friction:
-            return ca.Function("tau_uncertain", [d.q, d.dq, d.ddq, self.s, self.m_p, self.c], [tau + self.c * d.dq],
-                               ["q", "dq", "ddq", "s", "m_p", "c"], ["tau"])
-        return ca.Function("tau_uncertain", [d.q, d.dq, d.ddq, self.s, self.m_p], [tau],
-                           ["q", "dq", "ddq", "s", "m_p"], ["tau"])
+        tau = self.tau_rb(d.q, d.dq, d.ddq) + d.friction + self.c * d.dq
+        extra = [self.c] if self.friction else []
+        return ca.Function("tau_uncertain", [d.q, d.dq, d.ddq, self.s, self.m_p, *extra], [tau],
+                           ["q", "dq", "ddq", "s", "m_p"] + ["c"] * len(extra), ["tau"])
 
     def box(self, unc: Uncertainty) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of (s, m_p) (and c with ``friction``) for an :class:`Uncertainty`."""

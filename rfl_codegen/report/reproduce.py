@@ -78,11 +78,12 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
     refused (ValueError).
     """
     paper = paper_data()
+    exo = load_robot("exo4")
+    ed = paper["exo4"]
+    de = make_design(exo, "operating_point", ed["lambda1_diag"], ed["lambda2_diag"])
     if certificate is not None:  # checked before any work or any file is written
         from ..certify.tracking import design_identity
 
-        ed = paper["exo4"]
-        de = make_design(load_robot("exo4"), "operating_point", ed["lambda1_diag"], ed["lambda2_diag"])
         tc = certificate
         if (tc.design_identity != design_identity(de, "taylor_pd") or tc.controller != "taylor_pd"
                 or tc.reference != "exo4" or not tc.uncertainty.none or tc.starts.kind != "reference_t0"):
@@ -192,10 +193,7 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
            f"{ss['u2'] / max(ss_tp, 1e-300):.0f}x ((4)) and {ss['u1'] / max(ss_tp, 1e-300):.0f}x ((3)) smaller.", "",
            "![set-point linearization](fig_setpoint_linearization.png)", ""]
 
-    # ---------------------------------------------------------------- exo4
-    exo = load_robot("exo4")
-    ed = paper["exo4"]
-    de = make_design(exo, "operating_point", ed["lambda1_diag"], ed["lambda2_diag"])
+    # ---------------------------------------------------------------- exo4 (its design: above)
     md += ["## 4-DOF exoskeleton (section 5.2)", "",
            "Trajectory (36), operating point q_l = [0, pi/2 + 0.1, 0, 0.1], Lambda1 = 10 diag(12, 8, 6, 8), "
            "Lambda2 = 100 diag(36, 16, 9, 16), velocity from 300 s/(s + 300) then 500/(s + 500); MSE and mean "
@@ -281,9 +279,7 @@ def reproduce(out: str | Path, t_pend: float = 20.0, t_set: float = 10.0, t_exo:
     from .. import progress
     from ..certify import certify_tracking
 
-    if certificate is not None:
-        tc = certificate
-    else:
+    if certificate is None:  # else tc is the one given, checked above
         with progress.ambient(1, "certificate", flag=False):  # its own steps stay off the report's bar
             tc = certify_tracking(de, "taylor_pd", "exo4", budget=300, starts="reference_t0")  # the run starts at t = 0
     progress.advance(1)

@@ -49,16 +49,9 @@ MAX_SAMPLES = 2**20  # the CLI's bound too (cli.common.NUMBER_LIMITS)
 
 
 @dataclass(frozen=True)
-class SweepUncertainty:
-    """The sampled box: ``mass`` (relative, per link), ``payload`` (kg at the tip) as :class:`Uncertainty`,
-    and ``viscous`` (N m s/rad added to each joint, in [0, viscous])."""
-
-    mass: float = 0.0
-    payload: float = 0.0
-    viscous: float = 0.0
-
-    def __post_init__(self):
-        Uncertainty(self.mass, self.payload, self.viscous)  # the shared checks
+class SweepUncertainty(Uncertainty):
+    """The sampled box: :class:`Uncertainty`'s ``mass`` (relative, per link), ``payload`` (kg at the tip) and
+    ``viscous`` (N m s/rad added to each joint, in [0, viscous]), with its checks."""
 
     @property
     def certified_part(self) -> Uncertainty:
@@ -67,21 +60,14 @@ class SweepUncertainty:
 
 
 def parse_sweep_uncertainty(text: str | None) -> SweepUncertainty:
-    """``mass=0.2,payload=0.5,viscous=0.05`` (any key may be left out); mass and payload by
-    :func:`~rfl_codegen.model.uncertain.parse_uncertainty`."""
+    """``mass=0.2,payload=0.5,viscous=0.05`` (any key may be left out), by
+    :func:`~rfl_codegen.model.uncertain.parse_uncertainty`; a negative mass or payload is named as such."""
     from ..validate import keyvals
 
     if not text:
         return SweepUncertainty()
     # a key named twice is refused (docs/cli.md, input policy), not the last one silently taken
     given = keyvals(text, "--uncertainty", KEYS, "mass=0.2,payload=0.5,viscous=0.05", err=DesignError)
-    viscous = 0.0
-    if "viscous" in given:
-        try:
-            viscous = float(given["viscous"])
-        except ValueError:
-            raise DesignError(f"--uncertainty: viscous={given['viscous']!r} is not a number") from None
-    rest = []
     for k in ("mass", "payload"):
         if k in given:
             try:
@@ -89,9 +75,8 @@ def parse_sweep_uncertainty(text: str | None) -> SweepUncertainty:
                     raise DesignError(f"--uncertainty: {k} must be a finite number >= 0, got {given[k]}")
             except ValueError:
                 pass  # parse_uncertainty names it
-            rest.append(f"{k}={given[k]}")
-    u = parse_uncertainty(",".join(rest))
-    return SweepUncertainty(u.mass, u.payload, viscous)
+    u = parse_uncertainty(text)
+    return SweepUncertainty(u.mass, u.payload, u.viscous)
 
 
 def sample_params(n: int, unc: SweepUncertainty, samples: int, seed: int, method: str = "sobol") -> np.ndarray:

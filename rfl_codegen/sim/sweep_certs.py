@@ -43,8 +43,7 @@ def cache_key(design, spec, controller: str, budget: float) -> str:
              "q_l": [repr(float(x)) for x in np.asarray(design.q_l).reshape(-1)],
              "lambda1": None if design.lambda1 is None else np.asarray(design.lambda1, dtype=float).tolist(),
              "lambda2": None if design.lambda2 is None else np.asarray(design.lambda2, dtype=float).tolist(),
-             "reference": spec.reference, "mass": unc.mass, "payload": unc.payload,
-             "viscous": unc.viscous, "budget": float(budget)}
+             "reference": spec.reference, **unc.as_dict(), "budget": float(budget)}
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=repr).encode()).hexdigest()
 
 
@@ -93,12 +92,10 @@ def _one(design, spec, controller: str, budget: float) -> dict:
     """``certificate_bounds`` of one controller, without the sweep-specific notes (added on collection)."""
     from dataclasses import replace
 
-    from .sweep import SweepUncertainty, certificate_bounds
+    from .sweep import certificate_bounds
 
     # the note on sensors depends on the sweep, not on the certificate: leave it out
-    u = SweepUncertainty(**spec.uncertainty)
-    bare = replace(spec, controllers=[controller], sensors="ideal",
-                   uncertainty={"mass": u.mass, "payload": u.payload, "viscous": u.viscous})
+    bare = replace(spec, controllers=[controller], sensors="ideal")
     return certificate_bounds(design, bare, budget=budget)[controller]
 
 
