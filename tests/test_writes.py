@@ -195,19 +195,25 @@ def _tree(root: Path) -> dict:
 
 
 def _as_unprivileged():
-    """The command prefix that runs a command as an unprivileged user, whose mode bits bind (as root: nobody
-    through util-linux's setpriv, so CI, which runs as root, tests the real thing); [] when not root."""
+    """(prefix, as_nobody): the command prefix that runs a command so that mode bits bind it, [] when not root.
+    As root (CI), util-linux's setpriv runs it as nobody; where nobody cannot reach the repo or the venv (a clone
+    inside a 0700 folder, as ``mktemp -d`` makes), as root without the capabilities that bypass mode bits
+    (CAP_DAC_OVERRIDE, CAP_DAC_READ_SEARCH), which binds root to the owner bits of its own files."""
     if os.geteuid() != 0:
-        return []
+        return [], False
     if shutil.which("setpriv") is None:
         pytest.fail("missing tool: setpriv (util-linux), needed to drop root's privileges for this test")
+    probe_cmd = [sys.executable, "-c", "import os, rfl_codegen.cli; print(os.geteuid())"]
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
     pre = ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups", "--inh-caps=-all"]
-    probe = subprocess.run([*pre, sys.executable, "-c", "import os, rfl_codegen.cli; print(os.geteuid())"],
-                           capture_output=True, text=True, env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
-    assert probe.returncode == 0 and probe.stdout.split() == [str(NOBODY)], (
-        f"user {NOBODY} cannot run {sys.executable} with rfl_codegen (the repo and the venv must be readable "
-        f"by others): {probe.stderr.strip()[-300:]}")
-    return pre
+    probe = subprocess.run([*pre, *probe_cmd], capture_output=True, text=True, env=env)
+    if probe.returncode == 0 and probe.stdout.split() == [str(NOBODY)]:
+        return pre, True
+    pre = ["setpriv", "--bounding-set=-dac_override,-dac_read_search", "--inh-caps=-all"]
+    probe = subprocess.run([*pre, *probe_cmd], capture_output=True, text=True, env=env)
+    assert probe.returncode == 0 and probe.stdout.split() == ["0"], (
+        f"cannot run {sys.executable} with rfl_codegen without root's DAC capabilities: {probe.stderr.strip()[-300:]}")
+    return pre, False
 
 
 @pytest.mark.parametrize("locked", ["out", "package"])
@@ -215,7 +221,7 @@ def test_read_only_folder_cli_as_unprivileged_user(locked):
     """generate into a folder whose mode bits forbid writing it, as a user those bits bind (root runs the CLI
     as nobody): one line, status 2, and nothing changed anywhere the user could write: the package and the
     folder around it, its home and its TMPDIR hold exactly what they held before."""
-    pre = _as_unprivileged()
+    pre, as_nobody = _as_unprivileged()
     work, mpl = Path(tempfile.mkdtemp(prefix="rfl-ro-")), Path(tempfile.mkdtemp(prefix="rfl-ro-mpl-"))
     try:
         out, home, tmp = work / "out", work / "home", work / "tmp"
@@ -224,13 +230,13 @@ def test_read_only_folder_cli_as_unprivileged_user(locked):
         _, pkg = generate(make_design(load_robot("pendulum1")), out)
         (pkg / "notes.txt").write_text("mine")
         # the user owns (so may write) everything but the locked folder, which is r-x to all
-        if pre:
+        if as_nobody:
             os.chown(mpl, NOBODY, NOBODY)
             for dirpath, dirs, files in os.walk(work):
                 for name in [".", *dirs, *files]:
                     os.lchown(Path(dirpath) / name, NOBODY, NOBODY)
         locked_dir = out if locked == "out" else pkg
-        if pre:
+        if as_nobody:
             for p in [locked_dir, *locked_dir.iterdir()]:
                 os.lchown(p, 0, 0)
         os.chmod(locked_dir, 0o555)
@@ -241,7 +247,7 @@ def test_read_only_folder_cli_as_unprivileged_user(locked):
         r = subprocess.run([*pre, *CLI, "generate", "pendulum1", "--out", str(out), "--precision", "float"],
                            capture_output=True, text=True, env=env)
         after = _tree(work)
-        assert after == before, (f"written as uid {os.geteuid() if not pre else NOBODY}: "
+        assert after == before, (f"written as uid {NOBODY if as_nobody else os.geteuid()}: "
                                  f"{sorted(set(after) ^ set(before)) or [k for k in after if after[k] != before[k]]}")
         one_line_error(r.returncode, r.stderr, "not writable" if locked == "out" else "is read-only")
     finally:
