@@ -346,3 +346,59 @@ def test_constant_power_is_contained_and_tight(c, box):
     assert el <= vmin and vmax <= eh, f"unsound: x**{c} on {box}: [{el}, {eh}] excludes [{vmin}, {vmax}]"
     tol = 1e-12 * max(1.0, abs(vmin), abs(vmax))
     assert el >= vmin - tol and eh <= vmax + tol, f"x**{c} on {box}: [{el}, {eh}] is wider than [{vmin}, {vmax}]"
+
+
+# ---------------------------------------------------------------- mean-value form over some inputs only
+
+
+def _mixed_function():
+    z = ca.SX.sym("z", 5)
+    y = ca.vertcat(ca.sin(z[0]) * z[1] * z[3] + z[4] ** 2, ca.cos(z[2] * z[0]) * z[1] + z[3] * z[4])
+    return ca.Function("g", [z], [y])
+
+
+def test_centred_form_over_the_varying_inputs_only_is_sound_and_as_tight(rng):
+    """CentredForm(wrt=...) on boxes that are points in the other inputs: every sampled value inside, the same
+    enclosure as the full form up to rounding (the mean-value theorem needs the Jacobian only where the box varies),
+    and a box that varies outside wrt is refused, never enclosed wrongly."""
+    f = _mixed_function()
+    full, part = CentredForm(f), CentredForm(f, wrt=[0, 3, 4])
+    assert part.both.n_out == 2 + 2 * 3  # the values and a 2 x 3 Jacobian
+    lo = rng.uniform(-1, 1, (5, 40))
+    hi = lo + rng.uniform(0, 0.2, (5, 40))
+    lo[[1, 2]] = hi[[1, 2]]  # fixed in z1, z2
+    fl, fh = full.enclose(lo, hi)[:2]
+    pl, ph, _, _, jm, _ = part.enclose(lo, hi)
+    pts = lo[:, None, :] + rng.random((5, 300, 40)) * (hi - lo)[:, None, :]
+    vals = np.array(f.map(300 * 40)(pts.reshape(5, -1))).reshape(2, 300, 40)
+    assert np.all(vals >= pl[:, None, :]) and np.all(vals <= ph[:, None, :]), "unsound enclosure over wrt"
+    assert np.allclose(pl, fl, rtol=0, atol=1e-12) and np.allclose(ph, fh, rtol=0, atol=1e-12)
+    assert jm.shape == (2, 5, 40) and np.all(jm[:, [1, 2]] == 0.0) and np.all(jm[:, 0] > 0.0)
+    hi[2, 7] += 1e-9  # the box now varies in z2, which the Jacobian does not cover
+    with pytest.raises(ValueError, match=r"vary in inputs \[2\]"):
+        part.enclose(lo, hi)
+    with pytest.raises(ValueError, match="wrt"):
+        CentredForm(f, wrt=[0, 5])
+
+
+def test_orbit_data_enclosure_over_the_varying_inputs_equals_the_full_one(rng):
+    """enclose_data over wrt gives the full mean-value form's values on the rows that vary (the other rows have
+    delta = 0, so they add nothing), and refuses a box that varies elsewhere."""
+    from rfl_codegen.certify.orbit import enclose_data
+
+    f = _mixed_function()
+    z = ca.SX.sym("z", 5)
+    y = f(z)
+    wrt = [0, 3, 4]
+    F_full = IntervalFunction(ca.Function("a", [z], [ca.vertcat(y, ca.vec(ca.jacobian(y, z)))]))
+    F_part = IntervalFunction(ca.Function("b", [z], [ca.vertcat(y, ca.vec(ca.jacobian(y, z[wrt])))]))
+    lo = rng.uniform(-1, 1, (5, 30))
+    hi = lo + rng.uniform(0, 0.1, (5, 30))
+    lo[[1, 2]] = hi[[1, 2]]
+    a, b = enclose_data(F_full, 2, lo, hi), enclose_data(F_part, 2, lo, hi, wrt)
+    assert b.Jm.shape == (2, 3, 30) and b.delta.shape == (3, 30)
+    assert np.allclose(a.dc, b.dc, atol=1e-14) and np.allclose(a.radius(), b.radius(), atol=1e-14)
+    assert np.allclose(a.Jm[:, wrt], b.Jm, atol=1e-14) and np.array_equal(a.delta[wrt], b.delta)
+    hi[1, 3] += 1e-6
+    with pytest.raises(ValueError, match="vary in inputs"):
+        enclose_data(F_part, 2, lo, hi, wrt)

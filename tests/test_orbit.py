@@ -201,3 +201,27 @@ def test_orbit_soundness_on_random_robots_tracking_a_large_sine(seed):
     # tight: seed 0 gives 1.56x on joint 1 with the SDP handed to Clarabel directly (aa2b4e5)
     assert np.all(res.tracking_bound <= 1.6 * worst + 1e-4)
     _assert_phases_inside(Loop(robot, d, "taylor_pd", spec), float(spec.split(",")[1]), res, k=1)
+
+
+def test_buffered_rhs_equals_the_function_call_and_keeps_its_buffers():
+    """The orbit's right-hand side through CasADi's buffer interface returns f(t, x), a fresh array per call (DOP853
+    keeps the stages), and survives the garbage collection of everything but the callable."""
+    import gc
+
+    t, x = ca.SX.sym("t"), ca.SX.sym("x", 3)
+    f = ca.Function("rhs", [t, x], [ca.densify(ca.vertcat(ca.sin(t) * x[0], x[1] * x[2], ca.exp(-x[0]) + t))])
+    call = om._buffered(f)
+    del f
+    gc.collect()
+    rng = np.random.default_rng(3)
+    ref = ca.Function("ref", [t, x], [ca.vertcat(ca.sin(t) * x[0], x[1] * x[2], ca.exp(-x[0]) + t)])
+    outs = []
+    for _ in range(50):
+        tt, xx = float(rng.uniform(-2, 2)), rng.standard_normal(3)
+        y = call(tt, xx)
+        assert np.array_equal(y, np.array(ref(tt, xx)).ravel())
+        outs.append((y, np.array(ref(tt, xx)).ravel()))
+    assert all(np.array_equal(a, b) for a, b in outs)  # earlier results not overwritten by later calls
+    sparse = ca.Function("s", [t, x], [ca.vertcat(x[0], ca.SX(1, 1))])
+    with pytest.raises(ValueError, match="dense"):
+        om._buffered(sparse)

@@ -56,7 +56,7 @@ from ..control.design import Design
 from ..model.uncertain import Uncertainty
 from .closed_loop import ReferenceEnclosure, law_parts
 from .interval import ops as iv
-from .interval.function import CentredForm, IntervalFunction
+from .interval.function import CentredForm, IntervalFunction, require_degenerate, varying_inputs
 from .tube import Budget, BudgetSpent, Outcome
 
 __all__ = ["OrbitLoop", "OrbitResult", "certify_orbit"]
@@ -66,20 +66,35 @@ __all__ = ["OrbitLoop", "OrbitResult", "certify_orbit"]
 
 
 def _sym(X):
-    return 0.5 * (X + X.T)
+    return 0.5 * (X + np.swapaxes(X, -1, -2))
+
+
+def _blk(a, b, c, d):
+    """[[a, b], [c, d]] over the last two axes (leading axes broadcast): np.block for batches."""
+    lead = np.broadcast_shapes(a.shape[:-2], b.shape[:-2], c.shape[:-2], d.shape[:-2])
+    a, b, c, d = (np.broadcast_to(x, lead + x.shape[-2:]) for x in (a, b, c, d))
+    return np.concatenate([np.concatenate([a, b], axis=-1), np.concatenate([c, d], axis=-1)], axis=-2)
+
+
+def _col(x):
+    """A scalar (or a batch of them, shape (B,)) as an (.., 1, 1) factor of matrices."""
+    return np.asarray(x, dtype=float)[..., None, None]
 
 
 def lmi_matrix(M, Md, KP, KD, S, g, mu, s, lam):
-    """The matrix of (LMI) at one point of data (numpy), for V = 1/2 x^T [[S, g M], [g M, s M]] x."""
+    """The matrix of (LMI) at one point of data (numpy), for V = 1/2 x^T [[S, g M], [g M, s M]] x.
+
+    The variables may be batches (S (B, n, n), g and s (B,), mu (B, n)): the matrices of each, (B, 3n, 3n)."""
     n = M.shape[0]
     I = np.eye(n)
-    X = np.block([[S, g * M], [g * M, s * M]])
+    g, s, mu = _col(g), _col(s), np.asarray(mu, dtype=float)
+    X = _X(M, S, g, s)
     Pee = -g * _sym(KP)
     Ped = 0.5 * (S - s * KP.T + g * Md - g * KD)
     Pdd = s * (-_sym(KD) + 0.5 * Md) + g * M
-    Pxx = np.block([[Pee, Ped], [Ped.T, Pdd]]) + 0.5 * lam * X
-    Pxw = np.vstack([0.5 * g * I, 0.5 * s * I])
-    return _sym(np.block([[Pxx, Pxw], [Pxw.T, -np.diag(mu)]]))
+    Pxx = _blk(Pee, Ped, np.swapaxes(Ped, -1, -2), Pdd) + 0.5 * lam * X
+    Pxw = np.concatenate(np.broadcast_arrays(0.5 * g * I, 0.5 * s * I), axis=-2)
+    return _sym(_blk(Pxx, Pxw, np.swapaxes(Pxw, -1, -2), -mu[..., :, None] * I))
 
 
 def split_data(v, n):
@@ -107,16 +122,24 @@ class DataEnclosure:
         return iv.up(self.rc + np.einsum("iks,ks->is", np.abs(self.Jm) + self.Jr, self.delta))
 
 
-def enclose_data(f: IntervalFunction, nd: int, lo, hi) -> DataEnclosure:
-    """The mean-value form of data(z) over boxes [lo, hi]; f evaluates [data; vec(d data / dz)]."""
+def enclose_data(f: IntervalFunction, nd: int, lo, hi, wrt=None) -> DataEnclosure:
+    """The mean-value form of data(z) over boxes [lo, hi]; f evaluates [data; vec(d data / dz[wrt])].
+
+    ``wrt``: the inputs the Jacobian is taken with respect to (default: all); the boxes must be points in the
+    others (checked), so the form is data(c) + J (z - c) over those alone, and the enclosure's Jacobian and
+    delta have a row per input of ``wrt``.
+    """
+    wrt, fixed = varying_inputs(lo.shape[0], wrt)
+    require_degenerate(lo, hi, fixed, "enclose_data")
     c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
-    nz, S = lo.shape
+    S = lo.shape[1]
+    nz = wrt.size
     bl, bh = f.eval(np.hstack([c, lo]), np.hstack([c, hi]))
     cl, ch = bl[:nd, :S], bh[:nd, :S]
     Jl = bl[nd:, S:].reshape(nz, nd, S).transpose(1, 0, 2)  # column-major vec of the (nd, nz) Jacobian
     Jh = bh[nd:, S:].reshape(nz, nd, S).transpose(1, 0, 2)
     return DataEnclosure(0.5 * (cl + ch), iv.up(0.5 * (ch - cl)), 0.5 * (Jl + Jh), iv.up(0.5 * (Jh - Jl)),
-                         iv.up(np.maximum(hi - c, c - lo)))
+                         iv.up(np.maximum(hi[wrt] - c[wrt], c[wrt] - lo[wrt])))
 
 
 def _affine_parts(fun, nd):
@@ -202,17 +225,20 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=()):
     lam_s = lam * (1.0 + margin)
 
     def unpack(x):
-        S = np.zeros((n, n))
-        S[iu, ju] = x[:nS]
-        S[ju, iu] = x[:nS]
-        return S, x[i_g], x[i_s], x[i_mu:i_gam], x[i_gam:]
+        """The variables of x (nv,), or of a batch (B, nv): S (.., n, n), g, s, mu (.., n), gamma (.., 2n)."""
+        S = np.zeros(x.shape[:-1] + (n, n))
+        S[..., iu, ju] = x[..., :nS]
+        S[..., ju, iu] = x[..., :nS]
+        return S, x[..., i_g], x[..., i_s], x[..., i_mu:i_gam], x[..., i_gam:]
 
     rows_A, rhs, cones = [], [], []
+    units = np.vstack([np.zeros(nv), np.eye(nv)])  # x = 0 and each variable alone, one batch
 
     def psd(fun):
-        """fun(x) >= 0 (a symmetric matrix affine in x): s = b - A x with s = svec(fun(x))."""
-        f0, cols = _affine_columns(fun, nv)
-        rows_A.append(-np.stack([_svec(c) for c in cols], axis=1))
+        """fun(x) >= 0 (a symmetric matrix affine in x, evaluated on a batch of x): s = b - A x, s = svec(fun(x))."""
+        F = fun(units)
+        f0, cols = F[0], F[1:] - F[0]
+        rows_A.append(-_svec(cols).T)
         rhs.append(_svec(f0))
         cones.append(clarabel.PSDTriangleConeT(f0.shape[0]))
 
@@ -231,12 +257,13 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=()):
             return -lmi_matrix(M, Md, KP, KD, S, g, mu / (1.0 + margin), s_, lam_s)
 
         psd(neg_lmi)
+        S_u, g_u, s_u, _, gam_u = unpack(units)
+        X_u = _X(M, S_u, _col(g_u), _col(s_u))  # (nv + 1, 2n, 2n)
         for j in range(2 * n):
-            def bord(x, M=M, j=j):
-                S, g, s_, _, gam = unpack(x)
-                u = np.zeros((2 * n, 1))
-                u[j] = 1.0
-                return _sym(np.block([[_X(M, S, g, s_), u], [u.T, np.array([[gam[j]]])]]))
+            def bord(_x, X_u=X_u, gam_u=gam_u, j=j):
+                u = np.zeros((1, 2 * n, 1))
+                u[0, j] = 1.0
+                return _sym(_blk(X_u, u, np.swapaxes(u, -1, -2), gam_u[:, j, None, None]))
 
             psd(bord)
     w = (np.asarray(dbar, dtype=float) * (1.0 + margin)) ** 2
@@ -269,7 +296,9 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=()):
 
 
 def _X(M, S, g, s):
-    return np.block([[S, g * M], [g * M, s * M]])
+    """X = [[S, g M], [g M, s M]] (g, s scalars, or (B, 1, 1) factors with S (B, n, n))."""
+    g, s = np.asarray(g, dtype=float), np.asarray(s, dtype=float)
+    return _blk(np.asarray(S, dtype=float), g * M, g * M, s * M)
 
 
 def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8) -> np.ndarray:
@@ -324,6 +353,30 @@ class Orbit:
                      self.seconds, sens, self.live, self.par0)
 
 
+def _buffered(f: ca.Function):
+    """``f(t, x)`` (a scalar and a dense vector in, one dense vector out) as a Python callable through CasADi's
+    buffer interface: the same evaluation as ``f(t, x)``, without the conversions of each call (4 us a call
+    instead of 50 on exo4's loop; DOP853 at 1e-12 makes 200,000 of them)."""
+    if not (f.sparsity_in(1).is_dense() and f.sparsity_out(0).is_dense()):
+        raise ValueError(f"_buffered: {f.name()} needs a dense input and output")
+    buf, run = f.buffer()
+    t_in = np.zeros(1)
+    x_in = np.zeros(f.nnz_in(1))
+    out = np.zeros(f.nnz_out(0))
+    buf.set_arg(0, memoryview(t_in))
+    buf.set_arg(1, memoryview(x_in))
+    buf.set_res(0, memoryview(out))
+
+    def call(t, x):
+        t_in[0] = t
+        x_in[:] = x
+        run()
+        return out.copy()
+
+    call.keep = (f, buf, t_in, x_in, out)  # the buffer holds raw pointers into these: they live as long as call
+    return call
+
+
 def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fast: float = 1e-3,
                   h_slow: float = 1e-2, budget: Budget | None = None, live=None, h_mid: float = 1e-3) -> Orbit | None:
     """Integrate the loop at parameters ``par`` from a start on the reference until periodic (or at rest);
@@ -363,10 +416,10 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         dS = ca.mtimes(ca.jacobian(fx, x), Sm) + ca.jacobian(fx, sp)
         dErr = ca.mtimes(ca.jacobian(errx, x), Sm) + ca.jacobian(errx, sp)
         X = ca.vertcat(x, ca.vec(Sm))
-        f = ca.Function("rhs", [t, X], [ca.substitute(ca.vertcat(fx, ca.vec(dS)), sp, ca.DM(p0))])
+        f = ca.Function("rhs", [t, X], [ca.densify(ca.substitute(ca.vertcat(fx, ca.vec(dS)), sp, ca.DM(p0)))])
         err = ca.Function("err", [t, X], [ca.substitute(ca.vertcat(errx, ca.vec(dErr)), sp, ca.DM(p0))])
     else:
-        f = ca.Function("rhs", [t, x], [fx])
+        f = ca.Function("rhs", [t, x], [ca.densify(fx)])
         err = ca.Function("err", [t, x], [errx])
     Pd = ref.period
     if Pd:
@@ -377,12 +430,13 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
     x0 = np.array(ca.Function("r0", [t], [ca.vertcat(qd, dqd)])(0.0)).ravel()
     x0 = np.concatenate([x0, np.zeros(2 * n * P)])  # a start on the reference: x(0) does not depend on par
     calls = [0]
+    f_fast = _buffered(f)
 
     def rhs(tt, xx):
         calls[0] += 1
         if budget is not None and calls[0] % 2000 == 0:
             budget.check()
-        return np.array(f(tt, xx)).ravel()
+        return f_fast(tt, xx)
 
     sol = solve_ivp(rhs, (0.0, T_end), x0, method="DOP853", rtol=1e-12, atol=1e-13, dense_output=True)
     if not sol.success:
@@ -530,13 +584,17 @@ class OrbitLoop:
         KP, KD = KP - Lq, KD - Lv
         data = ca.vertcat(ca.vec(Mq), ca.vec(fMd(qq, dqq, pz)), ca.vec(KP), ca.vec(KD))
         self.ndata = int(data.shape[0])
-        self.f_d = CentredForm(ca.Function("d", [z], [d]))
+        # a slab's box varies only in t, the live parameters and the tube (alpha, the knot times, the knots and their
+        # sensitivities are points of it: :meth:`boxes`): the mean-value forms need the Jacobian in those alone
+        self.wrt = np.concatenate([[0], self.i_par + self.live, self.i_xi + np.arange(2 * n)]).astype(int)
+        self.wrt_es = np.concatenate([[0], self.i_par + self.live]).astype(int)
+        self.f_d = CentredForm(ca.Function("d", [z], [d]), wrt=self.wrt)
         self.iv_data = IntervalFunction(ca.Function("data_jac", [z], [ca.vertcat(data, ca.vec(ca.densify(
-            ca.jacobian(data, z))))]))
+            ca.jacobian(data, z[self.wrt.tolist()]))))]))
         self.num_d = ca.Function("d_num", [z], [d])
         self.num_data = ca.Function("data_num", [z], [data])
         zs = z[:self.nzs]
-        self.f_es = CentredForm(ca.Function("e_s", [zs], [ca.vertcat(es, des)]))
+        self.f_es = CentredForm(ca.Function("e_s", [zs], [ca.vertcat(es, des)]), wrt=self.wrt_es)
         self.num_es = ca.Function("e_s_num", [zs], [ca.vertcat(es, des)])
 
     def boxes(self, orbit: Orbit, tl, th, piece, alpha: float, T: np.ndarray):
@@ -719,7 +777,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             break
         lo, hi, m = enclose_d(T)
         dbar = iv.up(m.max(axis=1))
-        enc = enclose_data(loop.iv_data, loop.ndata, lo, hi)
+        enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt)
         if not (np.all(np.isfinite(dbar)) and enc.finite):
             why, grew = "the error dynamics about the computed orbit could not be enclosed over the tube", False
             break

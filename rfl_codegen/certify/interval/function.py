@@ -333,6 +333,11 @@ class CentredForm:
     weights : array_like, optional
         A (p, n_out) matrix ``W``; the enclosed function is ``W f`` (W's
         entries exact as given).  Default: the identity.
+    wrt : array_like of int, optional
+        The inputs that may vary over a box (indices into ``z``): the
+        Jacobian of the mean-value form is taken with respect to those only,
+        and every box given to :meth:`enclose` must be degenerate (lo == hi)
+        in the others (checked).  Default: all inputs.
 
     Notes
     -----
@@ -343,13 +348,14 @@ class CentredForm:
     otherwise the natural extension alone, which is always valid.
     """
 
-    def __init__(self, f: ca.Function, weights=None):
+    def __init__(self, f: ca.Function, weights=None, wrt=None):
         z, y = flatten(f, weights)
         self.n_in, self.n_out = int(z.shape[0]), int(y.shape[0])
+        self.wrt, self.fixed = varying_inputs(self.n_in, wrt)
         self.values = IntervalFunction(ca.Function("g", [z], [y]))
         self.smooth = self.values.smooth
-        if self.smooth and self.n_in:
-            J = ca.densify(ca.jacobian(y, z))
+        if self.smooth and self.wrt.size:
+            J = ca.densify(ca.jacobian(y, z[self.wrt.tolist()]))
             self.both = IntervalFunction(ca.Function("g_jac", [z], [ca.vertcat(y, ca.vec(J))]))
         else:
             self.both = None
@@ -369,13 +375,15 @@ class CentredForm:
         c_lo, c_hi : ndarray, shape (p, N)
             Enclosure of ``g`` at the box centres (rigorous point values).
         jmag : ndarray, shape (p, n_in, N) or None
-            ``|J(X)|`` entrywise magnitude (NaN where not enclosed), for bisection.
+            ``|J(X)|`` entrywise magnitude (NaN where not enclosed), for bisection;
+            zero in the inputs outside ``wrt``.
         c : ndarray, shape (n_in, N)
             The centres.
         """
         lo = np.asarray(lo, dtype=float)
         hi = np.asarray(hi, dtype=float)
-        N, n, p = lo.shape[1], self.n_in, self.n_out
+        N, p = lo.shape[1], self.n_out
+        require_degenerate(lo, hi, self.fixed, "CentredForm.enclose")
         c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
         if self.both is None:
             both_lo, both_hi = self.values.eval_raw(np.hstack([lo, c]), np.hstack([hi, c]))
@@ -383,17 +391,44 @@ class CentredForm:
         bl, bh = self.both.eval_raw(np.hstack([lo, c]), np.hstack([hi, c]))
         nat_lo, nat_hi = bl[:p, :N], bh[:p, :N]
         c_lo, c_hi = bl[:p, N:], bh[:p, N:]
-        # J is stored column-major: entry (i, j) at p + j * p + i
-        J_lo = bl[p:, :N].reshape(n, p, N).transpose(1, 0, 2)
-        J_hi = bh[p:, :N].reshape(n, p, N).transpose(1, 0, 2)
+        # J (over the inputs wrt) is stored column-major: entry (i, j) at p + j * p + i
+        w = self.wrt
+        nw = w.size
+        J_lo = bl[p:, :N].reshape(nw, p, N).transpose(1, 0, 2)
+        J_hi = bh[p:, :N].reshape(nw, p, N).transpose(1, 0, 2)
         with np.errstate(all="ignore"):
-            d_lo, d_hi = iv.down(lo - c), iv.up(hi - c)  # X - c, shape (n, N)
-            t_lo, t_hi = iv.mul(J_lo, J_hi, d_lo[None], d_hi[None])  # (p, n, N)
+            # X - c over the inputs wrt, shape (nw, N); the others are exactly c (checked above)
+            d_lo, d_hi = iv.down(lo[w] - c[w]), iv.up(hi[w] - c[w])
+            t_lo, t_hi = iv.mul(J_lo, J_hi, d_lo[None], d_hi[None])  # (p, nw, N)
             s_lo, s_hi = c_lo, c_hi
-            for j in range(n):
+            for j in range(nw):
                 s_lo, s_hi = iv.add(s_lo, s_hi, t_lo[:, j], t_hi[:, j])
             bad = np.isnan(s_lo) | np.isnan(s_hi)
             lo_out = np.where(np.isnan(nat_lo), np.nan, np.where(bad, nat_lo, np.maximum(nat_lo, s_lo)))
             hi_out = np.where(np.isnan(nat_hi), np.nan, np.where(bad, nat_hi, np.minimum(nat_hi, s_hi)))
-            jmag = np.maximum(np.abs(J_lo), np.abs(J_hi))
+            jm = np.maximum(np.abs(J_lo), np.abs(J_hi))
+        if nw == self.n_in:
+            jmag = jm
+        else:
+            jmag = np.zeros((p, self.n_in, N))
+            jmag[:, w] = jm
         return lo_out, hi_out, c_lo, c_hi, jmag, c
+
+
+def varying_inputs(n_in: int, wrt=None) -> tuple[np.ndarray, np.ndarray]:
+    """(wrt, fixed): the sorted indices of the inputs a box may vary in, and the rest (default: all vary)."""
+    if wrt is None:
+        return np.arange(n_in), np.zeros(0, dtype=int)
+    w = np.unique(np.asarray(wrt, dtype=int))
+    if w.size and (w[0] < 0 or w[-1] >= n_in):
+        raise ValueError(f"wrt: input indices must lie in [0, {n_in}), got {w.tolist()}")
+    return w, np.setdiff1d(np.arange(n_in), w)
+
+
+def require_degenerate(lo, hi, fixed, where: str) -> None:
+    """A mean-value form taken over some inputs only is valid where the others do not vary: refuse a box that
+    is not a point in an input outside ``wrt`` (never a silently wrong enclosure)."""
+    if fixed.size and not np.array_equal(lo[fixed], hi[fixed]):
+        bad = fixed[np.flatnonzero(np.any(lo[fixed] != hi[fixed], axis=1))]
+        raise ValueError(f"{where}: the boxes vary in inputs {bad.tolist()[:8]}, outside those the Jacobian is "
+                         "taken with respect to")
