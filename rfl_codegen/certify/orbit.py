@@ -329,9 +329,11 @@ def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8) -> np.ndarr
 class Orbit:
     """Knots of the computed error: times, and e, e', e'' at each (K, n); the periodic part starts at t_b.
 
-    Under a parameter box the orbit is a family: ``sens`` holds the knots' sensitivities d e / d par,
-    d e' / d par, d e'' / d par (each (K, n, P) over the box's live parameters ``live``) at ``par0``, and
-    e_s(t; par) = e_s(t; par0) + sens . (par - par0) (the forward sensitivity of the loop, integrated with it).
+    Under a parameter box the orbit is a family, a Taylor polynomial in the live parameters ``live`` about
+    ``par0``: ``sens`` holds the knots' coefficients for e, e', e'' (each (K, n, C)), one column per monomial of
+    ``basis``, and e_s(t; par) = e_s(t; par0) + sum_c phi_c(par - par0) sens_c(t) with phi_(l,) = dp_l (the
+    first-order forward sensitivities d e / d par_l) and, at ``order`` 2, phi_(l, m) = dp_l dp_m for l < m and
+    phi_(l, l) = dp_l^2 / 2 (the second-order ones d^2 e / d par_l d par_m), all integrated with the loop.
     """
 
     t: np.ndarray
@@ -345,12 +347,30 @@ class Orbit:
     sens: tuple | None = None
     live: np.ndarray | None = None
     par0: np.ndarray | None = None
+    basis: tuple = ()  # the monomials of sens's columns: (l,) or (l, m), positions in live
 
     def restrict(self, k: int) -> Orbit:
         """The knots from the k-th on."""
         sens = None if self.sens is None else tuple(x[k:] for x in self.sens)
         return Orbit(self.t[k:], self.e[k:], self.de[k:], self.dde[k:], self.t_b, self.period, self.settle,
-                     self.seconds, sens, self.live, self.par0)
+                     self.seconds, sens, self.live, self.par0, self.basis)
+
+
+def taylor_basis(L: int, order: int) -> tuple:
+    """The monomials of a Taylor polynomial in L parameters without its constant: (l,) for each, and at order 2
+    (l, m) for l <= m."""
+    if order not in (1, 2):
+        raise ValueError(f"the orbit's Taylor order in the parameters must be 1 or 2, got {order}")
+    first = tuple((l,) for l in range(L))
+    return first if order == 1 else first + tuple((l, m) for l in range(L) for m in range(l, L))
+
+
+def monomial(term: tuple, dp):
+    """phi_term(dp): dp_l, dp_l dp_m (l < m) or dp_l^2 / 2 (the Taylor coefficients are plain derivatives)."""
+    if len(term) == 1:
+        return dp[term[0]]
+    l, m = term
+    return dp[l] * dp[m] if l != m else 0.5 * dp[l] * dp[l]
 
 
 def _buffered(f: ca.Function):
@@ -378,9 +398,12 @@ def _buffered(f: ca.Function):
 
 
 def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fast: float = 1e-3,
-                  h_slow: float = 1e-2, budget: Budget | None = None, live=None, h_mid: float = 1e-3) -> Orbit | None:
+                  h_slow: float = 1e-2, budget: Budget | None = None, live=None, h_mid: float = 1e-3,
+                  order: int = 1) -> Orbit | None:
     """Integrate the loop at parameters ``par`` from a start on the reference until periodic (or at rest);
-    None if it does not settle.  ``live`` (indices of parameters): integrate the forward sensitivities to them too.
+    None if it does not settle.  ``live`` (indices of parameters): integrate the forward sensitivities to them too,
+    of first order, or of first and second with ``order=2`` (the second-order ones are the first-order
+    sensitivities of the augmented system [x; S] to the parameters: d/dt dS/dp = J_[x;S] G [S; dS/dp] + J_p G).
 
     The integration checks ``budget`` every 2000 right-hand-side evaluations (:class:`~.tube.BudgetSpent`):
     a loop with Coulomb friction makes DOP853 at 1e-12 crawl across the sign(dq) switches.
@@ -411,13 +434,24 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
     fx = ca.vertcat(dq, ddq)
     errx = ca.vertcat(e, de, ddqd - ddq)
     p0 = np.asarray(par, dtype=float)[live]
+    basis = taylor_basis(P, order) if P else ()
     if P:
         Sm = ca.SX.sym("S", 2 * n, P)
         dS = ca.mtimes(ca.jacobian(fx, x), Sm) + ca.jacobian(fx, sp)
         dErr = ca.mtimes(ca.jacobian(errx, x), Sm) + ca.jacobian(errx, sp)
         X = ca.vertcat(x, ca.vec(Sm))
-        f = ca.Function("rhs", [t, X], [ca.densify(ca.substitute(ca.vertcat(fx, ca.vec(dS)), sp, ca.DM(p0)))])
-        err = ca.Function("err", [t, X], [ca.substitute(ca.vertcat(errx, ca.vec(dErr)), sp, ca.DM(p0))])
+        rhs_x, err_x = ca.vertcat(fx, ca.vec(dS)), ca.vertcat(errx, ca.vec(dErr))
+        if order == 2:  # the sensitivities of Y = [x; vec(S)] to par: [S; T], T = d vec(S) / d par (2n P, P)
+            Tm = ca.SX.sym("T", 2 * n * P, P)
+            YS = ca.vertcat(Sm, Tm)
+            G1 = ca.vec(dS)
+            dT = ca.mtimes(ca.jacobian(G1, X), YS) + ca.jacobian(G1, sp)
+            E1 = ca.vec(dErr)
+            dE2 = ca.mtimes(ca.jacobian(E1, X), YS) + ca.jacobian(E1, sp)  # (3n P, P): d^2 err_i / d p_l d p_m
+            X = ca.vertcat(X, ca.vec(Tm))
+            rhs_x, err_x = ca.vertcat(rhs_x, ca.vec(dT)), ca.vertcat(err_x, ca.vec(dE2))
+        f = ca.Function("rhs", [t, X], [ca.densify(ca.substitute(rhs_x, sp, ca.DM(p0)))])
+        err = ca.Function("err", [t, X], [ca.substitute(err_x, sp, ca.DM(p0))])
     else:
         f = ca.Function("rhs", [t, x], [ca.densify(fx)])
         err = ca.Function("err", [t, x], [errx])
@@ -428,7 +462,7 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         AK = np.block([[np.zeros((n, n)), np.eye(n)], [K1, K2]])
         T_end = 300.0 / float(np.min(-np.linalg.eigvals(AK).real))  # the plant's softest direction is slower
     x0 = np.array(ca.Function("r0", [t], [ca.vertcat(qd, dqd)])(0.0)).ravel()
-    x0 = np.concatenate([x0, np.zeros(2 * n * P)])  # a start on the reference: x(0) does not depend on par
+    x0 = np.concatenate([x0, np.zeros(f.nnz_in(1) - 2 * n)])  # a start on the reference: x(0) does not depend on par
     calls = [0]
     f_fast = _buffered(f)
 
@@ -447,8 +481,13 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         base = [out[i * n:(i + 1) * n].T for i in range(3)]
         if not P:
             return base, None
-        Sx = out[3 * n:].reshape(3 * n, P, ts.size, order="F")  # column-major vec of the (3n, P) sensitivity
-        return base, tuple(Sx[i * n:(i + 1) * n].transpose(2, 0, 1) for i in range(3))  # (K, n, P) each
+        Sx = out[3 * n:3 * n * (1 + P)].reshape(3 * n, P, ts.size, order="F")  # column-major vec of (3n, P)
+        cols = [Sx[:, l] for (l,) in basis[:P]]
+        if order == 2:  # column-major vec of the (3n P, P) second derivatives: entry (i + 3n l, m)
+            H = out[3 * n * (1 + P):].reshape(3 * n, P, P, ts.size, order="F")
+            cols += [H[:, l, m] for (l, m) in basis[P:]]
+        C = np.stack(cols, axis=1)  # (3n, C, K)
+        return base, tuple(C[i * n:(i + 1) * n].transpose(2, 0, 1) for i in range(3))  # (K, n, C) each
 
     # where the loop has settled: onto the period (x(t) = x(t + P)) or onto its rest point
     grid = np.arange(0.0, T_end - (Pd or 0.0) + 1e-12, 0.01)
@@ -485,7 +524,7 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         dE[-1], ddE[-1] = 0.0, 0.0
         if sens is not None:
             sens[1][-1], sens[2][-1] = 0.0, 0.0
-    return Orbit(ts, E, dE, ddE, t_b, Pd, settle, time.perf_counter() - t0, sens, live, p0)
+    return Orbit(ts, E, dE, ddE, t_b, Pd, settle, time.perf_counter() - t0, sens, live, p0, basis)
 
 
 # ------------------------------------------------------------------ the certificate
@@ -515,13 +554,15 @@ def _hermite(kn, t, k0, k1):
 class OrbitLoop:
     """d and the LMI's data as functions of z, enclosed on slabs.
 
-    z = (t, alpha, t0, t1, knots (6n), knot sensitivities (6 n L), par (P), xi (n), xi' (n)): the time, the
-    reference's amplitude, the piece's knot times, the orbit's values e, e', e'' at both knots, their
-    sensitivities to the L live parameters of the box (so the knots, and e_s, depend on par: the orbit of
-    each plant of the box, to first order; d carries the rest), the plant's parameters, and the tube.
+    z = (t, alpha, t0, t1, knots (6n), knot sensitivities (6 n C), par (P), xi (n), xi' (n)): the time, the
+    reference's amplitude, the piece's knot times, the orbit's values e, e', e'' at both knots, their Taylor
+    coefficients in the L live parameters of the box (C columns, :func:`taylor_basis` of ``order``: so the knots,
+    and e_s, depend on par: the orbit of each plant of the box, to first or second order; d carries the rest),
+    the plant's parameters, and the tube.
     """
 
-    def __init__(self, design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, par_box=None):
+    def __init__(self, design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, par_box=None,
+                 order: int = 1):
         if ref.sym is None:
             raise ValueError("the orbit certificate needs a closed-form reference")
         parts = self.parts = law_parts(design, name, unc)
@@ -540,7 +581,9 @@ class OrbitLoop:
         pt = self.point
         q, dq, par = parts.q, parts.dq, parts.par
         P = int(par.shape[0])
-        L = int(self.live.size)
+        self.order = int(order)
+        self.basis = taylor_basis(int(self.live.size), self.order) if self.live.size else ()
+        L = len(self.basis)  # columns of the knots' Taylor coefficients
         dd = ca.SX.sym("dd", n)
         fw = ca.Function("w", [q, dq, dd, par], [ca.mtimes(parts.M - parts.Ahat, dd) + parts.h - parts.rho])
         fM = ca.Function("M", [q, par], [parts.M])
@@ -562,13 +605,14 @@ class OrbitLoop:
         dqd = pt.dq_l + a * (r_dq - pt.dq_l)
         ddqd = pt.ddq_l + a * (r_dd - pt.ddq_l)
         es, des, ddes = _hermite(kn, t, k0, k1)
-        if L:  # e_s(t; par) = e_s(t; par0) + sum_l (par_l - par0_l) e_s,l(t), each a Hermite piece of point knots
-            for col, k in enumerate(self.live):
+        if L:  # e_s(t; par) = e_s(t; par0) + sum_c phi_c(par - par0) e_s,c(t), each a Hermite piece of point knots
+            dp = [pz[int(k)] - float(self.par_nominal[k]) for k in self.live]
+            for col, term in enumerate(self.basis):
                 kl = [ca.reshape(z[self.i_sens + i * n * L:self.i_sens + (i + 1) * n * L], n, L)[:, col]
                       for i in range(6)]
                 el, del_, ddel = _hermite(kl, t, k0, k1)
-                dpar = pz[int(k)] - float(self.par_nominal[k])
-                es, des, ddes = es + dpar * el, des + dpar * del_, ddes + dpar * ddel
+                phi = monomial(term, dp)
+                es, des, ddes = es + phi * el, des + phi * del_, ddes + phi * ddel
         qq, dqq = qd - es - xi, dqd - des - dxi
         Aq = fA(qq)
         KP, KD = -ca.mtimes(Aq, ca.DM(K1)), -ca.mtimes(Aq, ca.DM(K2))
@@ -605,8 +649,8 @@ class OrbitLoop:
         rows = [tl[None], np.full((1, S), alpha), orbit.t[k0][None], orbit.t[k1][None]]
         rows += [x[k0].T for x in kd] + [x[k1].T for x in kd]
         if self.live.size:
-            if orbit.sens is None:
-                raise ValueError("OrbitLoop.boxes: a parameter box needs the orbit's sensitivities")
+            if orbit.sens is None or tuple(orbit.basis) != tuple(self.basis):
+                raise ValueError("OrbitLoop.boxes: a parameter box needs the orbit's sensitivities, of the loop's order")
             # each (n, L) sensitivity block, column-major, per slab: (n L, S)
             rows += [sk[k].transpose(1, 2, 0).reshape(-1, S, order="F") for k in (k0, k1) for sk in orbit.sens]
         mid_lo = np.vstack(rows + [np.repeat(self.par_box[0][:, None], S, axis=1)])
@@ -659,7 +703,7 @@ def periodic_part(orbit: Orbit) -> Orbit:
 
 def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, alpha: float = 1.0,
                   budget: Budget | float = 60.0, x0_box=None, starts: str = "reference", max_iter: int = 8,
-                  inflate: float = 0.3, seed: int = 0, par_box=None) -> OrbitResult:
+                  inflate: float = 0.3, seed: int = 0, par_box=None, order: int = 1) -> OrbitResult:
     """The orbit certificate (module docstring) of ``name`` on ``design`` along ``ref`` scaled by ``alpha``.
 
     ``starts`` is the start set the bound must cover (:class:`~.result.Starts`):
@@ -673,6 +717,13 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
     - ``"box"``: a start at t = 0 with |xi(0)| = |x(0)| <= ``x0_box``.
 
     ``par_box`` (lo, hi): a sub-box of the uncertainty's parameter box to certify instead of the whole.
+
+    ``order``: the orbit's Taylor order in the live parameters (:class:`Orbit`).  2 makes the orbit's own
+    parametric error third order, but the mean-value form of d over the box then loses more to the dependency
+    between e_s's quadratic terms and the plant's than it gains (measured: exo4 under mass=0.2, d at the smallest
+    tube [0.76, 0.48, 2.27, 0.15] N m against [0.37, 0.34, 1.01, 0.11] at order 1, and the orbit 10x longer to
+    integrate; a random 2-link chain under mass=0.05, 39 mrad against 25), so it pays only with a second-order
+    Taylor form of d, which is not built yet: the default stays 1.
     """
     if not isinstance(budget, Budget):
         budget = Budget(float(budget))
@@ -686,9 +737,10 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
         return OrbitResult(Outcome.NOT_APPLICABLE, "the orbit certificate needs clarabel (pip install clarabel)")
     if starts == "box" and x0_box is None:
         raise ValueError("certify_orbit: starts='box' needs x0_box")
-    loop = OrbitLoop(design, name, unc, ref, par_box)
+    loop = OrbitLoop(design, name, unc, ref, par_box, order=order)
     try:
-        orbit = compute_orbit(loop.parts, ref, loop.point, alpha, loop.par_nominal, budget=budget, live=loop.live)
+        orbit = compute_orbit(loop.parts, ref, loop.point, alpha, loop.par_nominal, budget=budget, live=loop.live,
+                              order=loop.order)
     except BudgetSpent:
         coul = any(j.coulomb > 0 for j in design.robot.spec.joints)
         why = " (the plant has Coulomb friction: the integration crawls across the sign(dq) switches)" if coul else ""
