@@ -93,3 +93,92 @@ def test_divergence_is_reported(tmp_path):
     R[0] = 1e308  # the error overflows at once
     run = cl.run(R, nominal_params(1), [0.0, 0.0], [], k_window=0)
     assert run.steps < 100 and not run.finite
+
+
+@pytest.mark.parametrize("name", ["exo4", "puma560"])
+def test_compiled_plant_is_the_reference_plant(name):
+    """The compiled plant (its constants a run-time input, computed once per run from p) has the forward dynamics
+    of plant_robot(robot, p), the Python reference's plant, for random plants (payload included, which fills the
+    last link's inertia) and states: the same to rounding."""
+    from rfl_codegen.sim.compiled import constants_layout, plant_constants, plant_fd
+
+    robot = load_robot(name)
+    n = robot.n
+    layout = constants_layout(robot)
+    fd = plant_fd(robot, layout)
+    rng = np.random.default_rng(3)
+    for k in range(12):
+        p = nominal_params(n) if k == 0 else pack_params(n, rng.uniform(0.8, 1.2, n), rng.uniform(0, 0.5),
+                                                        rng.uniform(0, 0.05, n))
+        ref = plant_robot(robot, p).dynamics.f_fd
+        for _ in range(3):
+            q, dq, u = rng.uniform(-3, 3, n), rng.normal(0, 2, n), rng.normal(0, 20, n)
+            got = np.array(fd(q, dq, u, plant_constants(robot, p, layout))).reshape(-1)
+            want = np.array(ref(q, dq, u)).reshape(-1)
+            assert np.max(np.abs(got - want)) <= 1e-10 * (1 + np.max(np.abs(want))), (k, got, want)
+
+
+def test_a_constant_outside_the_layout_is_refused():
+    """A plant whose constant the compiled code holds as an exact zero is refused, not silently run wrong."""
+    from rfl_codegen.errors import DesignError
+    from rfl_codegen.sim.compiled import constants_layout, plant_constants, plant_constants_full
+
+    exo = load_robot("exo4")
+    layout = constants_layout(exo)
+    full = plant_constants_full(exo)
+    assert np.all(np.delete(full, list(layout)) == 0)
+    nonzero = [i for i in layout if full[i] != 0]
+    with pytest.raises(DesignError, match="exact zero"):
+        plant_constants(exo, nominal_params(4), tuple(i for i in layout if i != nonzero[0]))
+
+
+def test_merge_sincos_pairs_only_the_same_value():
+    from rfl_codegen.sim.compiled import merge_sincos
+
+    code = "\n".join(["static int f(void) {", "  a01=sin(a00);", "  a09=a01*a01;", "  a02=cos(a00);",  # a pair
+                      "  a03=sin(a04);", "  a04=(a04+a09);", "  a05=cos(a04);",  # a04 changed in between: no pair
+                      "  a06=cos(a06);", "  a07=sin(a06);",  # cos overwrote its argument: no pair
+                      "  a08=sin(a10);", "}", "static int g(void) {", "  a11=cos(a10);", "}"])  # other function
+    out, pairs = merge_sincos(code)
+    assert pairs == 1
+    lines = out.split("\n")
+    assert lines[1] == "  casadi_real rfl_sc0; rfl_sincos(a00, &a01, &rfl_sc0);" and lines[3] == "  a02=rfl_sc0;"
+    assert lines[4:] == code.split("\n")[4:]
+
+
+def test_inlined_sincos_is_within_one_ulp(tmp_path):
+    """The closed loop's sin and cos kernel against long double (x87, 64-bit mantissa) sin and cos: under
+    1 ulp on the ranges a joint angle takes, near multiples of pi/2 (the reduction's cancellation), for tiny
+    and large arguments, and libm's beyond 1e5 (inf and NaN included)."""
+    import ctypes
+
+    from rfl_codegen.codegen.build import require, run
+    from rfl_codegen.codegen.templates import template_env
+
+    need_tool("gcc")
+    if np.finfo(np.longdouble).nmant < 63:
+        pytest.skip("needs an 80-bit long double as the oracle")  # not on x86-64 Linux, where CI runs
+    c = tmp_path / "sc.c"
+    c.write_text(template_env().get_template("c/closed_loop_sincos.c.jinja2").render()
+                 + "void rfl_sc_vec(const double* x, double* s, double* c, long n)\n"
+                   "{ for (long i = 0; i < n; ++i) rfl_sincos(x[i], s + i, c + i); }\n")
+    so = tmp_path / "libsc.so"
+    run([require("gcc"), "-std=c99", "-O2", "-fPIC", "-shared", "-ffp-contract=off", str(c), "-o", str(so), "-lm"])
+    lib = ctypes.CDLL(str(so))
+    dp = ctypes.POINTER(ctypes.c_double)
+    rng = np.random.default_rng(11)
+    k = rng.integers(-30000, 30000, 40000)
+    x = np.concatenate([rng.uniform(-np.pi / 4, np.pi / 4, 40000), rng.uniform(-4, 4, 40000),
+                        rng.uniform(-1e5, 1e5, 40000), k * (np.pi / 2) + rng.uniform(-1e-6, 1e-6, k.size),
+                        rng.uniform(-1e-7, 1e-7, 1000), [0.0, -0.0, np.pi / 4, -np.pi / 4, np.pi / 2, np.pi, 1e5,
+                                                        -1e5, 3e5, 1e300]])
+    s, co = np.empty_like(x), np.empty_like(x)
+    lib.rfl_sc_vec(x.ctypes.data_as(dp), s.ctypes.data_as(dp), co.ctypes.data_as(dp), ctypes.c_long(x.size))
+    xl = x.astype(np.longdouble)
+    for got, want in ((s, np.sin(xl)), (co, np.cos(xl))):
+        ulps = np.abs(got.astype(np.longdouble) - want) / np.spacing(np.abs(want.astype(np.float64)))
+        assert float(np.max(ulps)) < 1.0, x[np.argmax(ulps)]
+    bad = np.array([np.inf, -np.inf, np.nan])
+    s3, c3 = np.empty(3), np.empty(3)
+    lib.rfl_sc_vec(bad.ctypes.data_as(dp), s3.ctypes.data_as(dp), c3.ctypes.data_as(dp), ctypes.c_long(3))
+    assert np.all(np.isnan(s3)) and np.all(np.isnan(c3))
