@@ -225,3 +225,42 @@ def test_buffered_rhs_equals_the_function_call_and_keeps_its_buffers():
     sparse = ca.Function("s", [t, x], [ca.vertcat(x[0], ca.SX(1, 1))])
     with pytest.raises(ValueError, match="dense"):
         om._buffered(sparse)
+
+
+def test_start_energy_at_every_phase_holds_every_start_and_is_tight():
+    """The level that holds every start on the reference (xi = -e_s(tau), q = q_d(tau)) per slab: above the energy
+    of starts sampled inside every slab, computed independently (e_s from the knots, M from the model at the
+    reference), and within 1.05x of their maximum, where the bound of a box of starts is several times larger."""
+    from rfl_codegen.model.random import random_spec
+    from rfl_codegen.model.robot import Robot
+
+    robot = Robot(random_spec(2, seed=0, prismatic=False, friction=False))
+    d = make_design(robot, np.zeros(2), omega=[14.0, 17.0])
+    spec = "sine:0.07,1.75"
+    ref = ReferenceEnclosure(spec, d, 8.0)
+    loop = om.OrbitLoop(d, "taylor_pd", Uncertainty(), ref)
+    orbit = om.periodic_part(om.compute_orbit(loop.parts, ref, loop.point, 1.0, loop.par_nominal))
+    tl, th, piece = om._slabs_of(orbit, 1)
+    n = 2
+    lo, hi = loop.boxes(orbit, tl, th, piece, 1.0, np.zeros(2 * n))
+    sl, sh = loop.f_start.enclose(lo[:loop.nzs], hi[:loop.nzs])[:2]
+    rng = np.random.default_rng(5)
+    A = rng.standard_normal((n, n))
+    S, g, sc, kappa = A @ A.T + np.eye(n), 0.3, 0.8, 0.7
+    V = om._phase_start_level(sl, sh, S, g, sc, n, kappa)
+    # starts at 6 random times in every slab
+    taus = tl[:, None] + rng.random((tl.size, 6)) * (th - tl)[:, None]
+    z = np.repeat(0.5 * (lo[:loop.nzs] + hi[:loop.nzs]), 6, axis=1)
+    z[0] = taus.ravel()
+    es = np.array(loop.num_es.map(z.shape[1])(z))
+    r = make_reference(spec, taus.ravel(), n, robot.name, q_l=d.lin.point.q_l)
+    fM = robot.dynamics.f_M
+    Vs = [0.5 * (es[:n, k] @ S @ es[:n, k] + 2 * g * es[:n, k] @ np.array(fM(r.q_d[k])) @ es[n:, k]
+                 + sc * es[n:, k] @ np.array(fM(r.q_d[k])) @ es[n:, k]) / kappa ** 2 for k in range(z.shape[1])]
+    assert max(Vs) > 0.0
+    assert V >= max(Vs), f"unsound: a start's energy {max(Vs)} above the level {V} that should hold it"
+    assert V <= 1.05 * max(Vs), (V, max(Vs))
+    # the box bound (signs and M's entries independent) is the looser one this replaces for phases
+    es_abs = np.maximum(*(np.abs(x) for x in loop.f_es.enclose(lo[:loop.nzs], hi[:loop.nzs])[:2]))
+    enc = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt)
+    assert om._start_level(es_abs, enc, S, g, sc, n, kappa) > 1.2 * V  # 1.3x here; 19x on exo4 (36)

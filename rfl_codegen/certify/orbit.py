@@ -639,6 +639,12 @@ class OrbitLoop:
         self.num_data = ca.Function("data_num", [z], [data])
         zs = z[:self.nzs]
         self.f_es = CentredForm(ca.Function("e_s", [zs], [ca.vertcat(es, des)]), wrt=self.wrt_es)
+        # a start on the reference at time tau: x(tau) = 0, so xi = -e_s, xi' = -e_s' and q = q_d(tau): the energy
+        # there, 1/2 (e_s^T S e_s + 2 g e_s^T M e_s' + s e_s'^T M e_s'), is linear in these, enclosed per slab once
+        Mqd = fM(qd, pz)
+        self.f_start = CentredForm(ca.Function("start", [zs], [ca.vertcat(
+            ca.vec(ca.mtimes(es, es.T)), ca.mtimes([es.T, Mqd, des]), ca.mtimes([des.T, Mqd, des]))]),
+            wrt=self.wrt_es)
         self.num_es = ca.Function("e_s_num", [zs], [ca.vertcat(es, des)])
 
     def boxes(self, orbit: Orbit, tl, th, piece, alpha: float, T: np.ndarray):
@@ -782,6 +788,21 @@ def _start_level(x0: np.ndarray, enc: DataEnclosure, S, g, sc, n: int, kappa: fl
     return float(iv.up(v.max() * (1 + 1e-12)))
 
 
+def _phase_start_level(start_lo, start_hi, S, g, sc, n: int, kappa: float) -> float:
+    """An upper bound on V at a start on the reference at any time of the slabs, 1/2 (<S, e_s e_s^T> + 2 g e_s^T M
+    e_s' + s e_s'^T M e_s') / kappa^2, from the enclosures of e_s e_s^T, e_s^T M e_s' and e_s'^T M e_s' over each
+    slab (``OrbitLoop.f_start``): the signs of e_s and e_s' and the entries of M keep their correlation, which
+    the bound of a box of starts (:func:`_start_level`) must drop."""
+    coef = np.concatenate([0.5 * np.asarray(S, dtype=float).ravel(order="F"), [float(g), 0.5 * float(sc)]])
+    lo, hi = np.zeros(start_lo.shape[1]), np.zeros(start_lo.shape[1])
+    for k, c in enumerate(coef):
+        tl, th = iv.mul_const(start_lo[k], start_hi[k], float(c))
+        lo, hi = iv.add(lo, hi, tl, th)
+    if not np.all(np.isfinite(hi)):
+        return math.inf
+    return float(iv.up(max(float(hi.max()), 0.0) / kappa ** 2 * (1 + 1e-12)))
+
+
 def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budget: Budget, max_iter, inflate,
              seed) -> OrbitResult:
     """The tube's fixed-point iteration of :func:`certify_orbit` on the given slabs.
@@ -806,8 +827,11 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
     el, eh = loop.f_es.enclose(lo0[:loop.nzs], hi0[:loop.nzs])[:2]
     es_abs = iv.up(np.maximum(np.abs(el), np.abs(eh)))  # (2n, S): |e_s|, |e_s'| on each slab, enclosed
     es_max = es_abs.max(axis=1)
+    start_enc = None
     if phases:
         x0s = es_abs
+        sl, sh = loop.f_start.enclose(lo0[:loop.nzs], hi0[:loop.nzs])[:2]
+        start_enc = (np.where(np.isnan(sl), -np.inf, sl), np.where(np.isnan(sh), np.inf, sh))
     else:
         x0s = np.zeros((2 * n, S_n))
         if x0 is not None:
@@ -873,7 +897,11 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
         # the level: V' + lam V <= sum_k mu_k d_k^2 <= sum_k mu_k dbar_k^2 = lam c, so V <= max(V(t0), c), with c
         # computed here in outward rounding (never the solver's claim that the sum is <= lam)
         level = float(iv.up(iv.up(np.sum(iv.up(mu * iv.up(dsc * dsc)))) / lam) * (1 + 1e-12))
-        V0 = _start_level(x0s, enc, S, g, sc, n, kappa)
+        if start_enc is not None:  # every phase: the exact start state of each slab (tighter than the box of it)
+            V0 = min(_start_level(x0s, enc, S, g, sc, n, kappa),
+                     _phase_start_level(*start_enc, S, g, sc, n, kappa))
+        else:
+            V0 = _start_level(x0s, enc, S, g, sc, n, kappa)
         c = max(V0, level)
         provisional = np.sqrt(2.0 * np.maximum(gam_sdp, 0.0) * kappa ** 2 * c)
         it = {"assumed": T.tolist(), "d_upper": dbar.tolist(), "lambda": lam, "V0": V0, "level": level,
