@@ -6,8 +6,9 @@ Runs, in a temporary folder and with a fresh certificate cache,
         --sensors exo4 --reference exo4 --samples 500 --seed 1 --out DIR
 
 and prints its wall time (goal: 60 s on this machine), then the same campaign into another folder, whose
-certificates come from the cache.  The wall time counts everything a user waits for: the loops' build,
-the runs, the certificates (beside the runs), the summary and the figure.
+certificates come from the cache (the entries the first one stored are counted).  The wall time counts
+everything a user waits for: the loops' build, the runs, the certificates (beside the runs), the summary
+and the figure.
 Run: .venv/bin/python benchmarks/sweep_campaign.py [--samples 500]
 """
 
@@ -46,7 +47,9 @@ def main(argv=None) -> int:
         env.pop("RFL_NO_CACHE", None)
         load = os.getloadavg()[0]
         wall, d = campaign(Path(tmp) / "a", args.samples, env)
+        stored = len(list((Path(tmp) / "cache" / "certificates").glob("*.json")))
         wall2, d2 = campaign(Path(tmp) / "b", args.samples, env)
+        load2 = os.getloadavg()[0]
     runs = d["runs"]
     verdicts = ", ".join(f"{c}: {s['certificate']['verdict']}" for c, s in d["summary"].items())
     print(f"exo4 campaign, {runs} runs x 10 s (500 samples x 2 controllers, exo4 sensors, trajectory (36)), "
@@ -54,7 +57,8 @@ def main(argv=None) -> int:
     print(f"  with the certificates computed beside the runs: {wall:.1f} s wall (goal {GOAL_S:.0f} s: "
           f"{'met' if wall <= GOAL_S else 'NOT met'}); the runs {d['wall_time_s']:.1f} s wall, "
           f"{d['cpu_time_s']:.1f} CPU s ({1e6 * d['cpu_time_s'] / (runs * 100_000):.2f} us a step); {verdicts}")
-    print(f"  repeated, certificates from the cache: {wall2:.1f} s wall (the runs {d2['wall_time_s']:.1f} s)")
+    print(f"  repeated, with the {stored} certificate(s) the first campaign stored in the cache: {wall2:.1f} s wall "
+          f"(the runs {d2['wall_time_s']:.1f} s, {d2['cpu_time_s']:.1f} CPU s); load average {load2:.1f} at the end")
     return 0
 
 

@@ -82,3 +82,33 @@ def test_budget_spent_is_not_cached(cache, monkeypatch):
                                                "notes": []})
     sc.start(d, s, 1.0, concurrent=False).result()
     assert sc.load(sc.cache_key(d, s, "taylor_pd", 1.0)) is None
+
+
+def test_a_concurrent_budget_spent_counts_cpu_time_and_is_cached_for_this_host(cache, monkeypatch):
+    """Beside the runs the certificate's budget is CPU time (a wall-clock one would end sooner the busier the runs
+    keep the cores), so its "budget spent" depends on this host's speed only: stored under a key with the host,
+    and a repeat computes nothing; in this process (wall clock) it is still not stored."""
+    import os
+
+    d = make_design(load_robot("pendulum1"))
+    s = _spec(d)
+
+    def spent(*a):
+        return {"verdict": "budget spent", "bound": None, "reasons": [f"clock {os.environ.get('RFL_BUDGET_CLOCK')}"],
+                "notes": []}
+
+    monkeypatch.setattr(sc, "_one", spent)
+    monkeypatch.delenv("RFL_BUDGET_CLOCK", raising=False)
+    p = sc.start(d, s, 1.0)
+    assert set(p.procs) == {"taylor_pd"}
+    got = p.result()["taylor_pd"]
+    p.close()
+    assert got["reasons"] == ["clock cpu"] and "RFL_BUDGET_CLOCK" not in os.environ  # only the child's clock
+    key = sc.cache_key(d, s, "taylor_pd", 1.0)
+    assert sc.load(key) is None and sc.load(sc.budget_key(key))["reasons"] == ["clock cpu"]
+    monkeypatch.setattr(sc, "_one", lambda *a: pytest.fail("recomputed a cached certificate"))
+    again = sc.start(d, s, 1.0)
+    assert again.cached == ["taylor_pd"] and not again.procs and again.result()["taylor_pd"]["verdict"] == "budget spent"
+    # computed in this process (no fork, or a Dask campaign: the wall clock) a stored CPU-clock entry is not used
+    monkeypatch.setattr(sc, "_one", spent)
+    assert sc.start(d, s, 1.0, concurrent=False).cached == []

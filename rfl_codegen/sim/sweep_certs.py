@@ -6,9 +6,16 @@
 seconds each) share the machine with the runs instead of waiting for them; :meth:`Pending.result`
 collects them and stores each in the cache.  The key covers everything the certificate depends on: the
 robot's whole spec, the operating point and Lambdas (the gains), the controller, the reference, the
-uncertainty box (mass, payload, viscous), the time budget and the package version.  Only definite verdicts are stored
-("certified", "not certified"): a "budget spent" depends on how busy the machine was.  A resumed or repeated campaign, or the
-same box under other sensors or another seed, reuses the entry; an edited spec is a new one.
+uncertainty box (mass, payload, viscous), the time budget and the package version.  A resumed or repeated campaign, or
+the same box under other sensors or another seed, reuses the entry; an edited spec is a new one.
+
+The forked processes count their budget in CPU seconds (``RFL_BUDGET_CLOCK=cpu``, see
+:class:`~rfl_codegen.certify.tube.Budget`): beside the runs they get a share of the cores, and a wall-clock
+budget would end them sooner the busier the campaign keeps the machine.  So their "budget spent" depends
+on this machine's speed, not on its load, and is stored too, under a key that adds the host; definite
+verdicts ("certified", "not certified") hold anywhere and are stored under the key alone.  A certificate
+computed in this process (no ``fork``, a Dask campaign, a process that failed) keeps the wall clock, and
+its "budget spent" is not stored.
 
 Where ``fork`` is not available (or under a Dask scheduler, whose runs are elsewhere) the certificates
 run in this process after the runs, as before.
@@ -21,6 +28,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import platform
 import tempfile
 from dataclasses import asdict
 from pathlib import Path
@@ -30,7 +38,7 @@ import numpy as np
 from .._version import __version__
 
 CACHE_FORMAT = 1
-DEFINITE = ("certified", "not certified")  # cached; "budget spent" depends on the machine's load, not stored
+DEFINITE = ("certified", "not certified")  # cached anywhere; "budget spent" only on the CPU clock, per host
 
 
 def cache_key(design, spec, controller: str, budget: float) -> str:
@@ -45,6 +53,13 @@ def cache_key(design, spec, controller: str, budget: float) -> str:
              "lambda2": None if design.lambda2 is None else np.asarray(design.lambda2, dtype=float).tolist(),
              "reference": spec.reference, **unc.as_dict(), "budget": float(budget)}
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=repr).encode()).hexdigest()
+
+
+def budget_key(key: str) -> str:
+    """The key of a "budget spent" computed on the CPU clock: ``key`` and this host (its speed decides it)."""
+    ident = {"key": key, "clock": "cpu", "host": platform.node(), "machine": platform.machine(),
+             "processor": platform.processor()}
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()
 
 
 def _path(key: str) -> Path | None:
@@ -100,6 +115,7 @@ def _one(design, spec, controller: str, budget: float) -> dict:
 
 
 def _child(conn, design, spec, controller, budget):
+    os.environ["RFL_BUDGET_CLOCK"] = "cpu"  # this process's CPU time: the same work however busy the runs keep the cores
     try:
         conn.send(("ok", _one(design, spec, controller, budget)))
     except BaseException as exc:  # reported in the parent, which falls back to computing it there
@@ -124,13 +140,16 @@ class Pending:
         self.done: dict[str, dict] = {}
         self.cached: list[str] = []
         self.procs: dict[str, tuple] = {}
+        concurrent = concurrent and "fork" in multiprocessing.get_all_start_methods()
         for c, k in self.keys.items():
             hit = load(k)
+            if hit is None and concurrent:  # a "budget spent" of this host's CPU clock answers a concurrent run too
+                hit = load(budget_key(k))
             if hit is not None:
                 self.done[c] = hit
                 self.cached.append(c)
         todo = [c for c in spec.controllers if c not in self.done]
-        if concurrent and todo and "fork" in multiprocessing.get_all_start_methods():
+        if concurrent and todo:
             mp = multiprocessing.get_context("fork")
             for c in todo:
                 recv, send = mp.Pipe(duplex=False)
@@ -144,6 +163,7 @@ class Pending:
         out = {}
         for c in self.spec.controllers:
             cert = self.done.get(c)
+            cpu_clock = False
             if cert is None and c in self.procs:
                 p, recv = self.procs.pop(c)
                 try:
@@ -152,10 +172,13 @@ class Pending:
                     status, val = "error", "the certificate's process ended without a result"
                 p.join()
                 cert = val if status == "ok" else None
+                cpu_clock = cert is not None
             if cert is None:
                 cert = _one(self.design, self.spec, c, self.budget)
             if c not in self.cached and cert["verdict"] in DEFINITE:
                 store(self.keys[c], cert)
+            elif c not in self.cached and cpu_clock and cert["verdict"] == "budget spent":
+                store(budget_key(self.keys[c]), cert)
             cert = dict(cert, notes=list(cert["notes"]) + _sweep_notes(self.spec))
             out[c] = cert
         return out
@@ -175,4 +198,4 @@ def start(design, spec, budget: float, concurrent: bool = True) -> Pending:
     return Pending(design, spec, budget, concurrent)
 
 
-__all__ = ["Pending", "cache_key", "load", "start", "store"]
+__all__ = ["Pending", "budget_key", "cache_key", "load", "start", "store"]
