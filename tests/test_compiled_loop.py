@@ -149,15 +149,16 @@ def test_merge_sincos_pairs_only_the_same_value():
 def test_inlined_sincos_is_within_one_ulp(tmp_path):
     """The closed loop's sin and cos kernel against long double (x87, 64-bit mantissa) sin and cos: under
     1 ulp on the ranges a joint angle takes, near multiples of pi/2 (the reduction's cancellation), for tiny
-    and large arguments, and libm's beyond 1e5 (inf and NaN included)."""
+    and large arguments, and libm's beyond 1e5 (inf and NaN included).  Where long double is double, within
+    1 ulp of libm's instead."""
     import ctypes
 
     from rfl_codegen.codegen.build import require, run
     from rfl_codegen.codegen.templates import template_env
 
+    import math
+
     need_tool("gcc")
-    if np.finfo(np.longdouble).nmant < 63:
-        pytest.skip("needs an 80-bit long double as the oracle")  # not on x86-64 Linux, where CI runs
     c = tmp_path / "sc.c"
     c.write_text(template_env().get_template("c/closed_loop_sincos.c.jinja2").render()
                  + "void rfl_sc_vec(const double* x, double* s, double* c, long n)\n"
@@ -174,10 +175,15 @@ def test_inlined_sincos_is_within_one_ulp(tmp_path):
                                                         -1e5, 3e5, 1e300]])
     s, co = np.empty_like(x), np.empty_like(x)
     lib.rfl_sc_vec(x.ctypes.data_as(dp), s.ctypes.data_as(dp), co.ctypes.data_as(dp), ctypes.c_long(x.size))
-    xl = x.astype(np.longdouble)
-    for got, want in ((s, np.sin(xl)), (co, np.cos(xl))):
-        ulps = np.abs(got.astype(np.longdouble) - want) / np.spacing(np.abs(want.astype(np.float64)))
-        assert float(np.max(ulps)) < 1.0, x[np.argmax(ulps)]
+    if np.finfo(np.longdouble).nmant >= 63:  # x86-64 (80-bit) or quad precision: under 1 ulp of the true values
+        xl = x.astype(np.longdouble)
+        for got, want in ((s, np.sin(xl)), (co, np.cos(xl))):
+            ulps = np.abs(got.astype(np.longdouble) - want) / np.spacing(np.abs(want.astype(np.float64)))
+            assert float(np.max(ulps)) < 1.0, x[np.argmax(ulps)]
+    else:  # long double is double here: within 1 ulp of libm's (math.sin, math.cos)
+        for got, f in ((s, math.sin), (co, math.cos)):
+            want = np.array([f(v) for v in x])
+            assert np.all(np.abs(got - want) <= np.spacing(np.abs(want)))
     bad = np.array([np.inf, -np.inf, np.nan])
     s3, c3 = np.empty(3), np.empty(3)
     lib.rfl_sc_vec(bad.ctypes.data_as(dp), s3.ctypes.data_as(dp), c3.ctypes.data_as(dp), ctypes.c_long(3))
