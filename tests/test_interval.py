@@ -14,6 +14,7 @@ from rfl_codegen.certify.interval.bb import MaxAbsBound, bound_max_abs
 from rfl_codegen.certify.interval.function import (
     CentredForm,
     IntervalFunction,
+    TaylorForm2,
     UnsupportedOperationError,
     flatten,
     interval_eval,
@@ -402,3 +403,64 @@ def test_orbit_data_enclosure_over_the_varying_inputs_equals_the_full_one(rng):
     hi[1, 3] += 1e-6
     with pytest.raises(ValueError, match="vary in inputs"):
         enclose_data(F_part, 2, lo, hi, wrt)
+
+
+# ---------------------------------------------------------------- second-order Taylor form
+
+
+@pytest.mark.parametrize("second,first", [([0, 3, 4], []), ([0, 3], [4]), ([3], [0, 4]), ([], [0, 3, 4])])
+def test_taylor_form_contains_every_sampled_value(second, first, rng):
+    """TaylorForm2 over any split of the varying inputs into second- and first-order ones: every value sampled in a
+    box (and at its corners) lies in the enclosure, boxes of several sizes, and it is never wider than the natural
+    extension it is intersected with."""
+    f = _mixed_function()
+    F = TaylorForm2(f, second=second, first=first)
+    for width in (0.02, 0.3, 1.5):
+        lo = rng.uniform(-1, 1, (5, 30))
+        hi = lo + rng.uniform(0, width, (5, 30))
+        lo[[1, 2]] = hi[[1, 2]]
+        el, eh = F.enclose(lo, hi)
+        nl, nh = F.values.eval(lo, hi)
+        assert np.all(el >= nl) and np.all(eh <= nh)
+        pts = lo[:, None, :] + rng.random((5, 400, 30)) * (hi - lo)[:, None, :]
+        corners = np.stack([np.where(rng.random((5, 30)) < 0.5, lo, hi) for _ in range(16)], axis=1)
+        pts = np.concatenate([pts, corners], axis=1)
+        vals = np.array(f.map(pts.shape[1] * 30)(pts.reshape(5, -1))).reshape(2, pts.shape[1], 30)
+        assert np.all(vals >= el[:, None, :]) and np.all(vals <= eh[:, None, :]), f"unsound at width {width}"
+
+
+def test_taylor_form_keeps_a_cancellation_the_mean_value_form_loses(rng):
+    """g(t, p) = w(t, p) - w(t, p0) - w_p(t, p0)(p - p0): zero to first order in p at every t, as d is along a
+    family of orbits.  Over slabs in t and a box in p, the mean-value form (Jacobian over the whole box) is many
+    times the true range; the second-order form is within a small factor of it."""
+    t, p = ca.SX.sym("t"), ca.SX.sym("p")
+    p0 = 1.0
+
+    def w(t_, p_):
+        return ca.sin(3 * t_) * p_ ** 2 + ca.cos(t_) * ca.exp(0.3 * p_) + t_ * p_
+
+    g = w(t, p) - w(t, p0) - ca.substitute(ca.jacobian(w(t, p), p), p, p0) * (p - p0)
+    f = ca.Function("g", [ca.vertcat(t, p)], [g])
+    lo = np.vstack([np.linspace(0, 2, 40), np.full(40, p0 - 0.2)])
+    hi = np.vstack([np.linspace(0, 2, 40) + 0.05, np.full(40, p0 + 0.2)])
+    mv_lo, mv_hi = CentredForm(f).enclose(lo, hi)[:2]
+    tf_lo, tf_hi = TaylorForm2(f, second=[0, 1]).enclose(lo, hi)
+    grid = lo[:, None, :] + np.stack(np.meshgrid(np.linspace(0, 1, 21), np.linspace(0, 1, 21)), 0).reshape(2, -1)[
+        :, :, None] * (hi - lo)[:, None, :]
+    vals = np.array(f.map(grid.shape[1] * 40)(grid.reshape(2, -1))).reshape(grid.shape[1], 40)
+    true = np.max(np.abs(vals), axis=0)
+    mv = np.maximum(np.abs(mv_lo), np.abs(mv_hi))[0]
+    tf = np.maximum(np.abs(tf_lo), np.abs(tf_hi))[0]
+    assert np.all(tf >= true) and np.all(mv >= true)
+    assert np.median(tf / true) < 1.6 and np.median(mv / true) > 4.0, (np.median(tf / true), np.median(mv / true))
+
+
+def test_taylor_form_refuses_boxes_outside_its_inputs_and_overlaps():
+    f = _mixed_function()
+    F = TaylorForm2(f, second=[0], first=[3, 4])
+    lo = np.zeros((5, 2))
+    hi = np.full((5, 2), 0.1)
+    with pytest.raises(ValueError, match="vary in inputs"):
+        F.enclose(lo, hi)  # z1, z2 vary
+    with pytest.raises(ValueError, match="both"):
+        TaylorForm2(f, second=[0, 3], first=[3])

@@ -138,9 +138,12 @@ def test_exo4_reference_36_is_certified_within_10x_of_the_simulated_error(exo4_p
     assert tc.certified, tc.reasons
     assert tc.starts.kind == "reference_t0" and "t = 0 only" in tc.starts.describe()
     assert tc.method == "orbit"
-    worst = _sim_worst(exo, d, "taylor_pd", "exo4", 12.0)
-    assert np.all(worst <= tc.tracking_bound + 1e-5)
-    assert np.all(tc.tracking_bound <= 10.0 * worst)
+    # the continuous loop by DOP853 (tests/oracle.py), two periods: no allowance beyond its own integration error (the
+    # bound is 1.0004-1.0008x this worst, the margin 4-17 um, of which xi is 4-15)
+    worst, worst_v = Loop(exo, d, "taylor_pd", "exo4").worst(0.0, 12.0)
+    assert np.all(worst <= tc.tracking_bound + TOL), (worst, tc.tracking_bound)
+    assert np.all(worst_v <= tc.velocity_bound + TOL), (worst_v, tc.velocity_bound)
+    assert np.all(tc.tracking_bound <= 1.01 * worst), (tc.tracking_bound, worst)
     js = tc.as_dict()
     assert js["method"] == "orbit" and js["remainder"]["quantity"].startswith("d = ")
 

@@ -21,8 +21,9 @@ error the nonlinear loop actually makes and proves how far the true error can be
 
    so xi = e - e_s obeys M xi'' + K_D xi' + K_P xi = d with d = w(q, dq, ddq_d) - M e_s'' - K_D e_s'
    - K_P e_s at q = q_d - e_s - xi: d is the defect of the computed orbit plus the change of w across
-   the tube, enclosed rigorously on every piece (interval evaluation with outward rounding, centred
-   form, slabs bisected where d is largest).
+   the tube, enclosed rigorously on every piece (interval evaluation with outward rounding, the
+   second-order Taylor form in t, the parameters and the tube: :class:`~.interval.function.TaylorForm2`;
+   finer slabs where the tube does not close).
 3. **An energy function with the true inertia.**  V = 1/2 xi'^T (s M(q)) xi' + 1/2 xi^T S xi + g xi^T
    M(q) xi', i.e. V = 1/2 x^T X x, X = [[S, g M], [g M, s M]].  Along the loop V' is affine in (M, M',
    K_P, K_D).  If
@@ -56,7 +57,7 @@ from ..control.design import Design
 from ..model.uncertain import Uncertainty
 from .closed_loop import ReferenceEnclosure, law_parts
 from .interval import ops as iv
-from .interval.function import CentredForm, IntervalFunction, require_degenerate, varying_inputs
+from .interval.function import CentredForm, IntervalFunction, TaylorForm2, require_degenerate, varying_inputs
 from .tube import Budget, BudgetSpent, Outcome
 
 __all__ = ["OrbitLoop", "OrbitResult", "certify_orbit"]
@@ -491,16 +492,23 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
 
     # where the loop has settled: onto the period (x(t) = x(t + P)) or onto its rest point
     grid = np.arange(0.0, T_end - (Pd or 0.0) + 1e-12, 0.01)
-    Xs = sol.sol(grid)[:2 * n]
-    Xn = sol.sol(grid + Pd)[:2 * n] if Pd else Xs[:, -1:]
-    gap = np.max(np.abs(Xs - Xn), axis=0)
-    scale = 1e-9 * max(1.0, float(np.max(np.abs(Xs))))
-    ok = np.flatnonzero(gap > scale)
+    # (the sensitivities too, each block on its own scale: the family of orbits settles when they do, and a family
+    # cut off while they still move leaves its whole transient in d)
+    blocks = [slice(0, 2 * n)] + ([slice(2 * n, 2 * n * (1 + P))] if P else []) \
+        + ([slice(2 * n * (1 + P), None)] if P and order == 2 else [])
+    Xall = sol.sol(grid)
+    Nall = sol.sol(grid + Pd) if Pd else Xall[:, -1:]
+    gap = np.zeros(grid.size)
+    for b in blocks:
+        sc_b = max(1.0, float(np.max(np.abs(Xall[b]))))
+        gap = np.maximum(gap, np.max(np.abs(Xall[b] - Nall[b]), axis=0) / sc_b)
+    ok = np.flatnonzero(gap > 1e-9)
     t_b = float(grid[ok[-1] + 1]) if ok.size and ok[-1] + 1 < grid.size else (0.0 if not ok.size else None)
     if t_b is None or (Pd and t_b > 1.5 * Pd) or (not Pd and t_b > 0.9 * T_end):
         return None
     t_b = max(t_b, 0.05)
-    settle = float(np.max(gap[grid >= t_b])) if np.any(grid >= t_b) else 0.0
+    gap_x = np.max(np.abs(Xall[:2 * n] - Nall[:2 * n]), axis=0)
+    settle = float(np.max(gap_x[grid >= t_b])) if np.any(grid >= t_b) else 0.0
     # knots h_fast apart while the start's transient is fast (the first t_fast), h_mid apart after it: the
     # settling tail is smooth, and e_s is only a guess (its defect is in d)
     t_fast = min(t_b, 0.2)
@@ -632,7 +640,11 @@ class OrbitLoop:
         # sensitivities are points of it: :meth:`boxes`): the mean-value forms need the Jacobian in those alone
         self.wrt = np.concatenate([[0], self.i_par + self.live, self.i_xi + np.arange(2 * n)]).astype(int)
         self.wrt_es = np.concatenate([[0], self.i_par + self.live]).astype(int)
-        self.f_d = CentredForm(ca.Function("d", [z], [d]), wrt=self.wrt)
+        # d over a slab by its second-order Taylor form in everything the slab varies in: along the family of orbits
+        # d's first-order terms in t and the parameters cancel at every time and its linear part in the tube is zero
+        # (moved to the left above), which a Jacobian over the whole slab (the mean-value form) loses: on exo4 (36)
+        # under mass=0.2 d at the smallest tube is 3-8x smaller, on a 3-link arm at a set-point 10x
+        self.f_d = TaylorForm2(ca.Function("d", [z], [d]), second=self.wrt)
         self.iv_data = IntervalFunction(ca.Function("data_jac", [z], [ca.vertcat(data, ca.vec(ca.densify(
             ca.jacobian(data, z[self.wrt.tolist()]))))]))
         self.num_d = ca.Function("d_num", [z], [d])
@@ -725,11 +737,12 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
     ``par_box`` (lo, hi): a sub-box of the uncertainty's parameter box to certify instead of the whole.
 
     ``order``: the orbit's Taylor order in the live parameters (:class:`Orbit`).  2 makes the orbit's own
-    parametric error third order, but the mean-value form of d over the box then loses more to the dependency
-    between e_s's quadratic terms and the plant's than it gains (measured: exo4 under mass=0.2, d at the smallest
-    tube [0.76, 0.48, 2.27, 0.15] N m against [0.37, 0.34, 1.01, 0.11] at order 1, and the orbit 10x longer to
-    integrate; a random 2-link chain under mass=0.05, 39 mrad against 25), so it pays only with a second-order
-    Taylor form of d, which is not built yet: the default stays 1.
+    parametric error third order (exo4 under mass=0.2: d sampled at the vertex plants [0.025, 0.010, 0.087, 0.0024]
+    N m against [0.12, 0.042, 0.45, 0.0078] at order 1), but its enclosure over the box loses more to the dependency
+    between e_s's quadratic terms and the plant's than it gains: [0.34, 0.30, 0.77, 0.098] against [0.19, 0.073,
+    0.57, 0.027] at order 1 with the second-order Taylor form of d (and [0.58, 0.63, 1.5, 0.21] with the mean-value
+    form), and the orbit takes 10x longer to integrate.  So the default stays 1; a third-order form of d would be
+    what makes 2 pay.
     """
     if not isinstance(budget, Budget):
         budget = Budget(float(budget))

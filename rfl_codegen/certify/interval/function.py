@@ -42,6 +42,7 @@ __all__ = [
     "UnsupportedOperationError",
     "IntervalFunction",
     "CentredForm",
+    "TaylorForm2",
     "interval_eval",
 ]
 
@@ -432,3 +433,101 @@ def require_degenerate(lo, hi, fixed, where: str) -> None:
         bad = fixed[np.flatnonzero(np.any(lo[fixed] != hi[fixed], axis=1))]
         raise ValueError(f"{where}: the boxes vary in inputs {bad.tolist()[:8]}, outside those the Jacobian is "
                          "taken with respect to")
+
+
+# ---------------------------------------------------------------- second-order Taylor form
+
+
+class TaylorForm2:
+    """Enclosure of ``g(z)`` on boxes by a second-order Taylor form in some inputs and the mean-value form in others.
+
+    With ``second`` = u, ``first`` = v (the other inputs fixed: every box must be a point in them, checked) and c the
+    box centre, per output component
+
+        g(u, v) = g(u, c_v) + [g(u, v) - g(u, c_v)]
+                in g(c) + J_u(c) (u - c_u) + 1/2 (u - c_u)^T H_uu(X_u x {c_v}) (u - c_u)   (Taylor, Lagrange remainder)
+                   + J_v(X) (v - c_v)                                                  (mean value over the box)
+
+    with g(c) and J_u(c) evaluated at the point (in intervals, so their rounding is accounted for) and H_uu, J_v
+    over the box; the result is intersected with the natural extension.  Where a function's first-order terms cancel
+    identically (d of the orbit argument along a family of orbits: its dependence on the parameters is second order
+    at every time), J_u(c) is near zero and the form keeps the cancellation across the box, which the mean-value form
+    (J_u over the whole box) loses.  Used only for smooth graphs; otherwise the natural extension.
+    """
+
+    def __init__(self, f: ca.Function, second, first=()):
+        z, y = flatten(f)
+        self.n_in, self.n_out = int(z.shape[0]), int(y.shape[0])
+        u = np.unique(np.asarray(second, dtype=int))
+        v = np.unique(np.asarray(first, dtype=int))
+        if np.intersect1d(u, v).size:
+            raise ValueError("TaylorForm2: an input cannot be in both 'second' and 'first'")
+        self.u, self.v = u, v
+        self.wrt, self.fixed = varying_inputs(self.n_in, np.concatenate([u, v]))
+        self.values = IntervalFunction(ca.Function("g", [z], [y]))
+        self.smooth = self.values.smooth
+        self.numeric = ca.Function("g_num", [z], [y])
+        if not self.smooth:
+            self.first_fn = self.hess_fn = None
+            return
+        zu, zv = z[u.tolist()], z[v.tolist()]
+        Ju = ca.densify(ca.jacobian(y, zu))
+        Jv = ca.densify(ca.jacobian(y, zv)) if v.size else ca.SX(self.n_out, 0)
+        self.first_fn = IntervalFunction(ca.Function("g_jac", [z], [ca.vertcat(y, ca.vec(Ju), ca.vec(Jv))]))
+        # the Hessian in u of each component, the upper triangle (i <= j) only: rows (component, pair)
+        iu, ju = np.triu_indices(u.size)
+        self._pairs = (iu, ju)
+        H = [ca.densify(ca.hessian(y[k], zu)[0]) for k in range(self.n_out)]
+        self.hess_fn = IntervalFunction(ca.Function("g_hess", [z], [ca.vertcat(*[
+            ca.vertcat(*[H[k][int(a), int(b)] for a, b in zip(iu, ju)]) for k in range(self.n_out)])]))
+
+    def enclose(self, lo, hi):
+        """(lo, hi) of shape (p, N): the enclosure on boxes [lo, hi] (n_in, N); NaN where it could not be enclosed."""
+        lo = np.asarray(lo, dtype=float)
+        hi = np.asarray(hi, dtype=float)
+        require_degenerate(lo, hi, self.fixed, "TaylorForm2.enclose")
+        N, p = lo.shape[1], self.n_out
+        c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
+        if self.first_fn is None:
+            nat = self.values.eval_raw(lo, hi)
+            return nat[0], nat[1]
+        u, v = self.u, self.v
+        nu, nv = u.size, v.size
+        bl, bh = self.first_fn.eval_raw(np.hstack([lo, c]), np.hstack([hi, c]))
+        nat_lo, nat_hi = bl[:p, :N], bh[:p, :N]
+        g_lo, g_hi = bl[:p, N:], bh[:p, N:]
+        Ju_lo = bl[p:p + p * nu, N:].reshape(nu, p, N)  # column-major (p, nu): block j is column j
+        Ju_hi = bh[p:p + p * nu, N:].reshape(nu, p, N)
+        Jv_lo = bl[p + p * nu:, :N].reshape(nv, p, N)
+        Jv_hi = bh[p + p * nu:, :N].reshape(nv, p, N)
+        # the Hessian over X_u x {c_v}
+        xl, xh = c.copy(), c.copy()
+        xl[u], xh[u] = lo[u], hi[u]
+        hl, hh = self.hess_fn.eval_raw(xl, xh)
+        npair = self._pairs[0].size
+        hl, hh = hl.reshape(p, npair, N), hh.reshape(p, npair, N)
+        with np.errstate(all="ignore"):
+            du_lo, du_hi = iv.down(lo[u] - c[u]), iv.up(hi[u] - c[u])  # (nu, N)
+            s_lo, s_hi = g_lo, g_hi
+            for j in range(nu):
+                tl, th = iv.mul(Ju_lo[j], Ju_hi[j], du_lo[j][None], du_hi[j][None])
+                s_lo, s_hi = iv.add(s_lo, s_hi, tl, th)
+            iu, ju = self._pairs
+            for k in range(npair):
+                a, b = iu[k], ju[k]
+                if a == b:  # (u_a - c_a)^2 in [0, r^2], times 1/2
+                    r2 = iv.up(np.maximum(du_lo[a] ** 2, du_hi[a] ** 2))
+                    ql, qh = np.zeros(N), iv.up(0.5 * r2)
+                else:  # both orders of the pair: (u_a - c_a)(u_b - c_b), the factor 1/2 taken twice
+                    ql, qh = iv.mul(du_lo[a], du_hi[a], du_lo[b], du_hi[b])
+                tl, th = iv.mul(hl[:, k], hh[:, k], ql[None], qh[None])
+                s_lo, s_hi = iv.add(s_lo, s_hi, tl, th)
+            if nv:
+                dv_lo, dv_hi = iv.down(lo[v] - c[v]), iv.up(hi[v] - c[v])
+                for j in range(nv):
+                    tl, th = iv.mul(Jv_lo[j], Jv_hi[j], dv_lo[j][None], dv_hi[j][None])
+                    s_lo, s_hi = iv.add(s_lo, s_hi, tl, th)
+            bad = np.isnan(s_lo) | np.isnan(s_hi)
+            lo_out = np.where(np.isnan(nat_lo), np.nan, np.where(bad, nat_lo, np.maximum(nat_lo, s_lo)))
+            hi_out = np.where(np.isnan(nat_hi), np.nan, np.where(bad, nat_hi, np.minimum(nat_hi, s_hi)))
+        return lo_out, hi_out
