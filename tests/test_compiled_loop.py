@@ -152,11 +152,10 @@ def test_inlined_sincos_is_within_one_ulp(tmp_path):
     and large arguments, and libm's beyond 1e5 (inf and NaN included).  Where long double is double, within
     1 ulp of libm's instead."""
     import ctypes
+    import math
 
     from rfl_codegen.codegen.build import require, run
     from rfl_codegen.codegen.templates import template_env
-
-    import math
 
     need_tool("gcc")
     c = tmp_path / "sc.c"

@@ -41,9 +41,19 @@ import numpy as np
 from ..codegen.build import require, run
 from ..codegen.templates import template_env
 from ..errors import DesignError
+from ..model.dynamics import (
+    _U,
+    _const,
+    _gyro_coefficients,
+    _origin,
+    _products,
+    _rot,
+    _rot_T,
+    cholesky_solve,
+    joint_frames,
+    joint_motion,
+)
 from ..model.robot import Robot
-from ..model.dynamics import (_const, _gyro_coefficients, _origin, _products, _rot, _rot_T, _U, cholesky_solve,
-                              joint_frames, joint_motion)
 from ..model.spec import RobotSpec
 from ..model.uncertain import payload_robot
 from .sensors import sensor_function
