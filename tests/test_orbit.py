@@ -267,3 +267,36 @@ def test_start_energy_at_every_phase_holds_every_start_and_is_tight():
     es_abs = np.maximum(*(np.abs(x) for x in loop.f_es.enclose(lo[:loop.nzs], hi[:loop.nzs])[:2]))
     enc = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt)
     assert om._start_level(es_abs, enc, S, g, sc, n, kappa) > 1.2 * V  # 1.3x here; 19x on exo4 (36)
+
+
+def test_d_takes_the_taylor_form_where_its_program_is_small(monkeypatch):
+    """The pendulum's d: the second-order Taylor form in t, the parameter and the tube; with a program above the cap
+    (as a 6-7 DOF arm under a parameter box has) the mean-value form, and both enclose d at sampled points."""
+    from rfl_codegen.certify.interval.function import TaylorForm2
+
+    r = load_robot("pendulum1")
+    d = make_design(r)
+    ref = ReferenceEnclosure("sine:0.3,2", d, 4.0)
+    unc = Uncertainty(mass=0.2)
+    loops = [om.OrbitLoop(d, "taylor_pd", unc, ref)]
+    assert isinstance(loops[0].f_d, TaylorForm2) and loops[0].f_d.v.size == 0
+    monkeypatch.setattr(om, "MAX_HESSIAN_ENTRIES", 1)
+    loops.append(om.OrbitLoop(d, "taylor_pd", unc, ref))
+    assert isinstance(loops[1].f_d, TaylorForm2) and loops[1].f_d.v.size == 2  # the tube by the mean value
+    monkeypatch.setattr(om, "MAX_TAYLOR_FIRST", 10)
+    loops.append(om.OrbitLoop(d, "taylor_pd", unc, ref))
+    assert isinstance(loops[2].f_d, om.CentredForm)
+    orbit = om.compute_orbit(loops[0].parts, ref, loops[0].point, 1.0, loops[0].par_nominal, live=loops[0].live)
+    tl, th, piece = om._slabs_of(orbit)
+    T = np.array([2e-3, 2e-2])
+    lo, hi = loops[0].boxes(orbit, tl, th, piece, 1.0, T)
+    rng = np.random.default_rng(1)
+    k = rng.integers(0, tl.size, 200)
+    pts = lo[:, k] + rng.random((lo.shape[0], k.size)) * (hi - lo)[:, k]
+    vals = np.array(loops[0].num_d.map(k.size)(pts))
+    widths = []
+    for lp in loops:
+        el, eh = lp.f_d.enclose(lo, hi)[:2]
+        assert np.all(vals >= el[:, k]) and np.all(vals <= eh[:, k]), type(lp.f_d).__name__
+        widths.append(float(np.max(eh - el)))
+    assert widths[0] <= widths[2], widths  # the Taylor form no wider than the mean-value form here

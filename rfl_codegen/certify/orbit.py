@@ -559,6 +559,28 @@ def _hermite(kn, t, k0, k1):
     return es, des, ddes
 
 
+#: The largest first-order program of d (values and Jacobian, instructions) for which d also gets its second-order
+#: Taylor form: the Hessian's program is 4-60x that one (exo4 under mass=0.2: 24k -> 251k; a Panda under mass=0.01:
+#: 418k -> 4.4 million, built in 120 s), and the larger arms under a parameter box keep the mean-value form.
+MAX_TAYLOR_FIRST = 30_000
+#: The most Hessian entries (outputs x pairs of inputs) for the Taylor form in the tube too.
+MAX_HESSIAN_ENTRIES = 400
+
+
+def _d_form(f: ca.Function, n: int, u, v):
+    """The enclosure of d over slabs: the second-order Taylor form in t, the live parameters ``u`` and the tube ``v``
+    where its programs stay small (:data:`MAX_TAYLOR_FIRST`, :data:`MAX_HESSIAN_ENTRIES`), else in t and the
+    parameters with the mean value in the tube, else the mean-value form in all."""
+    u, v = np.asarray(u, dtype=int), np.asarray(v, dtype=int)
+    mv = CentredForm(f, wrt=np.concatenate([u, v]))
+    if mv.both is None or len(mv.both._prog) > MAX_TAYLOR_FIRST:
+        return mv
+    pairs = (u.size + v.size) * (u.size + v.size + 1) // 2
+    if n * pairs <= MAX_HESSIAN_ENTRIES:
+        return TaylorForm2(f, second=np.concatenate([u, v]))
+    return TaylorForm2(f, second=u, first=v)
+
+
 class OrbitLoop:
     """d and the LMI's data as functions of z, enclosed on slabs.
 
@@ -644,7 +666,8 @@ class OrbitLoop:
         # d's first-order terms in t and the parameters cancel at every time and its linear part in the tube is zero
         # (moved to the left above), which a Jacobian over the whole slab (the mean-value form) loses: on exo4 (36)
         # under mass=0.2 d at the smallest tube is 3-8x smaller, on a 3-link arm at a set-point 10x
-        self.f_d = TaylorForm2(ca.Function("d", [z], [d]), second=self.wrt)
+        self.f_d = _d_form(ca.Function("d", [z], [d]), n, np.concatenate([[0], self.i_par + self.live]),
+                           self.i_xi + np.arange(2 * n))
         self.iv_data = IntervalFunction(ca.Function("data_jac", [z], [ca.vertcat(data, ca.vec(ca.densify(
             ca.jacobian(data, z[self.wrt.tolist()]))))]))
         self.num_d = ca.Function("d_num", [z], [d])
