@@ -2,16 +2,18 @@
 
 Two parts (``make mutation``; not run in CI, it takes long):
 
-* ``edits``: the six hand-written edits of issue 25, each of which destroys a guarantee of the certificate
+* ``edits``: hand-written edits, each of which destroys a guarantee of the certificate: the six of issue 25
   (an LMI left unverified, the tube's rigorous part dropped, a term of a remainder dropped, d enclosed at
-  the orbit only, a term of eta dropped, a centred form with the Jacobian at the centre only).  Each is
+  the orbit only, a term of eta dropped, a centred form with the Jacobian at the centre only) and four in the
+  pieces added since (the second-order Taylor form's Hessian at the centre only or dropped, the start's energy
+  at every phase without its cross term, the orbit family declared settled when the nominal orbit is).  Each is
   applied to a copy of the source tree and the test files named with it are run there: the edit must be
   *killed* (at least one test fails).  Prints one row per edit with the first failing test.
 * ``mutmut``: mutmut (``pip install -e '.[mutation]'``) over the certificate package and the interval
   engine, the tests of ``TESTS`` run against every mutant; prints the kill rate per module and the
   surviving mutants (``mutmut show NAME`` prints one).
 
-Run: ``python benchmarks/mutation.py edits`` (about 5 minutes), ``python benchmarks/mutation.py mutmut
+Run: ``python benchmarks/mutation.py edits`` (about 4 minutes), ``python benchmarks/mutation.py mutmut
 [--paths rfl_codegen/certify/interval/ops.py]`` (hours for the whole package on 2 cores).
 """
 
@@ -51,9 +53,27 @@ EDITS = [
      "el, eh = tl[:, :, 0], th[:, :, 0]\n        zl",
      ["tests/test_certificate.py"]),
     ("centred-jacobian-at-centre", "rfl_codegen/certify/interval/function.py",
-     "J_lo = bl[p:, :N].reshape(n, p, N).transpose(1, 0, 2)\n        J_hi = bh[p:, :N]",
-     "J_lo = bl[p:, N:].reshape(n, p, N).transpose(1, 0, 2)\n        J_hi = bh[p:, N:]",
+     "J_lo = bl[p:, :N].reshape(nw, p, N).transpose(1, 0, 2)\n        J_hi = bh[p:, :N]",
+     "J_lo = bl[p:, N:].reshape(nw, p, N).transpose(1, 0, 2)\n        J_hi = bh[p:, N:]",
      ["tests/test_interval.py"]),
+    # the second-order Taylor form (d of the orbit argument): its Lagrange remainder's Hessian at the centre only,
+    # or the remainder dropped (a first-order Taylor form with the Jacobian at the centre: no enclosure at all)
+    ("taylor-hessian-at-centre", "rfl_codegen/certify/interval/function.py",
+     "hl, hh = self.hess_fn.eval_raw(xl, xh)", "hl, hh = self.hess_fn.eval_raw(c, c)",
+     ["tests/test_mutation_taylor.py", "tests/test_interval.py"]),
+    ("taylor-hessian-dropped", "rfl_codegen/certify/interval/function.py",
+     "for k in range(npair):", "for k in range(0):",
+     ["tests/test_interval.py"]),
+    # the start's energy at every phase without its cross term 2 g e_s^T M e_s'
+    ("phase-start-no-g", "rfl_codegen/certify/orbit.py",
+     "[float(g), 0.5 * float(sc)]", "[0.0, 0.5 * float(sc)]",
+     ["tests/test_orbit.py", "tests/test_soundness.py"]),
+    # the family of orbits (a parameter box) declared settled when the nominal orbit is, its sensitivities not
+    ("family-settle-x-only", "rfl_codegen/certify/orbit.py",
+     "blocks = [slice(0, 2 * n)] + ([slice(2 * n, 2 * n * (1 + P))] if P else []) \\\n"
+     "        + ([slice(2 * n * (1 + P), None)] if P and order == 2 else [])",
+     "blocks = [slice(0, 2 * n)]",
+     ["tests/test_mutation_orbit.py", "tests/test_orbit_taylor.py", "tests/test_orbit.py"]),
 ]
 
 COPY = ["rfl_codegen", "tests", "templates", "generated", "examples", "docs", "pyproject.toml", "README.md",
@@ -177,7 +197,7 @@ def mutmut(args) -> int:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="what", required=True)
-    e = sub.add_parser("edits", help="the six edits of issue 25, each must fail a test")
+    e = sub.add_parser("edits", help="the hand-written edits (issue 25's six and four since), each must fail a test")
     e.add_argument("--only", help="comma-separated edit names")
     e.add_argument("--keep", action="store_true", help="keep the mutated copies")
     m = sub.add_parser("mutmut", help="mutmut over the certificate package, kill rate per module")

@@ -1,0 +1,38 @@
+"""The second-order Taylor form's Lagrange remainder (benchmarks/mutation.py, edit ``taylor-hessian-at-centre``):
+the Hessian must be enclosed over the box, not taken at its centre.  A function whose Hessian changes across the
+box (a cubic) against its exact range, known in closed form."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from rfl_codegen.certify.interval.function import TaylorForm2
+
+
+def _g(x, y):
+    return x ** 3 - 3 * x + y ** 3 - 3 * y
+
+
+@pytest.mark.parametrize("width", [0.25, 1.0, 2.0])
+def test_taylor_form_contains_the_exact_range_of_a_cubic(width):
+    """g(u, w) = u^3 - 3u + w^3 - 3w on boxes [a, a + width] x [b, b + width] with a, b >= 1, where g increases in
+    both: its range is exactly [g(a, b), g(a + width, b + width)].  The natural extension overestimates it by 6 r per
+    variable (r the half-width: the dependency of u^3 and -3u), the correct Taylor form by 2 r^3; a Taylor form with
+    the Hessian 6u at the centre only falls r^3 short of the far corner's value."""
+    u, w = ca.SX.sym("u"), ca.SX.sym("w")
+    f = ca.Function("g", [ca.vertcat(u, w)], [_g(u, w)])
+    F = TaylorForm2(f, second=[0, 1])
+    lo = np.vstack([np.linspace(1.0, 3.0, 9), np.linspace(1.0, 2.0, 9)])
+    hi = lo + width
+    el, eh = F.enclose(lo, hi)
+    top, bottom = _g(hi[0], hi[1]), _g(lo[0], lo[1])
+    assert np.all(np.isfinite(el)) and np.all(np.isfinite(eh))
+    assert np.all(eh[0] >= top), f"unsound: the Taylor form's upper end {eh[0]} is below g at the far corner {top}"
+    assert np.all(el[0] <= bottom), f"unsound: the Taylor form's lower end {el[0]} is above g at the near corner"
+    # the form does the work here (the natural extension it is intersected with is wider), so this tests the form
+    nl, nh = F.values.eval(lo, hi)
+    r = 0.5 * width
+    assert np.all(nh[0] >= top + 12 * r * 0.999) and np.all(eh[0] < nh[0])
+    assert np.all(eh[0] <= top + 4 * r ** 3 * 1.001 + 1e-9), (eh[0] - top, 4 * r ** 3)
