@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/sweep_campaign.py
 	$(PY) benchmarks/certificate.py
 	$(PY) benchmarks/certificate_arms.py
+	$(PY) benchmarks/orbit_remainder.py
 	$(PY) benchmarks/exo4_readings.py
 	$(PY) benchmarks/speed.py
 	$(PY) benchmarks/speed.py --robots puma560,exo4 --fp-contract
