@@ -26,18 +26,18 @@ EXTRA = np.array([0.5])
 TAU = np.array([7.0])  # |tau| over the region (given)
 
 
-def _design(tmp_path, limits: str):
+def _design(tmp_path, limits: str, ref: str = REF):
     text = SPEC.read_text()
     assert LIMITS in text
     p = tmp_path / "pendulum_limited.toml"
     p.write_text(text.replace(LIMITS, f"limits = {{ {limits} }}"))
     d = make_design(load_robot(p))
-    return d, ReferenceEnclosure(REF, d, 4.0)
+    return d, ReferenceEnclosure(ref, d, 4.0)
 
 
-def _expected(d):
+def _expected(d, ref: str = REF):
     """The region computed here: the reference sampled over one period, widened by the tube (and e'' by K's rows)."""
-    r = make_reference(REF, np.linspace(0.0, 2.0, 20001), 1, d.robot.name, q_l=d.lin.point.q_l)
+    r = make_reference(ref, np.linspace(0.0, 2.0, 20001), 1, d.robot.name, q_l=d.lin.point.q_l)
     dde = np.abs(K[:, :1]) @ TUBE[:1] + np.abs(K[:, 1:]) @ TUBE[1:] + EXTRA
     return {"q": (r.q_d.min(0) - TUBE[:1], r.q_d.max(0) + TUBE[:1]),
             "dq": (r.dq_d.min(0) - TUBE[1:], r.dq_d.max(0) + TUBE[1:]),
@@ -77,11 +77,13 @@ def test_a_limit_just_inside_either_end_of_the_region_is_refused(tmp_path, which
         f"unsound: a {kind} limit inside the {which.split('-')[1]} end of the region is not refused: {reasons}")
 
 
-def test_a_users_box_is_checked_on_every_quantity(tmp_path):
+@pytest.mark.parametrize("spec", [REF, "setpoint:0.5"])
+def test_a_users_box_is_checked_on_every_quantity(tmp_path, spec):
     """A user's region (half-widths about the operating point): accepted when it holds the computed region, refused
-    naming the quantity when one half-width is 1% short of the region's farther end."""
-    d, ref = _design(tmp_path, "position = [-12.0, 12.0], velocity = 40.0, torque = 120.0")
-    e = _expected(d)
+    naming the quantity when one half-width is 1% short of the region's farther end (at the set-point, off the
+    operating point, only one end of q's region is outside the box)."""
+    d, ref = _design(tmp_path, "position = [-12.0, 12.0], velocity = 40.0, torque = 120.0", spec)
+    e = _expected(d, spec)
     p = d.lin.point
     centre = {"q": p.q_l, "dq": p.dq_l, "ddq": p.ddq_l}
     need = {w: np.maximum(centre[w] - lo, hi - centre[w]) for w, (lo, hi) in e.items()}
