@@ -36,3 +36,25 @@ def test_taylor_form_contains_the_exact_range_of_a_cubic(width):
     r = 0.5 * width
     assert np.all(nh[0] >= top + 12 * r * 0.999) and np.all(eh[0] < nh[0])
     assert np.all(eh[0] <= top + 4 * r ** 3 * 1.001 + 1e-9), (eh[0] - top, 4 * r ** 3)
+
+
+def test_taylor_form_of_a_non_smooth_function_is_its_natural_extension_and_contains_it():
+    """|u - w| + u^2 has no Hessian at u = w: the form falls back to the natural extension (never a Taylor form of
+    a kink); both ends of it must still hold every sampled value and the exact range, known in closed form."""
+    u, w = ca.SX.sym("u"), ca.SX.sym("w")
+    f = ca.Function("g", [ca.vertcat(u, w)], [ca.fabs(u - w) + u ** 2])
+    F = TaylorForm2(f, second=[0, 1])
+    assert not F.smooth
+    rng = np.random.default_rng(3)
+    lo = rng.uniform(-1.0, 1.0, (2, 20))
+    hi = lo + rng.uniform(0.05, 1.0, (2, 20))
+    el, eh = F.enclose(lo, hi)
+    nl, nh = F.values.eval(lo, hi)
+    assert np.array_equal(el, nl) and np.array_equal(eh, nh)
+    pts = lo[:, None, :] + rng.random((2, 300, 20)) * (hi - lo)[:, None, :]
+    corners = np.stack([np.where(rng.random((2, 20)) < 0.5, lo, hi) for _ in range(8)], axis=1)
+    pts = np.concatenate([pts, corners], axis=1)
+    vals = np.abs(pts[0] - pts[1]) + pts[0] ** 2  # (K, 20), computed here
+    assert np.all(vals >= el[0][None]), "unsound: the lower end is above a sampled value"
+    assert np.all(vals <= eh[0][None]), "unsound: the upper end is below a sampled value"
+    assert np.all(el[0] < eh[0])
