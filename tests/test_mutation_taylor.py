@@ -58,3 +58,25 @@ def test_taylor_form_of_a_non_smooth_function_is_its_natural_extension_and_conta
     assert np.all(vals >= el[0][None]), "unsound: the lower end is above a sampled value"
     assert np.all(vals <= eh[0][None]), "unsound: the upper end is below a sampled value"
     assert np.all(el[0] < eh[0])
+
+
+def test_centred_form_of_a_discontinuous_function_is_its_natural_extension_and_contains_it():
+    """floor(3u) + sign(w) u + w^2: its derivative (zero at almost every point) says nothing across the jumps, so a
+    mean-value form of it would be unsound; the form must keep to the natural extension, which holds every sampled
+    value, and its centre values must hold g at the centres."""
+    from rfl_codegen.certify.interval.function import CentredForm
+
+    u, w = ca.SX.sym("u"), ca.SX.sym("w")
+    f = ca.Function("g", [ca.vertcat(u, w)], [ca.floor(3 * u) + ca.sign(w) * u + w ** 2])
+    F = CentredForm(f)
+    assert not F.smooth
+    rng = np.random.default_rng(4)
+    lo = rng.uniform(-1.0, 1.0, (2, 20))
+    hi = lo + rng.uniform(0.3, 1.0, (2, 20))
+    el, eh, cl, ch, _, c = F.enclose(lo, hi)
+    pts = lo[:, None, :] + rng.random((2, 300, 20)) * (hi - lo)[:, None, :]
+    vals = np.floor(3 * pts[0]) + np.sign(pts[1]) * pts[0] + pts[1] ** 2  # (K, 20), computed here
+    assert np.all(vals >= el[0][None]) and np.all(vals <= eh[0][None]), "unsound: a sampled value outside"
+    gc = np.floor(3 * c[0]) + np.sign(c[1]) * c[0] + c[1] ** 2
+    assert np.all(np.all(np.vstack([lo, c]) <= np.vstack([c, hi]), axis=0))
+    assert np.all(cl[0] <= gc) and np.all(gc <= ch[0]), "unsound: the centre enclosure misses g at the centre"
