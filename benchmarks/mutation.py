@@ -131,7 +131,8 @@ PATHS = ["rfl_codegen/certify/"]
 TESTS = ["tests/test_interval.py", "tests/test_certificate.py", "tests/test_orbit.py", "tests/test_sampled.py",
          "tests/test_containment.py", "tests/test_soundness.py", "tests/test_region.py", "tests/test_tube.py",
          "tests/test_limits.py", "tests/test_orbit_taylor.py", "tests/test_mutation_taylor.py",
-         "tests/test_mutation_orbit.py", "tests/test_mutation_tube.py", "tests/test_mutation_result.py"]
+         "tests/test_mutation_orbit.py", "tests/test_mutation_tube.py", "tests/test_mutation_result.py",
+         "tests/test_mutation_interval.py"]
 
 
 def mutmut(args) -> int:
