@@ -21,12 +21,12 @@ from .oracle import Loop
 
 def _error_at(loop: Loop, ts: np.ndarray) -> np.ndarray:
     """(e, e') of the loop started on the reference at t = 0, at times ts (the solver's dense output)."""
-    r0 = np.array(np.concatenate([np.ravel(v) for v in loop.ref(0.0)]))
+    r0 = np.array(np.concatenate([np.array(v, dtype=float).ravel() for v in loop.ref(0.0)]))
     sol = solve_ivp(lambda tt, xx: np.array(loop.f(tt, xx)).ravel(), (0.0, float(ts.max())), r0, method="DOP853",
                     rtol=1e-12, atol=1e-13, dense_output=True)
     assert sol.success, sol.message
     X = sol.sol(ts)
-    R = np.array([np.concatenate([np.ravel(v) for v in loop.ref(float(t))]) for t in ts]).T
+    R = np.array([np.concatenate([np.array(v, dtype=float).ravel() for v in loop.ref(float(t))]) for t in ts]).T
     return (R - X).T  # (K, 2n)
 
 
