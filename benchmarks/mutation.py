@@ -46,7 +46,7 @@ EDITS = [
      ["tests/test_containment.py", "tests/test_sampled.py"]),
     ("d-at-the-orbit", "rfl_codegen/certify/orbit.py",
      "dl, dh = loop.f_d.enclose(lo, hi)[:2]",
-     "dl, dh = loop.f_d.enclose(*loop.boxes(orbit, tl, th, piece, alpha, 0.0 * T))[:2]",
+     "dl, dh = loop.f_d.enclose(*loop.boxes(orbit, tl[cols], th[cols], piece[cols], alpha, 0.0 * T))[:2]",
      ["tests/test_containment.py", "tests/test_orbit.py"]),
     ("eta-rho-minus-h-dropped", "rfl_codegen/certify/closed_loop.py",
      "el, eh = iv.add(tl[:, :, 0], th[:, :, 0], xl[:, :, n], xh[:, :, n])\n        zl",

@@ -29,8 +29,14 @@ from rfl_codegen.control.design import make_design
 from rfl_codegen.control.laws import controller_function
 from rfl_codegen.model.robot import load_robot
 from rfl_codegen.report.format import table
-from rfl_codegen.sim.compiled import (compile_loop, constants_layout, nominal_params, parametric_rk4, period_function,
-                                      plant_constants)
+from rfl_codegen.sim.compiled import (
+    compile_loop,
+    constants_layout,
+    nominal_params,
+    parametric_rk4,
+    period_function,
+    plant_constants,
+)
 from rfl_codegen.sim.references import make_reference
 from rfl_codegen.sim.sensors import initial_sensor_state, preset
 from rfl_codegen.sim.simulate import SimConfig, _fused_step, _reference_on_grid, initial_loop_state, reference_grid, simulate

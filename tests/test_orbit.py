@@ -300,3 +300,28 @@ def test_d_takes_the_taylor_form_where_its_program_is_small(monkeypatch):
         assert np.all(vals >= el[:, k]) and np.all(vals <= eh[:, k]), type(lp.f_d).__name__
         widths.append(float(np.max(eh - el)))
     assert widths[0] <= widths[2], widths  # the Taylor form no wider than the mean-value form here
+
+
+def test_enclosures_go_in_chunks_that_check_the_budget():
+    """The slabs are enclosed in chunks with the budget checked before each: the chunks cover every slab once, in
+    order, the chunked data enclosure equals the whole one, and a spent budget stops it (BudgetSpent), so that a
+    certificate's time stays near its budget when one enclosure takes tens of seconds."""
+    from rfl_codegen.certify.tube import Budget, BudgetSpent
+
+    cols = list(om._chunks(10_000, Budget(60.0)))
+    assert cols[0] == slice(0, 256) and cols[-1].stop == 10_000
+    assert all(a.stop == b.start for a, b in zip(cols, cols[1:]))
+    assert list(om._chunks(0)) == [slice(0, 0)]
+    d = make_design(load_robot("pendulum1"))
+    ref = ReferenceEnclosure("sine:0.3,2", d, 4.0)
+    loop = om.OrbitLoop(d, "taylor_pd", Uncertainty(), ref)
+    orbit = om.compute_orbit(loop.parts, ref, loop.point, 1.0, loop.par_nominal)
+    tl, th, piece = om._slabs_of(orbit, 4)
+    lo, hi = loop.boxes(orbit, tl, th, piece, 1.0, np.array([1e-3, 1e-2]))
+    whole = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt)
+    parts = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=Budget(600.0))
+    for k in ("dc", "rc", "Jm", "Jr", "delta"):
+        assert np.array_equal(getattr(whole, k), getattr(parts, k)), k
+    spent = Budget(0.0)
+    with pytest.raises(BudgetSpent):
+        om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=spent)

@@ -123,13 +123,43 @@ class DataEnclosure:
         return iv.up(self.rc + np.einsum("iks,ks->is", np.abs(self.Jm) + self.Jr, self.delta))
 
 
-def enclose_data(f: IntervalFunction, nd: int, lo, hi, wrt=None) -> DataEnclosure:
+#: Seconds of work per chunk of an enclosure, between two checks of the budget.
+CHUNK_SECONDS = 1.0
+
+
+def _chunks(S: int, budget: Budget | None = None, first: int = 256):
+    """Column ranges covering S slabs, checking ``budget`` before each (:class:`~.tube.BudgetSpent`); after the first
+    ``first`` slabs each chunk is sized from the time the last one took, to about :data:`CHUNK_SECONDS` (a slab of a
+    6-DOF arm under a parameter box costs 100 times one of the pendulum)."""
+    if S == 0:
+        if budget is not None:
+            budget.check()
+        yield slice(0, 0)
+        return
+    a, size = 0, min(first, S)
+    while a < S:
+        if budget is not None:
+            budget.check()
+        b = min(a + size, S)
+        t0 = time.perf_counter()
+        yield slice(a, b)
+        per = (time.perf_counter() - t0) / (b - a)
+        size = S if per <= 0.0 else int(min(S, max(64, CHUNK_SECONDS / per)))
+        a = b
+
+
+def enclose_data(f: IntervalFunction, nd: int, lo, hi, wrt=None, budget: Budget | None = None) -> DataEnclosure:
     """The mean-value form of data(z) over boxes [lo, hi]; f evaluates [data; vec(d data / dz[wrt])].
 
     ``wrt``: the inputs the Jacobian is taken with respect to (default: all); the boxes must be points in the
     others (checked), so the form is data(c) + J (z - c) over those alone, and the enclosure's Jacobian and
-    delta have a row per input of ``wrt``.
+    delta have a row per input of ``wrt``.  With a ``budget``, the boxes go in chunks (:func:`_chunks`) with the
+    budget checked before each (:class:`~.tube.BudgetSpent`).
     """
+    if budget is not None:
+        parts = [enclose_data(f, nd, lo[:, cols], hi[:, cols], wrt) for cols in _chunks(lo.shape[1], budget)]
+        return DataEnclosure(*(np.concatenate([getattr(p, k) for p in parts], axis=-1)
+                               for k in ("dc", "rc", "Jm", "Jr", "delta")))
     wrt, fixed = varying_inputs(lo.shape[0], wrt)
     require_degenerate(lo, hi, fixed, "enclose_data")
     c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
@@ -853,11 +883,16 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
     rng = np.random.default_rng(seed)
 
     def enclose_d(T):
-        lo, hi = loop.boxes(orbit, tl, th, piece, alpha, T)
-        dl, dh = loop.f_d.enclose(lo, hi)[:2]
-        m = np.maximum(np.abs(dl), np.abs(dh))
+        """d over every slab, in chunks of slabs with the budget checked between them (one enclosure of 40,000
+        slabs takes tens of seconds)."""
+        lo_all, hi_all = loop.boxes(orbit, tl, th, piece, alpha, T)
+        m = np.empty((n, S_n))
+        for cols in _chunks(S_n, budget):
+            lo, hi = lo_all[:, cols], hi_all[:, cols]
+            dl, dh = loop.f_d.enclose(lo, hi)[:2]
+            m[:, cols] = np.maximum(np.abs(dl), np.abs(dh))
         m[~np.isfinite(m)] = np.inf
-        return lo, hi, m
+        return lo_all, hi_all, m
 
     lo0, hi0 = loop.boxes(orbit, tl, th, piece, alpha, np.zeros(2 * n))
     el, eh = loop.f_es.enclose(lo0[:loop.nzs], hi0[:loop.nzs])[:2]
@@ -887,9 +922,13 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
         if budget.spent:
             why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
             break
-        lo, hi, m = enclose_d(T)
-        dbar = iv.up(m.max(axis=1))
-        enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt)
+        try:
+            lo, hi, m = enclose_d(T)
+            dbar = iv.up(m.max(axis=1))
+            enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget)
+        except BudgetSpent:
+            why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
+            break
         if not (np.all(np.isfinite(dbar)) and enc.finite):
             why, grew = "the error dynamics about the computed orbit could not be enclosed over the tube", False
             break
