@@ -309,7 +309,7 @@ def test_enclosures_go_in_chunks_that_check_the_budget():
     from rfl_codegen.certify.tube import Budget, BudgetSpent
 
     cols = list(om._chunks(10_000, Budget(60.0)))
-    assert cols[0] == slice(0, 256) and cols[-1].stop == 10_000
+    assert cols[0] == slice(0, 512) and cols[-1].stop == 10_000
     assert all(a.stop == b.start for a, b in zip(cols, cols[1:]))
     assert list(om._chunks(0)) == [slice(0, 0)]
     d = make_design(load_robot("pendulum1"))

@@ -124,10 +124,10 @@ class DataEnclosure:
 
 
 #: Seconds of work per chunk of an enclosure, between two checks of the budget.
-CHUNK_SECONDS = 1.0
+CHUNK_SECONDS = 2.0
 
 
-def _chunks(S: int, budget: Budget | None = None, first: int = 256):
+def _chunks(S: int, budget: Budget | None = None, first: int = 512):
     """Column ranges covering S slabs, checking ``budget`` before each (:class:`~.tube.BudgetSpent`); after the first
     ``first`` slabs each chunk is sized from the time the last one took, to about :data:`CHUNK_SECONDS` (a slab of a
     6-DOF arm under a parameter box costs 100 times one of the pendulum)."""
