@@ -46,14 +46,19 @@ def reference_loop(plant, law, cfg, x0, R):
     """simulate's python-mode loop with its set-up done: a function that runs it once and returns the record."""
     n = plant.n
     F, _ = _fused_step(plant, law, cfg, expand=True)
+    s0 = initial_loop_state(plant, cfg, x0[:n], x0[n:], R[:, 0])
+    return accumulated_run(F, np.concatenate([x0, s0]), R)
+
+
+def accumulated_run(F, state0, R, chunk: int = 1000):
+    """A function that runs the step F over the columns of R by mapaccum in chunks and returns the record (steps, outputs)."""
     N = R.shape[1]
-    chunk = min(N, 1000)
+    chunk = min(N, chunk)
     Fc = F.mapaccum(chunk)
     tail = F.mapaccum(N % chunk) if N % chunk else None
-    s0 = initial_loop_state(plant, cfg, x0[:n], x0[n:], R[:, 0])
 
     def run():
-        xs = np.concatenate([x0, s0])
+        xs = state0
         outs = []
         for k in range(0, N, chunk):
             FL = Fc if k + chunk <= N else tail
@@ -86,21 +91,7 @@ def vm_of_compiled(plant, law, cfg, x0, s0, R, k):
     F = ca.Function("step", [xs, rk], [ca.vertcat(z, s_next), ca.vertcat(x, qm, dqm, tau_cmd, tau)], {"cse": True})
     N = R.shape[1]
     RK = np.vstack([R, np.repeat(k.reshape(-1, 1), N, axis=1)])
-    chunk = min(N, 1000)
-    Fc = F.mapaccum(chunk)
-    tail = F.mapaccum(N % chunk) if N % chunk else None
-
-    def run():
-        st = np.concatenate([x0, s0])
-        outs = []
-        for j in range(0, N, chunk):
-            FL = Fc if j + chunk <= N else tail
-            X, O = FL(st, RK[:, j : j + chunk])
-            outs.append(np.array(O))
-            st = np.array(X)[:, -1]
-        return np.hstack(outs).T
-
-    return run, F.n_instructions()
+    return accumulated_run(F, np.concatenate([x0, s0]), RK), F.n_instructions()
 
 
 def timed(fn, repeat):

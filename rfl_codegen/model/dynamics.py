@@ -188,7 +188,6 @@ def rnea(chain: Chain, q, dq, ddq, gravity: bool = True) -> ca.SX:
     zero (cheaper than substituting zeros).
     """
     frames = joint_frames(chain)
-    n = chain.n
     zero3 = ca.SX.zeros(3, 1)
     w, dw = zero3, zero3  # angular velocity and acceleration of J_{i-1}, in J_{i-1}
     a = _const(-chain.gravity) if gravity else zero3  # linear acceleration of the origin of J_{i-1}
@@ -207,13 +206,19 @@ def rnea(chain: Chain, q, dq, ddq, gravity: bool = True) -> ca.SX:
         F_list.append(jf.mass * (a_i + ca.mtimes(U, c)))
         N_list.append(ca.mtimes(_const(Ic), dw_i) + _gyro(Ic, P))
         w, dw, a = w_i, dw_i, a_i
+    return ca.vertcat(*backward_pass(frames, q, F_list, N_list, [_const(jf.com) for jf in frames]))
+
+
+def backward_pass(frames, q, F_list, N_list, coms) -> list:
+    """The RNEA's backward recursion: the joint torques (a list) from each link's inertial force and moment about its
+    centre of mass, F_list and N_list, with the centres ``coms`` (constants, or run-time inputs)."""
+    n = len(frames)
     tau = [None] * n
     f_next = n_next = None
     for i in range(n - 1, -1, -1):
         jf = frames[i]
-        c = _const(jf.com)
         f = F_list[i]
-        nn = N_list[i] + ca.cross(c, F_list[i])
+        nn = N_list[i] + ca.cross(coms[i], F_list[i])
         if f_next is not None:
             nxt = frames[i + 1]
             f_par = _rot(nxt, q[i + 1], f_next)
@@ -224,7 +229,7 @@ def rnea(chain: Chain, q, dq, ddq, gravity: bool = True) -> ca.SX:
                 nn = nn + ca.cross(p, f_par)
         tau[i] = ca.dot(_const(jf.axis), nn if jf.revolute else f)
         f_next, n_next = f, nn
-    return ca.vertcat(*tau)
+    return tau
 
 
 def christoffel_coriolis(M: ca.SX, q: ca.SX, dq: ca.SX) -> ca.SX:

@@ -47,8 +47,8 @@ from ..model.dynamics import (
     _gyro_coefficients,
     _origin,
     _products,
-    _rot,
     _rot_T,
+    backward_pass,
     cholesky_solve,
     joint_frames,
     joint_motion,
@@ -169,24 +169,7 @@ def _rnea_k(frames, gravity_vec, links, q, dq, ddq, gravity: bool = True) -> lis
             gyro.append(acc)
         N_list.append(ca.mtimes(I, dw_i) + ca.vertcat(*gyro))
         w, dw, a = w_i, dw_i, a_i
-    tau = [None] * n
-    f_next = n_next = None
-    for i in range(n - 1, -1, -1):
-        jf = frames[i]
-        c = links[i][1]
-        f = F_list[i]
-        nn = N_list[i] + ca.cross(c, F_list[i])
-        if f_next is not None:
-            nxt = frames[i + 1]
-            f_par = _rot(nxt, q[i + 1], f_next)
-            f = f + f_par
-            nn = nn + _rot(nxt, q[i + 1], n_next)
-            p = _origin(nxt, q[i + 1])
-            if p is not None:
-                nn = nn + ca.cross(p, f_par)
-        tau[i] = ca.dot(_const(jf.axis), nn if jf.revolute else f)
-        f_next, n_next = f, nn
-    return tau
+    return backward_pass(frames, q, F_list, N_list, [links[i][1] for i in range(n)])
 
 
 def plant_fd(robot: Robot, layout: tuple[int, ...]) -> ca.Function:
