@@ -125,6 +125,9 @@ RANGE_ENDS = [  # kernel, box at an extreme of the argument, the range's end the
     ("sqrt", iv.sqrt, (0.0, 0.0), 0.0, None),
     ("sq", iv.sq, (-1e-200, 1e-200), 0.0, None),
     ("acosh", iv.acosh, (1.0, 1.0), 0.0, None),
+    # next to an extremum, not on it: the libm value rounds to +-1 and its widening would leave [-1, 1]
+    ("sin", iv.sin, (PI2 - 1e-9, PI2 - 1e-9), None, 1.0),
+    ("cos", iv.cos, (math.pi - 1e-9, math.pi - 1e-9), -1.0, None),
 ]
 
 
