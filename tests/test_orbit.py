@@ -325,3 +325,59 @@ def test_enclosures_go_in_chunks_that_check_the_budget():
     spent = Budget(0.0)
     with pytest.raises(BudgetSpent):
         om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=spent)
+
+
+def _ill_conditioned_samples(n=6, k=12, seed=0):
+    """LMI data of a PUMA-like arm: inertias from 3 kg m^2 at the shoulder to 4e-5 at the wrist (cond 1e5),
+    gains K_P = M Lambda2, K_D = M Lambda1 and a small skew M'."""
+    rng = np.random.default_rng(seed)
+    m = np.array([3.1, 2.0, 0.28, 1.7e-3, 6.4e-4, 4e-5])[:n]
+    R = np.sqrt(np.outer(m, m))
+    out = []
+    for _ in range(k):
+        Q = rng.normal(size=(n, n))
+        M = np.diag(m) * (1 + 0.05 * rng.uniform(-1, 1)) + 0.01 * R * (Q + Q.T)
+        Md = 0.01 * R * (Q - Q.T)
+        out.append(np.concatenate([X.ravel(order="F") for X in (M, Md, 100.0 * M, 20.0 * M)]))
+    return out
+
+
+def test_sdp_solves_ill_conditioned_inertias_and_its_solution_holds_unscaled():
+    """The SDP is solved in coordinates scaled by diag(M)^-1/2: on a PUMA's inertias (cond 1e5) Clarabel stopped
+    with a numerical error at every lambda before, which the certificate reported as 'infeasible'.  The solution
+    mapped back must satisfy the LMI and the gamma bounds of the original data (its residuals, in the original
+    coordinates), and the unscaled program must still fail as it did (else this test proves nothing)."""
+    n = 6
+    S_ = _ill_conditioned_samples(n)
+    dbar = np.array([1.0, 0.75, 0.2, 1.5e-3, 1.2e-3, 1e-5])
+    w, lam = np.ones(2 * n), 3.0
+    status: list = []
+    assert om._solve_sdp_scaled(S_, dbar, lam, w, n, 0.3, [], status) is None and status == ["NumericalError"]
+    status = []
+    sol = om.solve_sdp(S_, dbar, lam, w, n, status=status)
+    assert sol is not None and status == ["Solved"]
+    S, g, mu, gam, s = sol
+    assert np.allclose(S, S.T) and s > 0 and np.all(mu >= 0)
+    for v in S_:
+        M, Md, KP, KD = om.split_data(v, n)
+        P = om.lmi_matrix(M, Md, KP, KD, S, g, mu / 1.3, s, lam * 1.3)
+        scale = np.sqrt(np.abs(np.diag(P)))
+        top = np.linalg.eigvalsh(P / np.outer(scale, scale))[-1]
+        assert top <= 1e-6, f"the LMI fails at a sample after unscaling: lambda_max = {top:.3g}"
+        X = om._X(M, S, g, s)
+        assert np.all(np.linalg.eigvalsh(X) > 0)
+        # within the 2% the verification starts from (verified_gammas tries 1.02 gamma first): an interior-point
+        # solution meets its cones to a tolerance, 0.3% here
+        assert np.all(np.diag(np.linalg.inv(X)) <= gam * 1.02), "gamma_j >= (X^-1)_jj fails after unscaling"
+    assert float(mu @ (1.3 * dbar) ** 2) <= lam * (1 + 1e-6)
+
+
+def test_sdp_failure_is_reported_with_the_solver_status(monkeypatch):
+    """A program the solver cannot solve gives the status in the certificate's reason, never 'infeasible' for a
+    numerical error."""
+    d = make_design(load_robot("pendulum1"), "operating_point", [60.0], [900.0])
+    monkeypatch.setattr(om, "_solve_sdp_scaled", lambda *a: (a[-1].append("NumericalError"), None)[1])
+    res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure("setpoint:0.3", d, 4.0), budget=20,
+                           max_iter=2)
+    assert not res.ok
+    assert "NumericalError" in res.reason and "infeasible" not in res.reason, res.reason

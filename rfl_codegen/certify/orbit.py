@@ -231,8 +231,9 @@ def _affine_columns(fun, nv: int):
     return f0, [fun(np.eye(nv)[i]) - f0 for i in range(nv)]
 
 
-def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=()):
-    """(S, g, mu, gamma, s) minimising weights . gamma on sampled data, or None.
+def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=(), status: list | None = None):
+    """(S, g, mu, gamma, s) minimising weights . gamma on sampled data, or None (``status``, a list: the
+    solver's status is appended to it).
 
     The LMI is imposed with lam (1 + margin), mu / (1 + margin) and dbar (1 + margin), which leaves
     room for the verification's perturbation between samples.  ``starts``: pairs (x0, M) of start states
@@ -244,7 +245,30 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=()):
     columns are the matrices' changes per unit of each variable): building it through a modelling layer took
     90% of the certificate's time.  Nothing of the solution is trusted: the LMI, the gamma bounds and the
     level are verified afterwards.
+
+    The program is solved in joint coordinates scaled by D = diag(mean M_jj)^-1/2 (xi = D zeta): the error
+    dynamics become (D M D) zeta'' + (D K_D D) zeta' + (D K_P D) zeta = D w, the same LMI in the scaled data, and
+    its energy functions map one to one onto the original family (S = D^-1 S~ D^-1, mu_k = mu~_k D_k^2, gamma_j
+    = D_j^2 gamma~_j), so the feasible set is unchanged.  Without it a PUMA, whose wrist inertias are 1e-5 of the
+    shoulder's, stopped Clarabel with a numerical error at every lambda.
     """
+    Dm = np.mean([np.diag(split_data(v, n)[0]) for v in samples], axis=0) if samples else np.ones(n)
+    if not np.all(np.isfinite(Dm)) or np.any(Dm <= 0.0):
+        return None
+    Dv = 1.0 / np.sqrt(Dm)
+    DD = np.outer(Dv, Dv)
+    scaled = [np.concatenate([(X * DD).ravel(order="F") for X in split_data(v, n)]) for v in samples]
+    Dx = np.concatenate([Dv, Dv])
+    out = _solve_sdp_scaled(scaled, np.asarray(dbar, dtype=float) * Dv, lam, np.asarray(weights) * Dx ** 2, n,
+                            margin, [(np.asarray(x0) / Dx, M * DD) for x0, M in starts], status)
+    if out is None:
+        return None
+    S, g, mu, gam, s_ = out
+    return S / DD, g, mu * Dv ** 2, gam * Dx ** 2, s_
+
+
+def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status):
+    """:func:`solve_sdp` on data already scaled."""
     import clarabel
     import scipy.sparse as sp
 
@@ -313,10 +337,17 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=()):
     q[i_gam:] = weights
     settings = clarabel.DefaultSettings()
     settings.verbose = False
+    # 1e-6 rather than Clarabel's 1e-8: the constraints carry a 30% margin and nothing of the solution is trusted
+    # (exo4 (36): 40% fewer iterations, the bound the same to 3e-5)
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-6
     try:
         sol = clarabel.DefaultSolver(sp.csc_matrix((nv, nv)), q, A, b, cones, settings).solve()
-    except Exception:  # noqa: BLE001 - a failed solve is a reported fact, never a certificate
+    except Exception as exc:  # noqa: BLE001 - a failed solve is a reported fact, never a certificate
+        if status is not None:
+            status.append(f"solver error {type(exc).__name__}")
         return None
+    if status is not None:
+        status.append(str(sol.status))
     if str(sol.status) not in ("Solved", "AlmostSolved"):  # verified afterwards either way
         return None
     x = np.asarray(sol.x, dtype=float)
@@ -957,14 +988,18 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
         if budget.spent:
             why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
             break
+        status: list[str] = []
         for lam in cands:
-            s_ = solve_sdp(samples, dsc, lam, weights, n, starts=starts)
+            s_ = solve_sdp(samples, dsc, lam, weights, n, starts=starts, status=status)
             if s_ is not None and (best_s is None or weights @ s_[3] < weights @ best_s[1][3]):
                 best_s = (lam, s_)
         if best_s is None:
-            why, grew = ("no energy function was found for the inertias along the orbit (the semidefinite program is "
-                         "infeasible)"), False
-            its.append({"assumed": T.tolist(), "d_upper": dbar.tolist(), "lmi": "infeasible"})
+            told = sorted(set(status))
+            what = ("is infeasible" if told and all("Infeasible" in x for x in told) else
+                    f"has no solution: the solver reported {', '.join(told) or 'nothing'} at lambda = "
+                    + ", ".join(f"{x:.3g}" for x in cands))
+            why, grew = f"no energy function was found for the inertias along the orbit (the semidefinite program {what})", False
+            its.append({"assumed": T.tolist(), "d_upper": dbar.tolist(), "lmi": "no solution", "solver": told})
             break
         lam, s_ = best_s
         lam_best = lam
