@@ -36,6 +36,7 @@ import math
 import casadi as ca
 import numpy as np
 
+from . import cbackend
 from . import ops as iv
 
 __all__ = [
@@ -211,6 +212,7 @@ class IntervalFunction:
         self.smooth = not (NONSMOOTH & set(ops))
         self.n_work = int(f.sz_w())
         self._prog = prog
+        self._segments = _segments(prog)
 
     def eval_raw(self, lo, hi):
         """Interval evaluation on ``N`` boxes; poisoned (not enclosed) entries are NaN.
@@ -230,6 +232,9 @@ class IntervalFunction:
         if lo.shape != hi.shape or lo.shape[0] != self.n_in:
             raise ValueError(f"expected lo, hi of shape ({self.n_in}, N), got {lo.shape} and {hi.shape}")
         N = lo.shape[1]
+        run_c = cbackend.library()
+        if run_c is not None:
+            return self._eval_c(run_c, lo, hi)
         L = [None] * max(self.n_work, 1)
         H = [None] * max(self.n_work, 1)
         out_lo = np.zeros((self.n_out, N))
@@ -244,6 +249,31 @@ class IntervalFunction:
                     out_lo[o], out_hi[o] = L[a], H[a]
                 else:
                     L[o], H[o] = fn(L[a], H[a], L[b], H[b], c)
+        return out_lo, out_hi
+
+    def _eval_c(self, run_c, lo, hi, max_bytes: int = 1 << 28):
+        """:meth:`eval_raw` with the C kernels for the segments they cover (the same values: cbackend), in batches
+        of boxes that keep the work registers under ``max_bytes``."""
+        N = lo.shape[1]
+        W = max(self.n_work, 1)
+        out_lo, out_hi = np.zeros((self.n_out, N)), np.zeros((self.n_out, N))
+        step = max(1, min(N, max_bytes // (16 * W)))
+        for j0 in range(0, N, step):
+            cols = slice(j0, min(N, j0 + step))
+            il, ih = np.ascontiguousarray(lo[:, cols]), np.ascontiguousarray(hi[:, cols])
+            m = il.shape[1]
+            L, H = np.zeros((W, m)), np.zeros((W, m))
+            ol, oh = np.zeros((self.n_out, m)), np.zeros((self.n_out, m))
+            with np.errstate(all="ignore"):
+                for seg in self._segments:
+                    if seg[0] == "c":
+                        _, op, o, a, b, c = seg
+                        run_c(op.size, op, o, a, b, c, L, H, m, il, ih, ol, oh)
+                        continue
+                    for fn, o, a, b, c in seg[1]:
+                        rl, rh = fn(L[a], H[a], L[b], H[b], c)
+                        L[o], H[o] = rl, rh
+            out_lo[:, cols], out_hi[:, cols] = ol, oh
         return out_lo, out_hi
 
     def eval(self, lo, hi):
@@ -273,6 +303,7 @@ def _unary(kernel):
         return kernel(al, ah)
 
     run.__name__ = kernel.__name__
+    run.kernel = kernel
     return run
 
 
@@ -281,6 +312,7 @@ def _binary(kernel):
         return kernel(al, ah, bl, bh)
 
     run.__name__ = kernel.__name__
+    run.kernel = kernel
     return run
 
 
@@ -289,6 +321,7 @@ def _kernel_const(kernel):
         return kernel(al, ah, c)
 
     run.__name__ = kernel.__name__
+    run.kernel = kernel
     return run
 
 
@@ -296,7 +329,49 @@ def _rconst(kernel):
     def run(bl, bh, _x, _y, c):
         return kernel(c, bl, bh)
 
+    run.__name__ = kernel.__name__
+    run.kernel = kernel
     return run
+
+
+#: the numpy kernels the C backend implements, bit for bit (cbackend, _kernels.c)
+_C_KERNELS = {iv.add: "add", iv.sub: "sub", iv.mul: "mul", iv.div: "div", iv.neg: "neg", iv.sq: "sq",
+              iv.twice: "twice", iv.mul_const: "mul_const", iv.add_const: "add_const", iv.sub_const: "sub_const",
+              iv.rsub_const: "rsub_const", iv.div_const: "div_const", iv.inv: "inv", iv.assign: "assign",
+              iv.sqrt: "sqrt"}
+
+
+def _c_opcode(fn) -> int | None:
+    if fn is _INPUT:
+        return cbackend.OPCODES["INPUT"]
+    if fn is _OUTPUT:
+        return cbackend.OPCODES["OUTPUT"]
+    if fn is _CONST:
+        return cbackend.OPCODES["CONST"]
+    name = _C_KERNELS.get(getattr(fn, "kernel", None))
+    return None if name is None else cbackend.OPCODES[name]
+
+
+def _segments(prog) -> list:
+    """The program cut into maximal runs of instructions the C kernels implement, ("c", op, o, a, b, c) with
+    int32 / float64 arrays, and the rest, ("py", instructions)."""
+    out: list = []
+    for ins in prog:
+        code = _c_opcode(ins[0])
+        kind = "py" if code is None else "c"
+        if not out or out[-1][0] != kind:
+            out.append([kind, []])
+        out[-1][1].append(ins if code is None else (code, ins[1], ins[2], ins[3],
+                                                   0.0 if ins[4] is None else float(ins[4])))
+    segs = []
+    for kind, items in out:
+        if kind == "py":
+            segs.append(("py", items))
+        else:
+            cols = list(zip(*items))
+            segs.append(("c", *(np.ascontiguousarray(cols[k], dtype=np.int32) for k in range(4)),
+                         np.ascontiguousarray(cols[4], dtype=np.float64)))
+    return segs
 
 
 def _specialise(name, a, b, consts):
