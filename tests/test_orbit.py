@@ -342,17 +342,20 @@ def _ill_conditioned_samples(n=6, k=12, seed=0):
     return out
 
 
-def test_sdp_solves_ill_conditioned_inertias_and_its_solution_holds_unscaled():
+@pytest.mark.parametrize("n,common", [(6, False), (4, True), (4, False)])
+def test_sdp_solves_ill_conditioned_inertias_and_its_solution_holds_unscaled(n, common, monkeypatch):
     """The SDP is solved in coordinates scaled by diag(M)^-1/2: on a PUMA's inertias (cond 1e5) Clarabel stopped
     with a numerical error at every lambda before, which the certificate reported as 'infeasible'.  The solution
     mapped back must satisfy the LMI and the gamma bounds of the original data (its residuals, in the original
-    coordinates), and the unscaled program must still fail as it did (else this test proves nothing)."""
-    n = 6
+    coordinates), and the unscaled program must still fail as it did (else this test proves nothing).  Both ways
+    of bounding gamma: bordered cones per sample, or one common matrix below every X(M) (``common``)."""
+    monkeypatch.setattr(om, "COMMON_GAMMA_MAX_JOINTS", n if common else n - 1)
     S_ = _ill_conditioned_samples(n)
-    dbar = np.array([1.0, 0.75, 0.2, 1.5e-3, 1.2e-3, 1e-5])
+    dbar = np.array([1.0, 0.75, 0.2, 1.5e-3, 1.2e-3, 1e-5])[:n]
     w, lam = np.ones(2 * n), 3.0
     status: list = []
-    assert om._solve_sdp_scaled(S_, dbar, lam, w, n, 0.3, [], status) is None and status == ["NumericalError"]
+    if n == 6:
+        assert om._solve_sdp_scaled(S_, dbar, lam, w, n, 0.3, [], status) is None and status == ["NumericalError"]
     status = []
     sol = om.solve_sdp(S_, dbar, lam, w, n, status=status)
     assert sol is not None and status == ["Solved"]

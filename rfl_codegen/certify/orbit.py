@@ -267,16 +267,32 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=(), status: lis
     return S / DD, g, mu * Dv ** 2, gam * Dx ** 2, s_
 
 
-def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status):
-    """:func:`solve_sdp` on data already scaled."""
+#: Up to this many joints the SDP bounds gamma through one common matrix (``_solve_sdp_scaled(common=)``).
+COMMON_GAMMA_MAX_JOINTS = 4
+
+
+def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status, common: bool | None = None):
+    """:func:`solve_sdp` on data already scaled.
+
+    ``common``: bound gamma through one matrix Y <= X(M) at every sample, gamma_j >= (Y^-1)_jj >= (X(M)^-1)_jj
+    (one 2n x 2n cone per sample and 2n bordered ones in all), instead of 2n bordered (2n + 1)-cones per sample:
+    a restriction of the program (its gammas can only be larger; on exo4 (36) the bound is the same to 1e-4).
+    Default: up to :data:`COMMON_GAMMA_MAX_JOINTS` joints, where Clarabel solves it 3-4x faster (exo4's paper
+    run: 0.6 s a solve against 1.9); from 5 joints on it is slower than the bordered cones (the common matrix
+    couples every cone: 22 s against 15 on a 6-joint arm)."""
     import clarabel
     import scipy.sparse as sp
 
+    if common is None:
+        common = n <= COMMON_GAMMA_MAX_JOINTS
     iu, ju = np.triu_indices(n)
     nS = iu.size
-    # x = [S (upper triangle), g, s, mu (n), gamma (2n)]
+    m2 = 2 * n
+    iy, jy = np.triu_indices(m2)
+    # x = [S (upper triangle), g, s, mu (n), gamma (2n)] (+ Y (upper triangle) with ``common``)
     i_g, i_s, i_mu, i_gam = nS, nS + 1, nS + 2, nS + 2 + n
-    nv = i_gam + 2 * n
+    i_Y = i_gam + 2 * n
+    nv = i_Y + (iy.size if common else 0)
     lam_s = lam * (1.0 + margin)
 
     def unpack(x):
@@ -284,10 +300,15 @@ def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status):
         S = np.zeros(x.shape[:-1] + (n, n))
         S[..., iu, ju] = x[..., :nS]
         S[..., ju, iu] = x[..., :nS]
-        return S, x[..., i_g], x[..., i_s], x[..., i_mu:i_gam], x[..., i_gam:]
+        return S, x[..., i_g], x[..., i_s], x[..., i_mu:i_gam], x[..., i_gam:i_Y]
 
     rows_A, rhs, cones = [], [], []
     units = np.vstack([np.zeros(nv), np.eye(nv)])  # x = 0 and each variable alone, one batch
+    Y_u = None
+    if common:
+        Y_u = np.zeros((nv + 1, m2, m2))
+        Y_u[:, iy, jy] = units[:, i_Y:]
+        Y_u[:, jy, iy] = units[:, i_Y:]
 
     def psd(fun):
         """fun(x) >= 0 (a symmetric matrix affine in x, evaluated on a batch of x): s = b - A x, s = svec(fun(x))."""
@@ -314,6 +335,9 @@ def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status):
         psd(neg_lmi)
         S_u, g_u, s_u, _, gam_u = unpack(units)
         X_u = _X(M, S_u, _col(g_u), _col(s_u))  # (nv + 1, 2n, 2n)
+        if common:
+            psd(lambda _x, X_u=X_u: X_u - Y_u)
+            continue
         for j in range(2 * n):
             def bord(_x, X_u=X_u, gam_u=gam_u, j=j):
                 u = np.zeros((1, 2 * n, 1))
@@ -321,6 +345,15 @@ def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status):
                 return _sym(_blk(X_u, u, np.swapaxes(u, -1, -2), gam_u[:, j, None, None]))
 
             psd(bord)
+    if common:
+        _, _, _, _, gam_u = unpack(units)
+        for j in range(2 * n):
+            def bord_y(_x, gam_u=gam_u, j=j):
+                u = np.zeros((1, 2 * n, 1))
+                u[0, j] = 1.0
+                return _sym(_blk(Y_u, u, np.swapaxes(u, -1, -2), gam_u[:, j, None, None]))
+
+            psd(bord_y)
     w = (np.asarray(dbar, dtype=float) * (1.0 + margin)) ** 2
     nonneg(lambda x: np.concatenate([[lam - w @ unpack(x)[3], unpack(x)[2]], unpack(x)[3]]))
     for x0, M in starts:
@@ -334,7 +367,7 @@ def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status):
     A = sp.csc_matrix(np.vstack(rows_A))
     b = np.concatenate(rhs)
     q = np.zeros(nv)
-    q[i_gam:] = weights
+    q[i_gam:i_Y] = weights
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     # 1e-6 rather than Clarabel's 1e-8: the constraints carry a 30% margin and nothing of the solution is trusted
@@ -989,10 +1022,15 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
             break
         status: list[str] = []
-        for lam in cands:
+        for i_lam, lam in enumerate(cands):
+            if i_lam and budget.spent:  # one solve takes 5-15 s on a 6-joint arm: the budget is checked between them
+                break
             s_ = solve_sdp(samples, dsc, lam, weights, n, starts=starts, status=status)
             if s_ is not None and (best_s is None or weights @ s_[3] < weights @ best_s[1][3]):
                 best_s = (lam, s_)
+        if best_s is None and budget.spent:
+            why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
+            break
         if best_s is None:
             told = sorted(set(status))
             what = ("is infeasible" if told and all("Infeasible" in x for x in told) else
