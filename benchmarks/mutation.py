@@ -132,7 +132,8 @@ TESTS = ["tests/test_interval.py", "tests/test_certificate.py", "tests/test_orbi
          "tests/test_containment.py", "tests/test_soundness.py", "tests/test_region.py", "tests/test_tube.py",
          "tests/test_limits.py", "tests/test_orbit_taylor.py", "tests/test_mutation_taylor.py",
          "tests/test_mutation_orbit.py", "tests/test_mutation_tube.py", "tests/test_mutation_result.py",
-         "tests/test_mutation_interval.py"]
+         "tests/test_mutation_interval.py", "tests/test_interval_linalg.py", "tests/test_interval_hyperbolic.py",
+         "tests/test_mutation_ops.py", "tests/test_mutation_linalg.py", "tests/test_mutation_bb.py"]
 
 
 def mutmut(args) -> int:
