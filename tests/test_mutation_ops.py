@@ -384,6 +384,19 @@ def test_atan2_contains_every_angle_and_is_the_corners_hull_off_the_cut(yb, xb):
         assert lo >= min(corners) - 1e-14 and hi <= max(corners) + 1e-14, (lo, hi, corners)
 
 
+@pytest.mark.parametrize("yb,xb,y,x", [((-1.0, 1.0), (0.0, 1.0), 0.0, -0.0), ((0.0, 1.0), (-2.0, -1.0), -0.0, -1.5),
+                                       ((-1.0, 0.0), (-2.0, -1.0), 0.0, -1.5)])
+def test_atan2_holds_the_values_of_signed_zeros(yb, xb, y, x):
+    """-0.0 == 0.0, so a box reaching 0 holds both zeros, and C's atan2 (IEEE 754) tells them apart:
+    atan2(+0, -0) = pi, atan2(-0, x < 0) = -pi, atan2(+0, x < 0) = pi.  Such a box touches the cut, and gets
+    [-pi, pi]."""
+    assert yb[0] <= y <= yb[1] and xb[0] <= x <= xb[1]
+    v = math.atan2(y, x)
+    assert abs(v) == math.pi
+    lo, hi = (float(w[0]) for w in iv.atan2(*(np.array([w]) for w in (*yb, *xb))))
+    assert lo <= v <= hi, f"unsound: atan2({y!r}, {x!r}) = {v} outside [{lo}, {hi}] on y {yb}, x {xb}"
+
+
 # ---------------------------------------------------------------- logic
 
 
