@@ -400,8 +400,19 @@ def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8) -> np.ndarr
     """gamma_j >= (X(M)^-1)_jj on every slab, proved as [[X, u_j], [u_j^T, gamma_j]] >= 0 (inf where not)."""
     S, g, _mu, gam, s = sol
     out = np.empty(2 * n)
+    # the start: the solver's gamma, or (X^-1)_jj at the slab centres where that is larger (the SDP sees samples
+    # only; a guess, proved below)
+    nn = n * n
+    Mc = enc.dc[:nn].reshape(n, n, -1, order="F").transpose(2, 0, 1)
+    with np.errstate(all="ignore"):
+        try:
+            Xi = np.linalg.inv(_X(Mc, np.broadcast_to(S, Mc.shape), g, s))
+            at_centres = np.max(np.diagonal(Xi, axis1=1, axis2=2), axis=0)
+        except np.linalg.LinAlgError:
+            at_centres = np.zeros(2 * n)
+    at_centres = np.where(np.isfinite(at_centres), at_centres, 0.0)
     for j in range(2 * n):
-        gj = max(float(gam[j]), 1e-300) * 1.02
+        gj = max(float(gam[j]), float(at_centres[j]), 1e-300) * 1.02
         for _ in range(tries):
             def bord(v, gj=gj, j=j):
                 u = np.zeros((2 * n, 1))
