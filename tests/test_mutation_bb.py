@@ -28,6 +28,8 @@ KNOWN = [
     ("bump", lambda z: ca.exp(-(z[0] - 0.3) ** 2 - (z[1] + 0.2) ** 2), [-1.0, -1.0], [1.0, 1.0], [1.0], None),
     # (cos x, sin x) on [0, 3]: norm exactly 1 everywhere, components' max 1 (at 0 and pi/2)
     ("circle", lambda z: ca.vertcat(ca.cos(z[0]), ca.sin(z[0])), [0.0], [3.0], [1.0, 1.0], 1.0),
+    # the same circle of radius 1/4: a norm (and components) below 1
+    ("small-circle", lambda z: 0.25 * ca.vertcat(ca.cos(z[0]), ca.sin(z[0])), [0.0], [3.0], [0.25, 0.25], 0.25),
     # x y on [-1, 2] x [-3, 1]: max |x y| = 6 at the vertex (2, -3); (x, y): norm max sqrt(13) at (2, -3)
     ("product", lambda z: ca.vertcat(z[0] * z[1], z[0], z[1]), [-1.0, -3.0], [2.0, 1.0], [6.0, 2.0, 3.0],
      math.sqrt(4 + 9 + 36)),
@@ -125,6 +127,8 @@ def test_input_boxes_are_checked():
     f = _fn(lambda z: z[0] + z[1])
     with pytest.raises(ValueError, match="expected 2 lower and upper values"):
         bound_max_abs(f, [0.0], [1.0])
+    with pytest.raises(ValueError, match="expected 2 lower and upper values"):
+        bound_max_abs(f, [0.0], [1.0, 1.0])
     with pytest.raises(ValueError, match="finite"):
         bound_max_abs(f, [0.0, -np.inf], [1.0, 1.0])
     with pytest.raises(ValueError, match="lo > hi at index 1"):
@@ -137,8 +141,29 @@ def test_input_boxes_are_checked():
 
 
 def test_a_domain_error_is_not_certified_and_the_ratio_is_defined():
-    f = _fn(lambda z: ca.vertcat(ca.sqrt(z[0]), 0 * z[1]))
+    """0.5 sqrt(x) on x in [-1, 1]: undefined for x < 0, so not certified; the points where it is undefined give
+    no lower bound (the lower bound stays at most the maximum 1/2 where it is defined), and the component that is
+    0 everywhere keeps a lower bound 0 and an argmax inside the box."""
+    f = _fn(lambda z: ca.vertcat(0.5 * ca.sqrt(z[0]), 0 * z[1]))
     res = bound_max_abs(f, [-1.0, 0.0], [1.0, 1.0], max_boxes=50, max_seconds=5)
     assert not res.certified and res.upper[0] == np.inf and "domain error" in res.reason
+    assert res.lower[0] <= 0.5 and res.lower[1] == 0.0
+    assert np.all(res.argmax >= [-1.0, 0.0]) and np.all(res.argmax <= [1.0, 1.0])
     assert res.ratio[1] == 1.0  # 0 / 0: the bound is exact
     assert "NOT certified" in repr(res)
+
+
+def test_the_record_holds_every_field_under_its_documented_key():
+    """as_dict (the JSON record of the CLI and reports): the documented keys, each holding the attribute's value."""
+    f = _fn(lambda z: ca.vertcat(z[0] * z[1], z[0]))
+    res = bound_max_abs(f, [-1.0, -3.0], [2.0, 1.0], norm=True, rtol=1e-3, atol=1e-9)
+    d = res.as_dict()
+    assert set(d) == {"upper", "lower", "gap", "ratio", "argmax", "boxes", "active_boxes", "converged", "stopped_by",
+                      "certified", "reason", "seconds", "rtol", "atol", "method", "norm"}
+    assert d["upper"] == list(res.upper) and d["lower"] == list(res.lower) and d["gap"] == list(res.gap)
+    assert d["ratio"] == list(res.ratio) and d["argmax"] == [list(a) for a in res.argmax]
+    assert (d["boxes"], d["active_boxes"], d["converged"], d["stopped_by"]) == (res.boxes, res.active, res.converged,
+                                                                               res.stopped_by)
+    assert (d["certified"], d["reason"], d["seconds"]) == (res.certified, res.reason, res.seconds)
+    assert (d["rtol"], d["atol"], d["method"]) == (1e-3, 1e-9, res.method) and "branch-and-bound" in d["method"]
+    assert set(d["norm"]) == {"upper", "lower", "argmax"} and d["norm"]["argmax"] == list(res.norm_argmax)
