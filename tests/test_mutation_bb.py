@@ -87,6 +87,11 @@ def test_a_budget_stop_keeps_upper_bounds_above_the_maximum():
     assert np.all(res.upper >= exact), f"unsound after a budget stop: {res.upper}"
     res = bound_max_abs(f, lo, hi, rtol=1e-9, max_seconds=0.0, samples=16, local_search=False)
     assert res.stopped_by == "max_seconds" and not res.converged and np.all(res.upper >= exact)
+    # the same scaled by 1/10: bounds below 1 are not "converged" either when the tolerance is not met
+    res = bound_max_abs(_fn(lambda z: 0.1 * ca.sin(5 * z[0]) * ca.cos(3 * z[1])), lo, hi, rtol=1e-9, max_boxes=41,
+                        samples=16, local_search=False)
+    assert not res.converged and res.stopped_by == "max_boxes" and res.upper[0] >= 0.1
+    assert res.upper[0] > (1 + 1e-9) * res.lower[0]
 
 
 def test_a_component_retired_early_keeps_its_bound():
@@ -118,6 +123,10 @@ def test_degenerate_boxes():
     res = bound_max_abs(f, [0.5, 0.25], [0.5, 0.25], rtol=1e-9)
     v = math.sin(0.5) + 0.25
     assert res.lower[0] <= v <= res.upper[0] and res.upper[0] - res.lower[0] <= 1e-14
+    # with no tolerance at all the rounding of the point's enclosure cannot be closed: it stops on "point boxes"
+    res = bound_max_abs(f, [0.5, 0.25], [0.5, 0.25], rtol=0.0, atol=0.0, max_boxes=1000)
+    assert res.stopped_by == "point boxes" and not res.converged and res.boxes == 1
+    assert res.lower[0] <= v <= res.upper[0]
     res = bound_max_abs(f, [-2.0, 0.25], [2.0, 0.25], rtol=1e-6)
     assert res.converged and res.upper[0] >= 1.25 and res.lower[0] <= 1.25
     assert np.all(res.argmax[0][1] == 0.25)
