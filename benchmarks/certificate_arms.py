@@ -165,7 +165,9 @@ def main(argv=None) -> int:
                     verdict = "certified"
                 else:
                     cell, ratio = "", ""
-                    verdict = f"{tc.verdict}: {tc.reasons[0][:160] if tc.reasons else ''}"
+                    # each argument's reason (the small gain's and the orbit's), shortened
+                    verdict = f"{tc.verdict}: " + "; ".join(r[:140] for r in tc.reasons
+                                                            if r.startswith("the ") and "argument" in r[:30])
                 print(f"| {name} | {label} | {verdict} | {cell} | {fmt(worst)} ({k}) | {ratio} | {nb} ({nbis}) | "
                       f"{sec:.1f} | {bl:.2f} | {sec / bl:.1f} |", flush=True)
     print()
