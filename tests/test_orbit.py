@@ -384,3 +384,34 @@ def test_sdp_failure_is_reported_with_the_solver_status(monkeypatch):
                            max_iter=2)
     assert not res.ok
     assert "NumericalError" in res.reason and "infeasible" not in res.reason, res.reason
+
+
+def test_no_sdp_solve_is_started_that_the_budget_cannot_see_through(monkeypatch):
+    """One SDP solve takes 5-15 s on a 6-joint arm: once the budget left is below the last solve's time, no other
+    is started (the certificate ran 70 s at --budget 60 on a UR5), and the verdict says why.  The budget here
+    has 1 ms left once a solve has run; each (failing) solve takes 20 ms: only the first lambda is tried."""
+    d = make_design(load_robot("pendulum1"), "operating_point", [60.0], [900.0])
+    calls = []
+
+    def slow(*a, status=None, **k):
+        import time as _t
+
+        calls.append(a[2])
+        _t.sleep(0.02)
+        if status is not None:
+            status.append("NumericalError")
+        return None
+
+    class Tight(om.Budget):
+        def left(self):
+            return 1e-3 if calls else 1e9
+
+        @property
+        def spent(self):
+            return False
+
+    monkeypatch.setattr(om, "solve_sdp", slow)
+    res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure("setpoint:0.3", d, 4.0),
+                           budget=Tight(1e9), max_iter=2)
+    assert len(calls) == 1, f"{len(calls)} solves started with 1 ms of budget left"
+    assert res.outcome is om.Outcome.BUDGET and "would not see the next SDP solve" in res.reason, res.reason

@@ -993,6 +993,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
     grew = True
     outcome = Outcome.OPEN
     ratios: list[float] = []
+    sdp_seconds = 0.0  # the last SDP solve's duration
     for _k in range(max_iter):
         if budget.spent:
             why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
@@ -1033,14 +1034,23 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
             break
         status: list[str] = []
+        budget_cut = False
         for i_lam, lam in enumerate(cands):
-            if i_lam and budget.spent:  # one solve takes 5-15 s on a 6-joint arm: the budget is checked between them
+            # one solve takes 5-15 s on a 6-joint arm: none is started that the budget would not see to its end
+            # (judged by the last one), and the budget is checked between them
+            if (i_lam or sdp_seconds) and budget.left() < sdp_seconds:
+                budget_cut = True
                 break
+            t_sdp = time.perf_counter()
             s_ = solve_sdp(samples, dsc, lam, weights, n, starts=starts, status=status)
+            sdp_seconds = time.perf_counter() - t_sdp
             if s_ is not None and (best_s is None or weights @ s_[3] < weights @ best_s[1][3]):
                 best_s = (lam, s_)
-        if best_s is None and budget.spent:
-            why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
+        if best_s is None and (budget.spent or budget_cut):
+            why = (f"{budget.describe()} during the orbit certificate's iteration" if budget.spent else
+                   f"the budget's {budget.left():.3g} s left would not see the next SDP solve through (the last took "
+                   f"{sdp_seconds:.3g} s)")
+            outcome, grew = Outcome.BUDGET, False
             break
         if best_s is None:
             told = sorted(set(status))
