@@ -6,7 +6,8 @@ Two parts (``make mutation``; not run in CI, it takes long):
   (an LMI left unverified, the tube's rigorous part dropped, a term of a remainder dropped, d enclosed at
   the orbit only, a term of eta dropped, a centred form with the Jacobian at the centre only) and four in the
   pieces added since (the second-order Taylor form's Hessian at the centre only or dropped, the start's energy
-  at every phase without its cross term, the orbit family declared settled when the nominal orbit is).  Each is
+  at every phase without its cross term, the orbit family declared settled when the nominal orbit is) and two in
+  this session's (the C kernels' sum rounded to nearest, the scaled SDP's gammas mapped back unscaled).  Each is
   applied to a copy of the source tree and the test files named with it are run there: the edit must be
   *killed* (at least one test fails).  Prints one row per edit with the first failing test.
 * ``mutmut``: mutmut (``pip install -e '.[mutation]'``) over the certificate package and the interval
@@ -74,6 +75,14 @@ EDITS = [
      "        + ([slice(2 * n * (1 + P), None)] if P and order == 2 else [])",
      "blocks = [slice(0, 2 * n)]",
      ["tests/test_mutation_orbit.py", "tests/test_orbit_taylor.py", "tests/test_orbit.py"]),
+    # the C kernels' sum without its outward steps (rounded to nearest: no enclosure)
+    ("c-add-not-outward", "rfl_codegen/certify/interval/_kernels.c",
+     "double l = down(La[j] + Lb[j]), h = up(Ha[j] + Hb[j]);", "double l = La[j] + Lb[j], h = Ha[j] + Hb[j];",
+     ["tests/test_interval_c.py"]),
+    # the scaled SDP's gammas mapped back without the scaling (gamma_j >= (X^-1)_jj then fails)
+    ("sdp-gamma-unscaled", "rfl_codegen/certify/orbit.py",
+     "return S / DD, g, mu * Dv ** 2, gam * Dx ** 2, s_", "return S / DD, g, mu * Dv ** 2, gam, s_",
+     ["tests/test_orbit.py"]),
 ]
 
 COPY = ["rfl_codegen", "tests", "templates", "generated", "examples", "docs", "pyproject.toml", "README.md",
@@ -133,7 +142,8 @@ TESTS = ["tests/test_interval.py", "tests/test_certificate.py", "tests/test_orbi
          "tests/test_limits.py", "tests/test_orbit_taylor.py", "tests/test_mutation_taylor.py",
          "tests/test_mutation_orbit.py", "tests/test_mutation_tube.py", "tests/test_mutation_result.py",
          "tests/test_mutation_interval.py", "tests/test_interval_linalg.py", "tests/test_interval_hyperbolic.py",
-         "tests/test_mutation_ops.py", "tests/test_mutation_linalg.py", "tests/test_mutation_bb.py"]
+         "tests/test_mutation_ops.py", "tests/test_mutation_linalg.py", "tests/test_mutation_bb.py",
+         "tests/test_interval_c.py"]
 
 
 def mutmut(args) -> int:
