@@ -318,6 +318,13 @@ def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status, co
         rhs.append(_svec(f0))
         cones.append(clarabel.PSDTriangleConeT(f0.shape[0]))
 
+    S_u, g_u, s_u, _, gam_units = unpack(units)  # each variable's part of the batch ``units``
+
+    def gamma_cones(B_u):
+        """gamma_j >= (B^-1)_jj for each j, B affine in x (given on the batch ``units``)."""
+        for j in range(2 * n):
+            psd(lambda _x, j=j: _bordered(B_u, j, gam_units[:, j]))
+
     def nonneg(fun):
         """fun(x) >= 0 componentwise (affine in x)."""
         f0, cols = _affine_columns(lambda x: np.atleast_1d(fun(x)), nv)
@@ -333,27 +340,13 @@ def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status, co
             return -lmi_matrix(M, Md, KP, KD, S, g, mu / (1.0 + margin), s_, lam_s)
 
         psd(neg_lmi)
-        S_u, g_u, s_u, _, gam_u = unpack(units)
         X_u = _X(M, S_u, _col(g_u), _col(s_u))  # (nv + 1, 2n, 2n)
         if common:
             psd(lambda _x, X_u=X_u: X_u - Y_u)
-            continue
-        for j in range(2 * n):
-            def bord(_x, X_u=X_u, gam_u=gam_u, j=j):
-                u = np.zeros((1, 2 * n, 1))
-                u[0, j] = 1.0
-                return _sym(_blk(X_u, u, np.swapaxes(u, -1, -2), gam_u[:, j, None, None]))
-
-            psd(bord)
+        else:
+            gamma_cones(X_u)
     if common:
-        _, _, _, _, gam_u = unpack(units)
-        for j in range(2 * n):
-            def bord_y(_x, gam_u=gam_u, j=j):
-                u = np.zeros((1, 2 * n, 1))
-                u[0, j] = 1.0
-                return _sym(_blk(Y_u, u, np.swapaxes(u, -1, -2), gam_u[:, j, None, None]))
-
-            psd(bord_y)
+        gamma_cones(Y_u)
     w = (np.asarray(dbar, dtype=float) * (1.0 + margin)) ** 2
     nonneg(lambda x: np.concatenate([[lam - w @ unpack(x)[3], unpack(x)[2]], unpack(x)[3]]))
     for x0, M in starts:
@@ -396,6 +389,15 @@ def _X(M, S, g, s):
     return _blk(np.asarray(S, dtype=float), g * M, g * M, s * M)
 
 
+def _bordered(X, j: int, gam):
+    """[[X, u_j], [u_j^T, gam]] over the last two axes (X (.., m, m), gam a scalar or (..,)): positive
+    semidefinite with X > 0 exactly when gam >= (X^-1)_jj."""
+    X = np.asarray(X, dtype=float)
+    u = np.zeros(X.shape[:-1] + (1,))
+    u[..., j, 0] = 1.0
+    return _sym(_blk(X, u, np.swapaxes(u, -1, -2), np.asarray(gam, dtype=float)[..., None, None]))
+
+
 def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8) -> np.ndarray:
     """gamma_j >= (X(M)^-1)_jj on every slab, proved as [[X, u_j], [u_j^T, gamma_j]] >= 0 (inf where not)."""
     S, g, _mu, gam, s = sol
@@ -415,9 +417,7 @@ def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8) -> np.ndarr
         gj = max(float(gam[j]), float(at_centres[j]), 1e-300) * 1.02
         for _ in range(tries):
             def bord(v, gj=gj, j=j):
-                u = np.zeros((2 * n, 1))
-                u[j] = 1.0
-                return -_sym(np.block([[_X(split_data(v, n)[0], S, g, s), u], [u.T, np.array([[gj]])]]))
+                return -_bordered(_X(split_data(v, n)[0], S, g, s), j, gj)
 
             if np.all(verify_negative(bord, enc) < 0.0):
                 break
@@ -957,6 +957,10 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
     S_n = tl.size
     rng = np.random.default_rng(seed)
 
+    def spent():
+        """(why, outcome, grew) of an iteration the budget ended."""
+        return f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
+
     def enclose_d(T):
         """d over every slab, in chunks of slabs with the budget checked between them (one enclosure of 40,000
         slabs takes tens of seconds)."""
@@ -996,14 +1000,14 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
     sdp_seconds = 0.0  # the last SDP solve's duration
     for _k in range(max_iter):
         if budget.spent:
-            why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
+            why, outcome, grew = spent()
             break
         try:
             lo, hi, m = enclose_d(T)
             dbar = iv.up(m.max(axis=1))
             enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget)
         except BudgetSpent:
-            why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
+            why, outcome, grew = spent()
             break
         if not (np.all(np.isfinite(dbar)) and enc.finite):
             why, grew = "the error dynamics about the computed orbit could not be enclosed over the tube", False
@@ -1031,14 +1035,14 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             es_c = np.array(loop.num_es.map(spick.size)(0.5 * (lo[:loop.nzs, spick] + hi[:loop.nzs, spick])))
             starts = [(es_c[:, i] / kappa, split_data(enc.dc[:, spick[i]], n)[0]) for i in range(spick.size)]
         if budget.spent:
-            why, outcome, grew = f"{budget.describe()} during the orbit certificate's iteration", Outcome.BUDGET, False
+            why, outcome, grew = spent()
             break
         status: list[str] = []
         budget_cut = False
-        for i_lam, lam in enumerate(cands):
+        for lam in cands:
             # one solve takes 5-15 s on a 6-joint arm: none is started that the budget would not see to its end
             # (judged by the last one), and the budget is checked between them
-            if (i_lam or sdp_seconds) and budget.left() < sdp_seconds:
+            if budget.left() < sdp_seconds:  # (left() >= 0: never before the first solve)
                 budget_cut = True
                 break
             t_sdp = time.perf_counter()
@@ -1047,7 +1051,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             if s_ is not None and (best_s is None or weights @ s_[3] < weights @ best_s[1][3]):
                 best_s = (lam, s_)
         if best_s is None and (budget.spent or budget_cut):
-            why = (f"{budget.describe()} during the orbit certificate's iteration" if budget.spent else
+            why = (spent()[0] if budget.spent else
                    f"the budget's {budget.left():.3g} s left would not see the next SDP solve through (the last took "
                    f"{sdp_seconds:.3g} s)")
             outcome, grew = Outcome.BUDGET, False

@@ -212,7 +212,7 @@ class IntervalFunction:
         self.smooth = not (NONSMOOTH & set(ops))
         self.n_work = int(f.sz_w())
         self._prog = prog
-        self._segments = _segments(prog)
+        self._segs = None  # the program in C and numpy segments, cut on the first evaluation with the C kernels
 
     def eval_raw(self, lo, hi):
         """Interval evaluation on ``N`` boxes; poisoned (not enclosed) entries are NaN.
@@ -250,6 +250,12 @@ class IntervalFunction:
                 else:
                     L[o], H[o] = fn(L[a], H[a], L[b], H[b], c)
         return out_lo, out_hi
+
+    @property
+    def _segments(self) -> list:
+        if self._segs is None:
+            self._segs = _segments(self._prog)
+        return self._segs
 
     def _eval_c(self, run_c, lo, hi, max_bytes: int = 1 << 28):
         """:meth:`eval_raw` with the C kernels for the segments they cover (the same values: cbackend), in batches
