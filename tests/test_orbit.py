@@ -79,11 +79,82 @@ def test_lmi_verification_is_sound_and_not_vacuous():
     passed = failed_somewhere = 0
     for s in range(S):
         pts = c[:, s, None] + r[:, s, None] * rng.uniform(-1, 1, (nz, 400))
-        top = max(np.linalg.eigvalsh(fun(J @ p))[-1] for p in pts.T)
+        Dc = 1.0 / np.sqrt(np.abs(np.diag(fun(J @ c[:, s]))))  # the bound is on D fun D (same sign)
+        top = max(np.linalg.eigvalsh(Dc[:, None] * fun(J @ p) * Dc[None])[-1] for p in pts.T)
         assert ub[s] >= top - 1e-12, "the bound is below a sampled eigenvalue"
         passed += ub[s] < 0
         failed_somewhere += top > 0
     assert passed > 0 and failed_somewhere > 0  # both outcomes occur, so the test can fail either way
+
+
+def _affine_lmi_case(seed, nd=6, nz=4, m=5, S=30, scale=0.25):
+    """fun(data) = Z + sum_i data_i L_i with data(z) = J z exactly (no remainder): indefinite directions G_k."""
+    rng = np.random.default_rng(seed)
+    Z = -np.diag(rng.uniform(1, 3, m))
+    L = rng.standard_normal((nd, m, m)) * scale
+    L = 0.5 * (L + L.transpose(0, 2, 1))
+    J = rng.standard_normal((nd, nz))
+
+    def fun(v):
+        return Z + np.einsum("i,ijk->jk", v, L)
+
+    c = rng.standard_normal((nz, S)) * 0.3
+    r = rng.uniform(0.2, 1.0, (nz, S))
+    enc = om.DataEnclosure(J @ c, np.zeros((nd, S)), np.repeat(J[:, :, None], S, axis=2), np.zeros((nd, nz, S)), r)
+    return fun, J, c, r, enc
+
+
+def _vertex_max(fun, J, c, r, s):
+    """The exact max of lambda_max over slab s's box (an affine family: its maximum is at a vertex), under the
+    congruence verify_negative uses (diag of the centre), which keeps the sign."""
+    import itertools
+    C = fun(J @ c[:, s])
+    D = 1.0 / np.sqrt(np.abs(np.diag(C)))
+    return max(np.linalg.eigvalsh(D[:, None] * fun(J @ (c[:, s] + np.array(sg) * r[:, s])) * D[None])[-1]
+               for sg in itertools.product((-1.0, 1.0), repeat=c.shape[0]))
+
+
+def test_lmi_vertex_refinement_is_exact_on_affine_data_and_proves_what_weyl_cannot():
+    """Over a box of z, an affine matrix family has its largest eigenvalue at a vertex: with every direction
+    enumerated, verify_negative's bound equals that maximum (to rounding), never less; Weyl's bound alone
+    (vertices=0) fails slabs that the enumeration proves."""
+    fun, J, c, r, enc = _affine_lmi_case(2, scale=0.1)
+    weyl = om.verify_negative(fun, enc, vertices=0)
+    ref = om.verify_negative(fun, enc)
+    exact = np.array([_vertex_max(fun, J, c, r, s) for s in range(c.shape[1])])
+    assert np.all(ref >= exact - 1e-12), "the refined bound is below the family's largest eigenvalue"
+    # where no stage proved it, every direction was enumerated: the bound is the exact maximum
+    assert np.any(ref >= 0.0) and np.all(ref[ref >= 0.0] <= exact[ref >= 0.0] + 1e-8)
+    gained = (weyl >= 0.0) & (ref < 0.0)
+    assert gained.sum() >= 10, f"the enumeration proved no slab Weyl's bound left open ({gained.sum()})"
+    assert np.all(exact[ref < 0.0] < 0.0)
+
+
+def test_lmi_vertex_refinement_is_sound_with_a_remainder_and_partial_enumeration():
+    """With the centred form's remainder (rc, Jr) and fewer enumerated directions than live ones, the bound
+    stays above lambda_max at random points and corners of every slab (the data drawn inside its enclosure)."""
+    rng = np.random.default_rng(7)
+    nd, nz, m, S = 6, 5, 4, 25
+    fun, J, c, r, _ = _affine_lmi_case(9, nd=nd, nz=nz, m=m, S=S, scale=0.12)
+    rc = rng.uniform(0.0, 0.05, (nd, S))
+    Jr = rng.uniform(0.0, 0.05, (nd, nz, S))
+    enc = om.DataEnclosure(J @ c, rc, np.repeat(J[:, :, None], S, axis=2), Jr, r)
+    for vert in (0, 2, 3, 6):
+        ub = om.verify_negative(fun, enc, vertices=vert)
+        for s in range(S):
+            C = fun(J @ c[:, s])
+            D = 1.0 / np.sqrt(np.abs(np.diag(C)))
+            u = np.sign(rng.standard_normal((nz, 300))) * (rng.random((nz, 300)) < 0.7) + \
+                rng.uniform(-1, 1, (nz, 300)) * 0.3
+            u = np.clip(u, -1, 1)
+            for k in range(u.shape[1]):
+                dz = u[:, k] * r[:, s]
+                # a data value the enclosure admits: centre, Jacobian in [J - Jr, J + Jr], plus a remainder in rc
+                Jk = J + Jr[:, :, s] * rng.uniform(-1, 1, (nd, nz))
+                v = J @ c[:, s] + Jk @ dz + rc[:, s] * rng.uniform(-1, 1, nd)
+                top = np.linalg.eigvalsh(D[:, None] * fun(v) * D[None])[-1]
+                assert ub[s] >= top - 1e-12, f"vertices={vert}: bound {ub[s]} below a sampled eigenvalue {top}"
+    assert np.any(om.verify_negative(fun, enc) < om.verify_negative(fun, enc, vertices=0))
 
 
 def test_lmi_matrix_is_the_derivative_of_the_energy():

@@ -178,18 +178,33 @@ def _affine_parts(fun, nd):
     return z, np.stack([fun(np.eye(nd)[i]) - z for i in range(nd)])
 
 
-def verify_negative(fun, enc: DataEnclosure):
+#: Most directions of a slab's box whose vertices :func:`verify_negative` enumerates (2^m eigenvalue problems a slab).
+VERTEX_DIRECTIONS = 6
+
+
+def verify_negative(fun, enc: DataEnclosure, vertices: int = VERTEX_DIRECTIONS):
     """Per slab, an upper bound on lambda_max(D fun(data(z)) D) over the slab (negative: proved there).
 
     ``fun`` is affine in the data: fun = Z + sum_i data_i L_i.  With the centred form of the data,
-    fun(data(z)) = C + Delta, C = Z + sum_i dc_i L_i, and entrywise
+    fun(data(z)) = C + sum_k (z_k - c_k) G_k + E, G_k = sum_i Jm_ik L_i, and entrywise
 
-        |Delta| <= R = sum_i rc_i |L_i| + sum_k delta_k |sum_i Jm_ik L_i| + sum_k delta_k sum_i Jr_ik |L_i|
+        |sum_k (z_k - c_k) G_k| <= sum_k delta_k |G_k|,
+        |E| <= R_E = sum_i rc_i |L_i| + sum_k delta_k sum_i Jr_ik |L_i|
 
-    (the middle term keeps the entries of M that move together coherent), so lambda_max <=
-    lambda_max(C) + ||R||_2 by Weyl's inequality.  D = diag(|C_ii|)^-1/2 is a congruence: it keeps
+    (G_k keeps the entries of M that move together coherent), so lambda_max <= lambda_max(C) + ||R||_2 with
+    R = sum_k delta_k |G_k| + R_E by Weyl's inequality.  D = diag(|C_ii|)^-1/2 is a congruence: it keeps
     each eigenvalue's sign and balances the units.  A margin of 1e-10 ||.||_F covers the rounding of
     the (backward stable) eigenvalue solver and of forming C and R.
+
+    On a slab where that bound is not negative, the ``vertices`` directions k with the largest delta_k ||G_k||
+    (up to :data:`VERTEX_DIRECTIONS`, typically the plant's parameters, whose G_k are indefinite: Weyl charges
+    each in full although it moves the top eigenvalue little) are taken exactly instead: lambda_max is convex in
+    the matrix, so over the box of those z_k its affine part C + sum_k (z_k - c_k) G_k has its largest eigenvalue
+    at a vertex, and
+
+        lambda_max <= max over the 2^m vertices of lambda_max(C + sum_k +-delta_k G_k) + ||R_E + rest||_2
+
+    with the other directions in ``rest`` as above.  The smaller of the two bounds is returned.
     """
     nd = enc.dc.shape[0]
     z, Li = _affine_parts(fun, nd)
@@ -200,18 +215,43 @@ def verify_negative(fun, enc: DataEnclosure):
     dc, rc = enc.dc[used], enc.rc[used]
     Jm, Jr, delta = enc.Jm[used][:, live], enc.Jr[used][:, live], enc.delta[live]
     C = z[None] + np.einsum("is,ijk->sjk", dc, Li, optimize=True)
-    R = np.einsum("is,ijk->sjk", rc, aL, optimize=True)
-    coh = np.einsum("iks,ijm->skjm", Jm, Li, optimize=True)  # (S, k, m, m)
-    R += np.einsum("ks,skjm->sjm", delta, np.abs(coh), optimize=True)
-    R += np.einsum("is,ijm->sjm", np.einsum("ks,iks->is", delta, Jr), aL, optimize=True)
+    RE = np.einsum("is,ijk->sjk", rc, aL, optimize=True)
+    RE += np.einsum("is,ijm->sjm", np.einsum("ks,iks->is", delta, Jr), aL, optimize=True)
+    coh = np.einsum("iks,ijm->skjm", Jm, Li, optimize=True)  # (S, k, m, m): G_k per slab
+    dG = np.abs(coh) * delta.T[:, :, None, None]  # delta_k |G_k|
+    R = RE + dG.sum(axis=1)
     dg = np.abs(np.einsum("sii->si", C))
     D = 1.0 / np.sqrt(np.maximum(dg, 1e-300 + 1e-30 * dg.max(axis=1, keepdims=True)))
-    C = C * D[:, :, None] * D[:, None, :]
-    R = R * D[:, :, None] * D[:, None, :]
+    DD = D[:, :, None] * D[:, None, :]
+    C, R, RE = C * DD, R * DD, RE * DD
+
+    def fro(A):
+        return np.sqrt((A * A).sum(axis=(-2, -1)))
+
+    def norm2(A):  # an upper bound on ||A||_2 of entrywise non-negative matrices
+        return np.minimum(np.sqrt(A.sum(axis=-2).max(axis=-1) * A.sum(axis=-1).max(axis=-1)), fro(A)) * (1 + 1e-12)
+
     top = np.linalg.eigvalsh(C)[:, -1]
-    rn = np.minimum(np.sqrt(R.sum(axis=1).max(axis=1) * R.sum(axis=2).max(axis=1)),
-                    np.sqrt((R * R).sum(axis=(1, 2)))) * (1 + 1e-12)
-    return top + rn + 1e-10 * (np.sqrt((C * C).sum(axis=(1, 2))) + np.sqrt((R * R).sum(axis=(1, 2))))
+    out = top + norm2(R) + 1e-10 * (fro(C) + fro(R))
+    mmax = min(int(vertices), live.size)
+    for m in sorted({min(2, mmax), min(4, mmax), mmax} - {0}):  # 4, 16, then 64 vertices, on the slabs still open
+        bad = np.flatnonzero(out >= 0.0)
+        if not bad.size:
+            break
+        Gb = coh[bad] * delta.T[bad][:, :, None, None] * DD[bad][:, None]  # delta_k G_k, scaled, (B, k, m, m)
+        pick = np.argsort(-fro(Gb), axis=1)[:, :m]  # per slab, the directions taken exactly
+        take = np.zeros(Gb.shape[:2], dtype=bool)
+        np.put_along_axis(take, pick, True, axis=1)
+        rest = RE[bad] + np.where(take[:, :, None, None], 0.0, dG[bad] * DD[bad][:, None]).sum(axis=1)
+        Gp = np.take_along_axis(Gb, pick[:, :, None, None], axis=1)  # (B, m, m, m)
+        signs = np.array(np.meshgrid(*([[-1.0, 1.0]] * m), indexing="ij")).reshape(m, -1).T  # (2^m, m)
+        best = np.full(bad.size, -np.inf)
+        for chunk in np.array_split(np.arange(bad.size), max(1, bad.size * signs.shape[0] // 20000)):
+            V = C[bad[chunk]][:, None] + np.einsum("vk,bkij->bvij", signs, Gp[chunk], optimize=True)
+            best[chunk] = np.linalg.eigvalsh(V)[..., -1].max(axis=1)
+        refined = best + norm2(rest) + 1e-10 * (fro(C[bad]) + fro(Gp).sum(axis=1) + fro(rest))
+        out[bad] = np.minimum(out[bad], refined)
+    return out
 
 
 def _svec(A: np.ndarray) -> np.ndarray:
