@@ -373,6 +373,41 @@ def test_d_takes_the_taylor_form_where_its_program_is_small(monkeypatch):
     assert widths[0] <= widths[2], widths  # the Taylor form no wider than the mean-value form here
 
 
+def test_data_to_second_order_in_the_parameters_contains_sampled_data_and_is_tighter():
+    """The LMI data of a 3-link arm under mass=0.05, over slabs of a set-point's orbit family and a tube: the form
+    second-order in the parameters (enclose_data's ``second``) contains data(z) at random points and corners of
+    each box, as the centred form dc +- rc + [Jm +- Jr] (z - c) it states, and its parameter columns' radius times
+    delta is at least 5x below the mean-value form's (J over the whole box loses the cancellation)."""
+    import pathlib
+    d = make_design(load_robot(str(pathlib.Path(__file__).parent.parent / "examples" / "planar3.toml")))
+    ref = ReferenceEnclosure("setpoint:" + ",".join(repr(float(x)) for x in d.lin.point.q_l), d, 10.0)
+    loop = om.OrbitLoop(d, "taylor_pd", Uncertainty(mass=0.05), ref)
+    assert loop.data_second is not None
+    orbit = om.compute_orbit(loop.parts, ref, loop.point, 1.0, loop.par_nominal, live=loop.live)
+    tl, th, piece = om._slabs_of(orbit)
+    pick = np.linspace(0, tl.size - 1, 12).astype(int)
+    T = np.array([0.003, 0.008, 0.02, 0.025, 0.07, 0.2])
+    lo, hi = loop.boxes(orbit, tl[pick], th[pick], piece[pick], 1.0, T)
+    mv = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt)
+    so = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, second=loop.data_second)
+    c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
+    rng = np.random.default_rng(2)
+    for s in range(pick.size):
+        u = rng.uniform(-1, 1, (lo.shape[0], 60))
+        u[:, :20] = np.sign(u[:, :20])  # corners too
+        pts = c[:, s, None] + u * (0.5 * (hi - lo))[:, s, None]
+        vals = np.array(loop.num_data.map(pts.shape[1])(pts))
+        dz = (pts - c[:, s, None])[loop.wrt]
+        for enc in (mv, so):
+            dev = np.abs(vals - enc.dc[:, s, None] - enc.Jm[:, :, s] @ dz)
+            allow = enc.rc[:, s, None] + enc.Jr[:, :, s] @ np.abs(dz)
+            assert np.all(dev <= allow * (1 + 1e-9) + 1e-13), f"slab {s}: data outside its enclosure"
+    kp = np.flatnonzero(np.isin(loop.wrt, loop.i_par + loop.live))
+    spread_mv = np.einsum("iks,ks->is", mv.Jr[:, kp], mv.delta[kp]) + mv.rc
+    spread_so = np.einsum("iks,ks->is", so.Jr[:, kp], so.delta[kp]) + so.rc
+    assert spread_so.max() * 5 <= spread_mv.max(), (spread_so.max(), spread_mv.max())
+
+
 def test_enclosures_go_in_chunks_that_check_the_budget():
     """The slabs are enclosed in chunks with the budget checked before each: the chunks cover every slab once, in
     order, the chunked data enclosure equals the whole one, and a spent budget stops it (BudgetSpent), so that a

@@ -148,16 +148,30 @@ def _chunks(S: int, budget: Budget | None = None, first: int = 512):
         a = b
 
 
-def enclose_data(f: IntervalFunction, nd: int, lo, hi, wrt=None, budget: Budget | None = None) -> DataEnclosure:
+def enclose_data(f: IntervalFunction, nd: int, lo, hi, wrt=None, budget: Budget | None = None,
+                 second=None) -> DataEnclosure:
     """The mean-value form of data(z) over boxes [lo, hi]; f evaluates [data; vec(d data / dz[wrt])].
 
     ``wrt``: the inputs the Jacobian is taken with respect to (default: all); the boxes must be points in the
     others (checked), so the form is data(c) + J (z - c) over those alone, and the enclosure's Jacobian and
     delta have a row per input of ``wrt``.  With a ``budget``, the boxes go in chunks (:func:`_chunks`) with the
     budget checked before each (:class:`~.tube.BudgetSpent`).
+
+    ``second`` = (u, H): inputs u (of ``wrt``) taken to second order, H the interval program of the upper triangle
+    of each data entry's Hessian in u (rows: entry-major, then the pairs a <= b of ``np.triu_indices``).  Then
+
+        data(u, v) = data(c_u, v) + J_u(c_u, v) (u - c_u) + 1/2 (u - c_u)^T H(X) (u - c_u)      (Taylor in u)
+        data(c_u, v) = data(c) + J_v(c_u, X_v) (v - c_v)                                          (mean value in v)
+
+    so the Jacobian (every column) is enclosed over the box with u at its centre, and the remainder's bound
+    1/2 sum_ab |H_ab(X)| delta_a delta_b goes into rc.  Where data's first-order terms in u nearly cancel across
+    large ones (the LMI's stiffness along a family of orbits parametrised by the plant: the orbit's sensitivities
+    to the parameters solve the variational equation), J_u over the whole box loses the cancellation: on a 3-link
+    arm under mass=0.05, J_u's radius is 100x its sampled spread, the form above 10x below it.
     """
     if budget is not None:
-        parts = [enclose_data(f, nd, lo[:, cols], hi[:, cols], wrt) for cols in _chunks(lo.shape[1], budget)]
+        parts = [enclose_data(f, nd, lo[:, cols], hi[:, cols], wrt, second=second)
+                 for cols in _chunks(lo.shape[1], budget)]
         return DataEnclosure(*(np.concatenate([getattr(p, k) for p in parts], axis=-1)
                                for k in ("dc", "rc", "Jm", "Jr", "delta")))
     wrt, fixed = varying_inputs(lo.shape[0], wrt)
@@ -165,11 +179,29 @@ def enclose_data(f: IntervalFunction, nd: int, lo, hi, wrt=None, budget: Budget 
     c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
     S = lo.shape[1]
     nz = wrt.size
-    bl, bh = f.eval(np.hstack([c, lo]), np.hstack([c, hi]))
+    blo, bhi = lo, hi
+    if second is not None:
+        u = np.asarray(second[0], dtype=int)
+        if not np.all(np.isin(u, wrt)):
+            raise ValueError("enclose_data: the second-order inputs must be among wrt")
+        blo, bhi = lo.copy(), hi.copy()
+        blo[u], bhi[u] = c[u], c[u]
+    bl, bh = f.eval(np.hstack([c, blo]), np.hstack([c, bhi]))
     cl, ch = bl[:nd, :S], bh[:nd, :S]
     Jl = bl[nd:, S:].reshape(nz, nd, S).transpose(1, 0, 2)  # column-major vec of the (nd, nz) Jacobian
     Jh = bh[nd:, S:].reshape(nz, nd, S).transpose(1, 0, 2)
-    return DataEnclosure(0.5 * (cl + ch), iv.up(0.5 * (ch - cl)), 0.5 * (Jl + Jh), iv.up(0.5 * (Jh - Jl)),
+    rc = iv.up(0.5 * (ch - cl))
+    if second is not None:
+        hl, hh = second[1].eval(lo, hi)
+        iu, ju = np.triu_indices(u.size)
+        habs = np.maximum(np.abs(hl), np.abs(hh)).reshape(nd, iu.size, S)
+        habs[~np.isfinite(habs)] = np.inf
+        du = iv.up(np.maximum(hi[u] - c[u], c[u] - lo[u]))  # (nu, S)
+        # 1/2 sum_ab H_ab da db over the upper triangle: the diagonal's 1/2, each off-diagonal pair twice
+        w = iv.up(np.where(iu == ju, 0.5, 1.0)[:, None] * iv.up(du[iu] * du[ju]))  # (npair, S)
+        r2 = iv.up(np.einsum("ips,ps->is", habs, w) * (1 + 1e-12))
+        rc = iv.up(rc + r2)
+    return DataEnclosure(0.5 * (cl + ch), rc, 0.5 * (Jl + Jh), iv.up(0.5 * (Jh - Jl)),
                          iv.up(np.maximum(hi[wrt] - c[wrt], c[wrt] - lo[wrt])))
 
 
@@ -182,7 +214,7 @@ def _affine_parts(fun, nd):
 VERTEX_DIRECTIONS = 6
 
 
-def verify_negative(fun, enc: DataEnclosure, vertices: int = VERTEX_DIRECTIONS):
+def verify_negative(fun, enc: DataEnclosure, vertices: int = VERTEX_DIRECTIONS, witnesses: dict | None = None):
     """Per slab, an upper bound on lambda_max(D fun(data(z)) D) over the slab (negative: proved there).
 
     ``fun`` is affine in the data: fun = Z + sum_i data_i L_i.  With the centred form of the data,
@@ -205,6 +237,10 @@ def verify_negative(fun, enc: DataEnclosure, vertices: int = VERTEX_DIRECTIONS):
         lambda_max <= max over the 2^m vertices of lambda_max(C + sum_k +-delta_k G_k) + ||R_E + rest||_2
 
     with the other directions in ``rest`` as above.  The smaller of the two bounds is returned.
+
+    ``witnesses``: a dict that receives, for each slab left unproved, a data vector of the slab's box (its centred
+    form's linear part at a corner: the signs of the enumerated vertex with the largest eigenvalue, the others by
+    v^T G_k v, v its top eigenvector), where the matrix is largest to first order: a sample for the next SDP.
     """
     nd = enc.dc.shape[0]
     z, Li = _affine_parts(fun, nd)
@@ -251,7 +287,32 @@ def verify_negative(fun, enc: DataEnclosure, vertices: int = VERTEX_DIRECTIONS):
             best[chunk] = np.linalg.eigvalsh(V)[..., -1].max(axis=1)
         refined = best + norm2(rest) + 1e-10 * (fro(C[bad]) + fro(Gp).sum(axis=1) + fro(rest))
         out[bad] = np.minimum(out[bad], refined)
+    if witnesses is not None:
+        _witnesses(witnesses, np.flatnonzero(out >= 0.0), C, coh, delta, DD, enc, live, mmax)
     return out
+
+
+def _witnesses(into: dict, bad, C, coh, delta, DD, enc: DataEnclosure, live, m: int) -> None:
+    """:func:`verify_negative`'s ``witnesses`` for the slabs ``bad``."""
+    if not bad.size:
+        return
+    G = coh[bad] * delta.T[bad][:, :, None, None] * DD[bad][:, None]  # (B, k, m, m)
+    sg = np.ones(G.shape[:2])
+    if m:
+        pick = np.argsort(-np.sqrt((G * G).sum(axis=(-2, -1))), axis=1)[:, :m]
+        Gp = np.take_along_axis(G, pick[:, :, None, None], axis=1)
+        signs = np.array(np.meshgrid(*([[-1.0, 1.0]] * m), indexing="ij")).reshape(m, -1).T
+        V = C[bad][:, None] + np.einsum("vk,bkij->bvij", signs, Gp, optimize=True)
+        top = np.linalg.eigvalsh(V)[..., -1].argmax(axis=1)
+        Vb = V[np.arange(bad.size), top]
+    else:
+        Vb = C[bad]
+    v = np.linalg.eigh(Vb)[1][..., -1]  # (B, m)
+    sg = np.where(np.einsum("bi,bkij,bj->bk", v, G, v) >= 0.0, 1.0, -1.0)
+    if m:
+        np.put_along_axis(sg, pick, signs[top], axis=1)
+    for i, s in enumerate(bad):
+        into[int(s)] = enc.dc[:, s] + enc.Jm[:, live, s] @ (sg[i] * enc.delta[live, s])
 
 
 def _svec(A: np.ndarray) -> np.ndarray:
@@ -438,8 +499,9 @@ def _bordered(X, j: int, gam):
     return _sym(_blk(X, u, np.swapaxes(u, -1, -2), np.asarray(gam, dtype=float)[..., None, None]))
 
 
-def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8) -> np.ndarray:
-    """gamma_j >= (X(M)^-1)_jj on every slab, proved as [[X, u_j], [u_j^T, gamma_j]] >= 0 (inf where not)."""
+def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8, bisect: int = 3) -> np.ndarray:
+    """gamma_j >= (X(M)^-1)_jj on every slab, proved as [[X, u_j], [u_j^T, gamma_j]] >= 0 (inf where not); from
+    the solver's value up by 1.5x steps, the last step narrowed by ``bisect`` geometric bisections (to 1.05x)."""
     S, g, _mu, gam, s = sol
     out = np.empty(2 * n)
     # the start: the solver's gamma, or (X^-1)_jj at the slab centres where that is larger (the SDP sees samples
@@ -453,17 +515,28 @@ def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8) -> np.ndarr
         except np.linalg.LinAlgError:
             at_centres = np.zeros(2 * n)
     at_centres = np.where(np.isfinite(at_centres), at_centres, 0.0)
+    def proved(j, gj):
+        def bord(v):
+            return -_bordered(_X(split_data(v, n)[0], S, g, s), j, gj)
+
+        return bool(np.all(verify_negative(bord, enc) < 0.0))
+
     for j in range(2 * n):
         gj = max(float(gam[j]), float(at_centres[j]), 1e-300) * 1.02
+        failed = None  # the largest gamma tried that was not proved
         for _ in range(tries):
-            def bord(v, gj=gj, j=j):
-                return -_bordered(_X(split_data(v, n)[0], S, g, s), j, gj)
-
-            if np.all(verify_negative(bord, enc) < 0.0):
+            if proved(j, gj):
                 break
-            gj *= 1.5
+            failed, gj = gj, gj * 1.5
         else:
             gj = math.inf
+        if failed is not None and math.isfinite(gj):  # a 1.5x step: narrow it (geometric bisection, 3 steps)
+            for _ in range(bisect):
+                mid = math.sqrt(failed * gj)
+                if proved(j, mid):
+                    gj = mid
+                else:
+                    failed = mid
         out[j] = gj
     return out
 
@@ -710,6 +783,9 @@ def _hermite(kn, t, k0, k1):
 MAX_TAYLOR_FIRST = 30_000
 #: The most Hessian entries (outputs x pairs of inputs) for the Taylor form in the tube too.
 MAX_HESSIAN_ENTRIES = 400
+#: The largest program (entries x parameter pairs) of the LMI data's Hessian in the parameters (enclose_data's
+#: ``second``); a 6-joint arm under mass factors has 144 x 21.
+MAX_DATA_HESSIAN_ENTRIES = 4000
 
 
 def _d_form(f: ca.Function, n: int, u, v):
@@ -815,6 +891,16 @@ class OrbitLoop:
                            self.i_xi + np.arange(2 * n))
         self.iv_data = IntervalFunction(ca.Function("data_jac", [z], [ca.vertcat(data, ca.vec(ca.densify(
             ca.jacobian(data, z[self.wrt.tolist()]))))]))
+        # the data to second order in the live parameters (enclose_data's ``second``), where that program stays small
+        self.data_second = None
+        ip = (self.i_par + self.live).tolist()
+        iu, ju = np.triu_indices(len(ip))
+        if ip and self.ndata * iu.size <= MAX_DATA_HESSIAN_ENTRIES:
+            Jp = ca.densify(ca.jacobian(data, z[ip]))
+            H = ca.densify(ca.jacobian(ca.vec(Jp), z[ip]))  # row i + nd a, column b: d2 data_i / dp_a dp_b
+            nd = self.ndata
+            self.data_second = (np.asarray(ip, dtype=int), IntervalFunction(ca.Function("data_hess_p", [z], [
+                ca.vertcat(*[H[i + nd * int(a), int(b)] for i in range(nd) for a, b in zip(iu, ju)])])))
         self.num_d = ca.Function("d_num", [z], [d])
         self.num_data = ca.Function("data_num", [z], [data])
         zs = z[:self.nzs]
@@ -945,11 +1031,38 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
     res = None
     for sub in (1, 4, 16):  # finer slabs when the tube does not close: d's enclosure shrinks with them
         res = _iterate(loop, orbit, _slabs_of(orbit, sub), alpha, x0, phases, budget, max_iter, inflate, seed)
-        if res.outcome is not Outcome.OPEN or not res.tube_grew:
+        if res.outcome is not Outcome.OPEN or not res.tube_grew or sub == 16:
+            break
+        T = np.asarray(res.iterations[-1]["assumed"], dtype=float) if res.iterations else None
+        if T is not None and not _finer_helps(loop, orbit, alpha, sub, T):
+            res.reason += (" (finer slabs were not tried: 4x finer, d's largest enclosure shrinks by less than 10% at "
+                           "the last tube, as where d comes from the parameter box or the tube rather than the time "
+                           "slabs)")
             break
     res.starts = starts  # a constant reference: every start time is the t = 0 one shifted (time invariance)
     res.seconds = time.perf_counter() - t_start
     return res
+
+
+def _finer_helps(loop: OrbitLoop, orbit: Orbit, alpha: float, sub: int, T: np.ndarray, top: int = 8) -> bool:
+    """Whether 4x finer slabs shrink d's largest enclosure by 10% or more at the tube T: the slabs carrying each
+    joint's largest d (``top`` per joint) are cut in 4 and enclosed again.  A pass at 4x the slabs costs 4x; where
+    d comes from the parameter box or the tube, not from the slabs' time width, it cannot close the tube."""
+    tl, th, piece = _slabs_of(orbit, sub)
+    lo, hi = loop.boxes(orbit, tl, th, piece, alpha, T)
+    dl, dh = loop.f_d.enclose(lo, hi)[:2]
+    m = np.maximum(np.abs(dl), np.abs(dh))
+    m[~np.isfinite(m)] = np.inf
+    big = np.unique(np.argsort(-m, axis=1)[:, :top])
+    f = np.arange(4)[None] / 4.0
+    h = (th - tl)[big, None]
+    tl4, th4 = (tl[big, None] + h * f).ravel(), (tl[big, None] + h * (f + 0.25)).ravel()
+    th4 = np.where(np.tile(np.arange(4), big.size) == 3, np.repeat(th[big], 4), th4)
+    lo4, hi4 = loop.boxes(orbit, tl4, th4, np.repeat(piece[big], 4), alpha, T)
+    dl4, dh4 = loop.f_d.enclose(lo4, hi4)[:2]
+    m4 = np.maximum(np.abs(dl4), np.abs(dh4))
+    m4[~np.isfinite(m4)] = np.inf
+    return bool(np.any(m4.max(axis=1) < 0.9 * m.max(axis=1)))
 
 
 def _start_level(x0: np.ndarray, enc: DataEnclosure, S, g, sc, n: int, kappa: float) -> float:
@@ -1045,7 +1158,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
         try:
             lo, hi, m = enclose_d(T)
             dbar = iv.up(m.max(axis=1))
-            enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget)
+            enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget, second=loop.data_second)
         except BudgetSpent:
             why, outcome, grew = spent()
             break
@@ -1138,12 +1251,13 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             S_, g_, mu_, _gam, sc_ = s_
             return lmi_matrix(*split_data(v, n), S_, g_, mu_, sc_, lam)
 
-        worst = verify_negative(fun, enc)
+        wit: dict = {}
+        worst = verify_negative(fun, enc, witnesses=wit)
         bad = np.flatnonzero(worst >= 0.0)
-        if bad.size:  # the LMI fails between samples: those slabs become samples, and the step is redone
+        if bad.size:  # the LMI fails between samples: the worst corners of those slabs become samples, step redone
             it["lmi"] = f"not verified on {bad.size} of {worst.size} slabs"
             its.append(it)
-            samples_extra += [enc.dc[:, i] for i in bad[np.argsort(-worst[bad])][:8]]
+            samples_extra += [wit[int(i)] for i in bad[np.argsort(-worst[bad])][:8]]
             if len(samples_extra) > 40:
                 why, grew = ("no energy function was verified for the inertias along the orbit (the semidefinite "
                              "program's solutions fail the verification between samples)"), False
