@@ -343,3 +343,54 @@ def test_riccati_reordering_failure_is_a_reported_fact(tmp_path):
         d = make_design(robot, np.zeros(2), omega=[om, om])
         c = certify(d.gains["taylor_pd"], xi_bar=1.0)
         assert isinstance(c.riccati.reason, str)
+
+
+def test_orbit_split_when_the_whole_box_fails_covers_the_box_and_keeps_the_largest_bound(monkeypatch):
+    """When the orbit argument does not close on the whole parameter box, it is run on each half along every live
+    parameter: the sub-boxes are the 2^L halves (they cover the box), the bound is the elementwise largest over
+    them, and one sub-box that fails fails the split (its reason in the orbit's)."""
+    import types
+
+    from rfl_codegen.certify import tracking as tr
+    from rfl_codegen.certify.orbit import OrbitResult
+    from rfl_codegen.certify.tube import Outcome
+
+    d = make_design(load_robot("pendulum1"))
+    unc = Uncertainty(mass=0.2, payload=0.1)
+    boxes, fail_at = [], [None]
+
+    def fake(design, name, u, ref, alpha=1.0, budget=None, x0_box=None, starts="reference", par_box=None, **kw):
+        if par_box is None:
+            return OrbitResult(Outcome.OPEN, "no self-consistent tube: the bound grows", tube_grew=True, seconds=0.01)
+        lo, hi = (np.asarray(x, dtype=float) for x in par_box)
+        boxes.append((lo.copy(), hi.copy()))
+        if fail_at[0] == len(boxes):
+            return OrbitResult(Outcome.OPEN, "sub-box reason", seconds=0.01)
+        b = 1e-16 * (1.0 + np.sum(lo) + 2.0 * np.sum(hi))  # differs per sub-box, below small gain's (~1e-12 here)
+        return OrbitResult(Outcome.CLOSED, "", np.array([b]), np.array([2 * b]), np.array([b / 2, b]),
+                           np.array([b / 2, b]), np.array([0.1]), np.array([0.05]), 3.0, 10, [],
+                           types.SimpleNamespace(t_b=0.0, settle=1e-12), 0.01, level=0.5, V0=0.0)
+
+    monkeypatch.setattr(tr, "certify_orbit", fake)
+    ref = "setpoint:" + repr(float(d.lin.point.q_l[0]))
+    c = certify_tracking(d, "taylor_pd", ref, unc, budget=60.0, find_amplitude=False)
+    from rfl_codegen.certify.closed_loop import law_parts
+    lo, hi = law_parts(d, "taylor_pd", unc).par_box
+    live = np.flatnonzero(hi > lo)
+    assert live.size == 2 and len(boxes) == 4
+    mid = 0.5 * (lo + hi)
+    halves = {tuple(bool(b[0][k] == mid[k]) for k in live) for b in boxes}
+    assert halves == {(False, False), (False, True), (True, False), (True, True)}  # every quarter, once
+    for blo, bhi in boxes:
+        assert np.all(blo >= lo) and np.all(bhi <= hi)
+        assert np.allclose(bhi[live] - blo[live], 0.5 * (hi - lo)[live])
+    want = max(1e-16 * (1.0 + np.sum(b[0]) + 2.0 * np.sum(b[1])) for b in boxes)
+    assert c.method == "orbit"
+    assert c.tracking_bound[0] == pytest.approx(want, rel=1e-12) and c.velocity_bound[0] == pytest.approx(2 * want)
+    assert any("split in halves" in x for x in c.notes)
+    boxes.clear()
+    fail_at[0] = 3
+    c2 = certify_tracking(d, "taylor_pd", ref, unc, budget=60.0, find_amplitude=False)
+    assert len(boxes) == 3
+    assert c2.method != "orbit" and all(a["method"] != "orbit" for a in c2.alternatives)
+    assert not any("split in halves" in x for x in c2.notes)
