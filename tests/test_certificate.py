@@ -386,7 +386,8 @@ def test_orbit_split_when_the_whole_box_fails_covers_the_box_and_keeps_the_large
         assert np.allclose(bhi[live] - blo[live], 0.5 * (hi - lo)[live])
     want = max(1e-16 * (1.0 + np.sum(b[0]) + 2.0 * np.sum(b[1])) for b in boxes)
     assert c.method == "orbit"
-    assert c.tracking_bound[0] == pytest.approx(want, rel=1e-12) and c.velocity_bound[0] == pytest.approx(2 * want)
+    assert c.tracking_bound[0] == pytest.approx(want, rel=1e-12, abs=0)  # abs=0: approx's default 1e-12 would pass all
+    assert c.velocity_bound[0] == pytest.approx(2 * want, rel=1e-12, abs=0)
     assert any("split in halves" in x for x in c.notes)
     boxes.clear()
     fail_at[0] = 3
