@@ -617,7 +617,7 @@ def _buffered(f: ca.Function):
 
 
 def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fast: float = 1e-3,
-                  h_slow: float = 1e-2, budget: Budget | None = None, live=None, h_mid: float = 1e-3,
+                  h_slow: float = 1e-2, budget: Budget | None = None, live=None, h_mid: float = 1e-2,
                   order: int = 1) -> Orbit | None:
     """Integrate the loop at parameters ``par`` from a start on the reference until periodic (or at rest);
     None if it does not settle.  ``live`` (indices of parameters): integrate the forward sensitivities to them too,
@@ -728,7 +728,9 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
     gap_x = np.max(np.abs(Xall[:2 * n] - Nall[:2 * n]), axis=0)
     settle = float(np.max(gap_x[grid >= t_b])) if np.any(grid >= t_b) else 0.0
     # knots h_fast apart while the start's transient is fast (the first t_fast), h_mid apart after it: the
-    # settling tail is smooth, and e_s is only a guess (its defect is in d)
+    # settling tail is smooth, and e_s is only a guess (its defect is in d).  h_mid = 10 ms rather than 1 ms: a
+    # 3-link arm's set-point under mass=0.025 on 430 slabs instead of 2500, 5.6 CPU s instead of 12.7, the bound
+    # 0.2% wider; exo4's paper run 0.02% wider
     t_fast = min(t_b, 0.2)
     kt = np.linspace(0.0, t_fast, int(math.ceil(t_fast / h_fast)) + 1)
     if t_b > t_fast:
