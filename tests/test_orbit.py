@@ -521,3 +521,43 @@ def test_no_sdp_solve_is_started_that_the_budget_cannot_see_through(monkeypatch)
                            budget=Tight(1e9), max_iter=2)
     assert len(calls) == 1, f"{len(calls)} solves started with 1 ms of budget left"
     assert res.outcome is om.Outcome.BUDGET and "would not see the next SDP solve" in res.reason, res.reason
+
+
+def test_verified_gammas_are_sound_narrowed_to_5_percent_and_check_the_budget():
+    """gamma_j >= (X(M)^-1)_jj for every M of each slab's enclosure (sampled); after a failed 1.5x step the value
+    is narrowed by bisection to within 1.06x of the smallest gamma the verification proves (found here by a fine
+    search with verify_negative itself); a spent budget stops it (BudgetSpent)."""
+    from rfl_codegen.certify.tube import Budget, BudgetSpent
+
+    n = 3
+    rng = np.random.default_rng(11)
+    samples = _ill_conditioned_samples(n, k=6)
+    sol = om.solve_sdp(samples, np.array([1.0, 0.75, 0.2]), 3.0, np.ones(2 * n), n)
+    assert sol is not None
+    S, g, _mu, _gam, s = sol
+    dc = np.array(samples).T  # (nd, S): the slabs' centres
+    rc = np.zeros_like(dc)
+    rc[:n * n] = 0.02 * np.abs(dc[:n * n]) + 1e-6  # M known to 2% per entry
+    nd, Sn = dc.shape
+    enc = om.DataEnclosure(dc, rc, np.zeros((nd, 1, Sn)), np.zeros((nd, 1, Sn)), np.zeros((1, Sn)))
+    gam = om.verified_gammas(sol, enc, n)
+    assert np.all(np.isfinite(gam))
+    for k in range(Sn):
+        for _ in range(50):
+            E = rng.uniform(-1, 1, (n, n)) * rc[:n * n, k].reshape(n, n, order="F")
+            M = dc[:n * n, k].reshape(n, n, order="F") + 0.5 * (E + E.T)
+            assert np.all(np.diag(np.linalg.inv(om._X(M, S, g, s))) <= gam), "gamma below (X^-1)_jj"
+
+    def proves(j, gj):
+        return bool(np.all(om.verify_negative(
+            lambda v: -om._bordered(om._X(om.split_data(v, n)[0], S, g, s), j, gj), enc) < 0.0))
+
+    for j in range(2 * n):
+        lo_, hi_ = gam[j] / 2.0, gam[j]
+        assert proves(j, hi_)
+        for _ in range(30):
+            mid = np.sqrt(lo_ * hi_)
+            lo_, hi_ = (lo_, mid) if proves(j, mid) else (mid, hi_)
+        assert gam[j] <= 1.06 * hi_ or gam[j] <= 1.0201 * max(_gam[j], 0.0) + 1e-300, (j, gam[j], hi_)
+    with pytest.raises(BudgetSpent):
+        om.verified_gammas(sol, enc, n, budget=Budget(0.0))

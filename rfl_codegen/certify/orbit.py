@@ -499,9 +499,12 @@ def _bordered(X, j: int, gam):
     return _sym(_blk(X, u, np.swapaxes(u, -1, -2), np.asarray(gam, dtype=float)[..., None, None]))
 
 
-def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8, bisect: int = 3) -> np.ndarray:
+def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8, bisect: int = 3,
+                    budget: Budget | None = None) -> np.ndarray:
     """gamma_j >= (X(M)^-1)_jj on every slab, proved as [[X, u_j], [u_j^T, gamma_j]] >= 0 (inf where not); from
-    the solver's value up by 1.5x steps, the last step narrowed by ``bisect`` geometric bisections (to 1.05x)."""
+    the solver's value up by 1.5x steps, the last step narrowed by ``bisect`` geometric bisections (to 1.05x).
+    With a ``budget``, it is checked before each verification (:class:`~.tube.BudgetSpent`): on a 7-joint arm one
+    takes seconds."""
     S, g, _mu, gam, s = sol
     out = np.empty(2 * n)
     # the start: the solver's gamma, or (X^-1)_jj at the slab centres where that is larger (the SDP sees samples
@@ -516,6 +519,9 @@ def verified_gammas(sol, enc: DataEnclosure, n: int, tries: int = 8, bisect: int
             at_centres = np.zeros(2 * n)
     at_centres = np.where(np.isfinite(at_centres), at_centres, 0.0)
     def proved(j, gj):
+        if budget is not None:
+            budget.check()
+
         def bord(v):
             return -_bordered(_X(split_data(v, n)[0], S, g, s), j, gj)
 
@@ -1052,8 +1058,8 @@ def _finer_helps(loop: OrbitLoop, orbit: Orbit, alpha: float, sub: int, T: np.nd
     d comes from the parameter box or the tube, not from the slabs' time width, it cannot close the tube."""
     tl, th, piece = _slabs_of(orbit, sub)
     lo, hi = loop.boxes(orbit, tl, th, piece, alpha, T)
-    dl, dh = loop.f_d.enclose(lo, hi)[:2]
-    m = np.maximum(np.abs(dl), np.abs(dh))
+    gl, gh = loop.f_d.enclose(lo, hi)[:2]
+    m = np.maximum(np.abs(gl), np.abs(gh))
     m[~np.isfinite(m)] = np.inf
     big = np.unique(np.argsort(-m, axis=1)[:, :top])
     f = np.arange(4)[None] / 4.0
@@ -1254,6 +1260,9 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             return lmi_matrix(*split_data(v, n), S_, g_, mu_, sc_, lam)
 
         wit: dict = {}
+        if budget.spent:
+            why, outcome, grew = spent()
+            break
         worst = verify_negative(fun, enc, witnesses=wit)
         bad = np.flatnonzero(worst >= 0.0)
         if bad.size:  # the LMI fails between samples: the worst corners of those slabs become samples, step redone
@@ -1265,7 +1274,12 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
                              "program's solutions fail the verification between samples)"), False
                 break
             continue
-        gam = verified_gammas(s_, enc, n) * kappa ** 2
+        try:
+            gam = verified_gammas(s_, enc, n, budget=budget) * kappa ** 2
+        except BudgetSpent:
+            why, outcome, grew = spent()
+            its.append(it)
+            break
         if not np.all(np.isfinite(gam)):
             why, grew = "the energy function is not shown positive definite over the tube", False
             its.append(it)
