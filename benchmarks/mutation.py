@@ -6,8 +6,10 @@ Two parts (``make mutation``; not run in CI, it takes long):
   (an LMI left unverified, the tube's rigorous part dropped, a term of a remainder dropped, d enclosed at
   the orbit only, a term of eta dropped, a centred form with the Jacobian at the centre only) and four in the
   pieces added since (the second-order Taylor form's Hessian at the centre only or dropped, the start's energy
-  at every phase without its cross term, the orbit family declared settled when the nominal orbit is) and two in
-  this session's (the C kernels' sum rounded to nearest, the scaled SDP's gammas mapped back unscaled).  Each is
+  at every phase without its cross term, the orbit family declared settled when the nominal orbit is) two for the
+  C kernels and the scaled SDP (the kernels' sum rounded to nearest, the gammas mapped back unscaled), and three
+  since (the LMI verification's vertex bound without its remainder, the LMI data's second-order form without its
+  Hessian, the parameter box's split keeping the smallest bound).  Each is
   applied to a copy of the source tree and the test files named with it are run there: the edit must be
   *killed* (at least one test fails).  Prints one row per edit with the first failing test.
 * ``mutmut``: mutmut (``pip install -e '.[mutation]'``) over the certificate package and the interval
@@ -37,7 +39,7 @@ PY = sys.executable
 # (name, file, the text replaced, its replacement, the test files that must kill it)
 EDITS = [
     ("lmi-unverified", "rfl_codegen/certify/orbit.py",
-     "worst = verify_negative(fun, enc)", "worst = verify_negative(fun, enc) * 0.0 - 1.0",
+     "worst = verify_negative(fun, enc, witnesses=wit)", "worst = verify_negative(fun, enc, witnesses=wit) * 0.0 - 1.0",
      ["tests/test_soundness.py", "tests/test_orbit.py"]),
     ("xi-dropped", "rfl_codegen/certify/orbit.py",
      "tube = iv.up(es_max + new)", "tube = es_max",
@@ -83,6 +85,18 @@ EDITS = [
     ("sdp-gamma-unscaled", "rfl_codegen/certify/orbit.py",
      "return S / DD, g, mu * Dv ** 2, gam * Dx ** 2, s_", "return S / DD, g, mu * Dv ** 2, gam, s_",
      ["tests/test_orbit.py"]),
+    # the LMI verification's vertex bound without the directions it does not enumerate and the remainder
+    ("vertex-rest-dropped", "rfl_codegen/certify/orbit.py",
+     "refined = best + norm2(rest) + ", "refined = best + 0.0 * norm2(rest) + ",
+     ["tests/test_orbit.py"]),
+    # the LMI data's second-order form in the parameters without its Hessian remainder
+    ("data-second-remainder-dropped", "rfl_codegen/certify/orbit.py",
+     "rc = iv.up(rc + r2)", "rc = iv.up(rc + 0.0 * r2)",
+     ["tests/test_orbit.py"]),
+    # the parameter box's split reporting the smallest bound over its sub-boxes instead of the largest
+    ("split-keeps-the-smallest", "rfl_codegen/certify/tracking.py",
+     "worst = t if worst is None else np.maximum(worst, t)", "worst = t if worst is None else np.minimum(worst, t)",
+     ["tests/test_certificate.py"]),
 ]
 
 COPY = ["rfl_codegen", "tests", "templates", "generated", "examples", "docs", "pyproject.toml", "README.md",
