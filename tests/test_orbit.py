@@ -382,14 +382,14 @@ def test_data_to_second_order_in_the_parameters_contains_sampled_data_and_is_tig
     d = make_design(load_robot(str(pathlib.Path(__file__).parent.parent / "examples" / "planar3.toml")))
     ref = ReferenceEnclosure("setpoint:" + ",".join(repr(float(x)) for x in d.lin.point.q_l), d, 10.0)
     loop = om.OrbitLoop(d, "taylor_pd", Uncertainty(mass=0.05), ref)
-    assert loop.data_second is not None
+    assert loop.data_second() is not None
     orbit = om.compute_orbit(loop.parts, ref, loop.point, 1.0, loop.par_nominal, live=loop.live)
     tl, th, piece = om._slabs_of(orbit)
     pick = np.linspace(0, tl.size - 1, 12).astype(int)
     T = np.array([0.003, 0.008, 0.02, 0.025, 0.07, 0.2])
     lo, hi = loop.boxes(orbit, tl[pick], th[pick], piece[pick], 1.0, T)
     mv = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt)
-    so = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, second=loop.data_second)
+    so = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, second=loop.data_second())
     c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
     rng = np.random.default_rng(2)
     for s in range(pick.size):

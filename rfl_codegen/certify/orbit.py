@@ -792,8 +792,8 @@ MAX_TAYLOR_FIRST = 30_000
 #: The most Hessian entries (outputs x pairs of inputs) for the Taylor form in the tube too.
 MAX_HESSIAN_ENTRIES = 400
 #: The largest program (entries x parameter pairs) of the LMI data's Hessian in the parameters (enclose_data's
-#: ``second``); a 6-joint arm under mass factors has 144 x 21.
-MAX_DATA_HESSIAN_ENTRIES = 4000
+#: ``second``): a 4-joint arm under mass factors has 64 x 10 (6 s to build), a 6-joint one 144 x 21 (38 s).
+MAX_DATA_HESSIAN_ENTRIES = 1000
 
 
 def _d_form(f: ca.Function, n: int, u, v):
@@ -899,16 +899,9 @@ class OrbitLoop:
                            self.i_xi + np.arange(2 * n))
         self.iv_data = IntervalFunction(ca.Function("data_jac", [z], [ca.vertcat(data, ca.vec(ca.densify(
             ca.jacobian(data, z[self.wrt.tolist()]))))]))
-        # the data to second order in the live parameters (enclose_data's ``second``), where that program stays small
-        self.data_second = None
-        ip = (self.i_par + self.live).tolist()
-        iu, ju = np.triu_indices(len(ip))
-        if ip and self.ndata * iu.size <= MAX_DATA_HESSIAN_ENTRIES:
-            Jp = ca.densify(ca.jacobian(data, z[ip]))
-            H = ca.densify(ca.jacobian(ca.vec(Jp), z[ip]))  # row i + nd a, column b: d2 data_i / dp_a dp_b
-            nd = self.ndata
-            self.data_second = (np.asarray(ip, dtype=int), IntervalFunction(ca.Function("data_hess_p", [z], [
-                ca.vertcat(*[H[i + nd * int(a), int(b)] for i in range(nd) for a, b in zip(iu, ju)])])))
+        # the data to second order in the live parameters (enclose_data's ``second``): built on first use
+        self._data_expr = (z, data)
+        self._data_second = False
         self.num_d = ca.Function("d_num", [z], [d])
         self.num_data = ca.Function("data_num", [z], [data])
         zs = z[:self.nzs]
@@ -920,6 +913,23 @@ class OrbitLoop:
             ca.vec(ca.mtimes(es, es.T)), ca.mtimes([es.T, Mqd, des]), ca.mtimes([des.T, Mqd, des]))]),
             wrt=self.wrt_es)
         self.num_es = ca.Function("e_s_num", [zs], [ca.vertcat(es, des)])
+
+    def data_second(self):
+        """(inputs, program) of the LMI data's Hessian in the live parameters for :func:`enclose_data`'s ``second``,
+        built on the first call (seconds on a 4-joint arm: only where the first-order form fails); None without
+        live parameters or above :data:`MAX_DATA_HESSIAN_ENTRIES` (a 6-joint arm's took 38 s to build)."""
+        if self._data_second is False:
+            self._data_second = None
+            z, data = self._data_expr
+            ip = (self.i_par + self.live).tolist()
+            iu, ju = np.triu_indices(len(ip))
+            if ip and self.ndata * iu.size <= MAX_DATA_HESSIAN_ENTRIES:
+                Jp = ca.densify(ca.jacobian(data, z[ip]))
+                H = ca.densify(ca.jacobian(ca.vec(Jp), z[ip]))  # row i + nd a, column b: d2 data_i / dp_a dp_b
+                nd = self.ndata
+                self._data_second = (np.asarray(ip, dtype=int), IntervalFunction(ca.Function("data_hess_p", [z], [
+                    ca.vertcat(*[H[i + nd * int(a), int(b)] for i in range(nd) for a, b in zip(iu, ju)])])))
+        return self._data_second
 
     def boxes(self, orbit: Orbit, tl, th, piece, alpha: float, T: np.ndarray):
         """Input boxes for slabs [tl, th] inside knot pieces ``piece`` (index of the piece's first knot)."""
@@ -1159,6 +1169,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
     outcome = Outcome.OPEN
     ratios: list[float] = []
     sdp_seconds = 0.0  # the last SDP solve's duration
+    use_second = False  # the LMI data to second order in the parameters: once the first-order form has failed
     for _k in range(max_iter):
         if budget.spent:
             why, outcome, grew = spent()
@@ -1166,7 +1177,8 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
         try:
             lo, hi, m = enclose_d(T)
             dbar = iv.up(m.max(axis=1))
-            enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget, second=loop.data_second)
+            enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget,
+                               second=loop.data_second() if use_second else None)
         except BudgetSpent:
             why, outcome, grew = spent()
             break
@@ -1259,12 +1271,25 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             S_, g_, mu_, _gam, sc_ = s_
             return lmi_matrix(*split_data(v, n), S_, g_, mu_, sc_, lam)
 
-        wit: dict = {}
         if budget.spent:
             why, outcome, grew = spent()
             break
-        worst = verify_negative(fun, enc, witnesses=wit)
-        bad = np.flatnonzero(worst >= 0.0)
+        while True:
+            wit: dict = {}
+            worst = verify_negative(fun, enc, witnesses=wit)
+            bad = np.flatnonzero(worst >= 0.0)
+            if not bad.size or use_second or loop.data_second() is None:
+                break
+            # the data to second order in the parameters (tighter where their first-order terms cancel), from here on
+            use_second = True
+            try:
+                enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget, second=loop.data_second())
+            except BudgetSpent:
+                enc = None
+                break
+        if enc is None:
+            why, outcome, grew = spent()
+            break
         if bad.size:  # the LMI fails between samples: the worst corners of those slabs become samples, step redone
             it["lmi"] = f"not verified on {bad.size} of {worst.size} slabs"
             its.append(it)
