@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 
 import casadi as ca
 import numpy as np
@@ -485,7 +486,7 @@ def test_sdp_failure_is_reported_with_the_solver_status(monkeypatch):
     """A program the solver cannot solve gives the status in the certificate's reason, never 'infeasible' for a
     numerical error."""
     d = make_design(load_robot("pendulum1"), "operating_point", [60.0], [900.0])
-    monkeypatch.setattr(om, "_solve_sdp_scaled", lambda *a: (a[-1].append("NumericalError"), None)[1])
+    monkeypatch.setattr(om, "_solve_sdp_scaled", lambda *a, **k: (a[-1].append("NumericalError"), None)[1])
     res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure("setpoint:0.3", d, 4.0), budget=20,
                            max_iter=2)
     assert not res.ok
@@ -561,3 +562,30 @@ def test_verified_gammas_are_sound_narrowed_to_5_percent_and_check_the_budget():
         assert gam[j] <= 1.06 * hi_ or gam[j] <= 1.0201 * max(_gam[j], 0.0) + 1e-300, (j, gam[j], hi_)
     with pytest.raises(BudgetSpent):
         om.verified_gammas(sol, enc, n, budget=Budget(0.0))
+
+
+def test_sdp_solve_stops_at_its_time_limit_and_the_verdict_is_budget_spent(monkeypatch):
+    """A 7-joint SDP solve takes tens of seconds: the solver gets the budget left as its time limit (Clarabel stops
+    with MaxTime, no solution is used), and a solve stopped so makes the verdict 'budget spent', not 'no solution'."""
+    n = 6
+    samples = _ill_conditioned_samples(n, k=40)
+    dbar = np.array([1.0, 0.75, 0.2, 1.5e-3, 1.2e-3, 1e-5])
+    status: list = []
+    t0 = time.perf_counter()
+    assert om.solve_sdp(samples, dbar, 3.0, np.ones(2 * n), n, status=status, time_limit=0.05) is None
+    assert status == ["MaxTime"] and time.perf_counter() - t0 < 5.0
+    status = []
+    assert om.solve_sdp(samples[:4], dbar, 3.0, np.ones(2 * n), n, status=status) is not None  # solvable at all
+    seen = []
+
+    def capped(*a, status=None, time_limit=None, **k):
+        seen.append(time_limit)
+        status.append("MaxTime")
+        return None
+
+    monkeypatch.setattr(om, "solve_sdp", capped)
+    d = make_design(load_robot("pendulum1"), "operating_point", [60.0], [900.0])
+    res = om.certify_orbit(d, "taylor_pd", Uncertainty(), ReferenceEnclosure("setpoint:0.3", d, 4.0), budget=30.0,
+                           max_iter=2)
+    assert seen and all(t is not None and 0.0 < t <= 30.0 for t in seen)
+    assert res.outcome is om.Outcome.BUDGET and "stopped at the budget's end" in res.reason, res.reason

@@ -332,7 +332,8 @@ def _affine_columns(fun, nv: int):
     return f0, [fun(np.eye(nv)[i]) - f0 for i in range(nv)]
 
 
-def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=(), status: list | None = None):
+def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=(), status: list | None = None,
+              time_limit: float | None = None):
     """(S, g, mu, gamma, s) minimising weights . gamma on sampled data, or None (``status``, a list: the
     solver's status is appended to it).
 
@@ -341,6 +342,8 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=(), status: lis
     (in the program's scaled units) and the inertia there, each constrained to V(x0) = 1/2 x0^T X(M) x0
     <= 1 / (1 + margin), so that the level set V <= 1 holds the starts (every phase of a periodic
     reference); V(t0) is then verified rigorously over the slabs (``_start_level``), never taken from here.
+    ``time_limit`` (seconds): the solver stops there (status ``MaxTime``, no solution): a 7-joint solve takes
+    tens of seconds, which no budget check between solves can cut short.
 
     The program goes to Clarabel in its own conic form (every constraint is affine in the variables, so its
     columns are the matrices' changes per unit of each variable): building it through a modelling layer took
@@ -361,7 +364,8 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=(), status: lis
     scaled = [np.concatenate([(X * DD).ravel(order="F") for X in split_data(v, n)]) for v in samples]
     Dx = np.concatenate([Dv, Dv])
     out = _solve_sdp_scaled(scaled, np.asarray(dbar, dtype=float) * Dv, lam, np.asarray(weights) * Dx ** 2, n,
-                            margin, [(np.asarray(x0) / Dx, M * DD) for x0, M in starts], status)
+                            margin, [(np.asarray(x0) / Dx, M * DD) for x0, M in starts], status,
+                            time_limit=time_limit)
     if out is None:
         return None
     S, g, mu, gam, s_ = out
@@ -372,7 +376,8 @@ def solve_sdp(samples, dbar, lam, weights, n, margin=0.3, starts=(), status: lis
 COMMON_GAMMA_MAX_JOINTS = 4
 
 
-def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status, common: bool | None = None):
+def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status, common: bool | None = None,
+                      time_limit: float | None = None):
     """:func:`solve_sdp` on data already scaled.
 
     ``common``: bound gamma through one matrix Y <= X(M) at every sample, gamma_j >= (Y^-1)_jj >= (X(M)^-1)_jj
@@ -467,6 +472,8 @@ def _solve_sdp_scaled(samples, dbar, lam, weights, n, margin, starts, status, co
     # 1e-6 rather than Clarabel's 1e-8: the constraints carry a 30% margin and nothing of the solution is trusted
     # (exo4 (36): 40% fewer iterations, the bound the same to 3e-5)
     settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-6
+    if time_limit is not None:
+        settings.time_limit = float(max(time_limit, 0.05))
     try:
         sol = clarabel.DefaultSolver(sp.csc_matrix((nv, nv)), q, A, b, cones, settings).solve()
     except Exception as exc:  # noqa: BLE001 - a failed solve is a reported fact, never a certificate
@@ -1219,12 +1226,14 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
                 budget_cut = True
                 break
             t_sdp = time.perf_counter()
-            s_ = solve_sdp(samples, dsc, lam, weights, n, starts=starts, status=status)
+            s_ = solve_sdp(samples, dsc, lam, weights, n, starts=starts, status=status, time_limit=budget.left())
             sdp_seconds = time.perf_counter() - t_sdp
             if s_ is not None and (best_s is None or weights @ s_[3] < weights @ best_s[1][3]):
                 best_s = (lam, s_)
-        if best_s is None and (budget.spent or budget_cut):
+        timed_out = "MaxTime" in status  # the solver stopped at the budget's end
+        if best_s is None and (budget.spent or budget_cut or timed_out):
             why = (spent()[0] if budget.spent else
+                   f"the SDP solver stopped at the budget's end ({sdp_seconds:.3g} s into a solve)" if timed_out else
                    f"the budget's {budget.left():.3g} s left would not see the next SDP solve through (the last took "
                    f"{sdp_seconds:.3g} s)")
             outcome, grew = Outcome.BUDGET, False
