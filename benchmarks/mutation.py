@@ -43,7 +43,7 @@ EDITS = [
      ["tests/test_soundness.py", "tests/test_orbit.py"]),
     ("xi-dropped", "rfl_codegen/certify/orbit.py",
      "tube = iv.up(es_max + new)", "tube = es_max",
-     ["tests/test_containment.py", "tests/test_orbit.py"]),
+     ["tests/test_containment.py", "tests/test_orbit.py", "tests/test_soundness.py"]),
     ("sampled-offsets-dropped", "rfl_codegen/certify/sampled.py",
      "extra = iv.up(self.Bu @ dqb + self.Du @ ddqb)[:, None]", "extra = np.zeros((n, 1))",
      ["tests/test_containment.py", "tests/test_sampled.py"]),

@@ -126,3 +126,30 @@ def test_random_chain_sine_every_phase_and_plant_inside_the_bound(seed):
         assert np.all(we <= b + TOL), f"unsound: plant {s} reaches {we} > certified {b} ({spec}, seed {seed})"
         worst = np.maximum(worst, we)
     assert np.all(worst > 1e-5) and np.all(b > 0)  # non-trivial
+
+
+def test_three_link_set_point_under_a_mass_box_holds_at_every_vertex_plant():
+    """The 3-link arm of examples/planar3.toml at its design point under mass=0.025, by the orbit argument on the
+    whole box (its LMI proved by the vertex bound, its data to second order in the parameters): DOP853 runs of the
+    8 vertex plants and 2 interior ones stay inside the bound, the energy function's xi is a visible part of it
+    (not only the enclosed family of orbits), and the bound is within 1.35x of the worst plant (so the test bites:
+    without its xi the bound, [5.00, 9.52, 15.0] mrad, is below the vertex plants' [5.02, 9.61, 15.1])."""
+    import itertools
+    import pathlib
+
+    robot = load_robot(str(pathlib.Path(__file__).resolve().parent.parent / "examples" / "planar3.toml"))
+    d = make_design(robot)
+    spec = "setpoint:" + ",".join(repr(float(x)) for x in d.lin.point.q_l)
+    r = om.certify_orbit(d, "taylor_pd", Uncertainty(mass=0.025), ReferenceEnclosure(spec, d, 10.0), budget=300.0)
+    assert r.ok, r.reason
+    b = np.asarray(r.tracking_bound)
+    assert np.all(r.xi_bound[:3] > 0.03 * r.es_max[:3]), (r.xi_bound, r.es_max)
+    rng = np.random.default_rng(3)
+    plants = [np.array(v) for v in itertools.product((0.975, 1.025), repeat=3)] + list(rng.uniform(0.975, 1.025, (2, 3)))
+    worst = np.zeros(3)
+    for s in plants:
+        we, _ = Loop(payload_robot(robot, s, 0.0), d, "taylor_pd", spec).worst(0.0, 6.0)
+        assert np.all(we <= b + TOL), f"unsound: plant {s} reaches {we} > certified {b}"
+        worst = np.maximum(worst, we)
+    assert np.all(worst > 1e-3)
+    assert np.all(b <= 1.35 * worst), (b, worst)  # 1.10, 1.15, 1.25 measured
