@@ -153,3 +153,36 @@ def test_three_link_set_point_under_a_mass_box_holds_at_every_vertex_plant():
         worst = np.maximum(worst, we)
     assert np.all(worst > 1e-3)
     assert np.all(b <= 1.35 * worst), (b, worst)  # 1.10, 1.15, 1.25 measured
+
+
+# seeds whose random chain the orbit argument certifies under mass=0.05 with every phase as a start (the small-gain
+# argument fails on seed 1); SCALE > 1 adds unchecked seeds
+ORBIT_SEEDS = [1] + list(range(200, 200 + 2 * (SCALE - 1)))
+
+
+@pytest.mark.parametrize("seed", ORBIT_SEEDS)
+def test_random_chain_sine_orbit_bound_under_a_mass_box_holds_at_every_phase_and_plant(seed):
+    """A random 2-link chain on a random sine under mass=0.05, with the orbit argument (a family of periodic orbits
+    over the box, every phase a start): each bound reported (the chosen one and the alternatives) holds from starts
+    at 3 phases for the nominal plant, two vertex plants and an interior one, simulated by DOP853."""
+    robot, d, spec, rng = _random_case(seed)
+    tc = certify_tracking(d, "taylor_pd", spec, uncertainty=parse_uncertainty("mass=0.05"), budget=120,
+                          find_amplitude=False)
+    methods = [tc.method] + [a["method"] for a in (tc.alternatives or [])]
+    if seed >= 200 and not (tc.certified and "orbit" in methods):
+        pytest.skip(f"hunt seed {seed}: no orbit certificate ({tc.reasons[:1]})")  # only under RFL_SOUNDNESS_SCALE
+    assert tc.certified and "orbit" in methods, (tc.reasons, methods)
+    assert tc.starts.kind == "reference"
+    bounds = [(tc.method, np.asarray(tc.tracking_bound))]
+    bounds += [(a["method"], np.asarray(a["tracking_bound"])) for a in (tc.alternatives or [])]
+    period = float(spec.split(",")[1])
+    plants = [np.ones(2), np.array([0.95, 1.05]), np.array([1.05, 0.95]), rng.uniform(0.95, 1.05, 2)]
+    worst = np.zeros(2)
+    for s in plants:
+        we, _, _ = _phases_worst(Loop(payload_robot(robot, s, 0.0), d, "taylor_pd", spec), period, 3, 2 * period)
+        for method, b in bounds:
+            assert np.all(we <= b + TOL), f"unsound ({method}): plant {s} reaches {we} > {b} ({spec}, seed {seed})"
+        worst = np.maximum(worst, we)
+    assert np.all(worst > 1e-4)
+    orb = dict(bounds)["orbit"]
+    assert np.all(orb <= 4.5 * worst), (orb, worst)  # a bound, not a vacuous one: 3.2x, 3.6x on seed 1
