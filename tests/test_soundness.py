@@ -111,8 +111,7 @@ def test_random_chain_sine_every_phase_and_plant_inside_the_bound(seed):
     starts at several phases, for the nominal plant, vertex plants and an interior plant, simulated by DOP853."""
     robot, d, spec, rng = _random_case(seed)
     unc = parse_uncertainty("mass=0.05")
-    # the small-gain argument alone (the orbit argument does not close under parameter error on these chains,
-    # and tries for its whole budget)
+    # the small-gain argument alone (the orbit argument on these chains: the test after the next)
     tc = certify_tracking(d, "taylor_pd", spec, uncertainty=unc, budget=120, find_amplitude=False, orbit=False)
     if seed >= 100 and not tc.certified:
         pytest.skip(f"hunt seed {seed}: not certified ({tc.reasons[:1]})")  # only under RFL_SOUNDNESS_SCALE
