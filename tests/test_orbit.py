@@ -383,14 +383,14 @@ def test_data_to_second_order_in_the_parameters_contains_sampled_data_and_is_tig
     d = make_design(load_robot(str(pathlib.Path(__file__).parent.parent / "examples" / "planar3.toml")))
     ref = ReferenceEnclosure("setpoint:" + ",".join(repr(float(x)) for x in d.lin.point.q_l), d, 10.0)
     loop = om.OrbitLoop(d, "taylor_pd", Uncertainty(mass=0.05), ref)
-    assert loop.data_second() is not None
+    assert loop.data_second is not None
     orbit = om.compute_orbit(loop.parts, ref, loop.point, 1.0, loop.par_nominal, live=loop.live)
     tl, th, piece = om._slabs_of(orbit)
     pick = np.linspace(0, tl.size - 1, 12).astype(int)
     T = np.array([0.003, 0.008, 0.02, 0.025, 0.07, 0.2])
     lo, hi = loop.boxes(orbit, tl[pick], th[pick], piece[pick], 1.0, T)
     mv = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt)
-    so = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, second=loop.data_second())
+    so = om.enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, second=loop.data_second)
     c = np.clip(lo + 0.5 * (hi - lo), lo, hi)
     rng = np.random.default_rng(2)
     for s in range(pick.size):
@@ -589,3 +589,20 @@ def test_sdp_solve_stops_at_its_time_limit_and_the_verdict_is_budget_spent(monke
                            max_iter=2)
     assert seen and all(t is not None and 0.0 < t <= 30.0 for t in seen)
     assert res.outcome is om.Outcome.BUDGET and "stopped at the budget's end" in res.reason, res.reason
+
+
+def test_lmi_witness_is_the_worst_vertex_of_an_unproved_slab():
+    """The witness verify_negative gives an unproved slab (the next SDP's sample) lies in the slab's box and, on
+    affine data with every direction enumerated, is the vertex where the largest eigenvalue is largest."""
+    fun, J, c, r, enc = _affine_lmi_case(2, scale=0.1)
+    wit: dict = {}
+    ub = om.verify_negative(fun, enc, witnesses=wit)
+    open_ = np.flatnonzero(ub >= 0.0)
+    assert open_.size and sorted(wit) == open_.tolist()
+    for s in open_:
+        dz = np.linalg.lstsq(J, wit[s] - J @ c[:, s], rcond=None)[0]
+        assert np.allclose(np.abs(dz), r[:, s], rtol=1e-9), "the witness is not a corner of the slab's box"
+        C = fun(J @ c[:, s])
+        D = 1.0 / np.sqrt(np.abs(np.diag(C)))
+        top = np.linalg.eigvalsh(D[:, None] * fun(wit[s]) * D[None])[-1]
+        assert top == pytest.approx(_vertex_max(fun, J, c, r, s), rel=1e-9, abs=1e-12)

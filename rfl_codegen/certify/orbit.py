@@ -46,6 +46,7 @@ parameters' whole effect, so the tube is that of the worst-case energy bound.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -270,6 +271,7 @@ def verify_negative(fun, enc: DataEnclosure, vertices: int = VERTEX_DIRECTIONS, 
     top = np.linalg.eigvalsh(C)[:, -1]
     out = top + norm2(R) + 1e-10 * (fro(C) + fro(R))
     mmax = min(int(vertices), live.size)
+    last = None  # the last stage's (slabs, directions, delta_k G_k of them, signs, vertex of the top eigenvalue)
     for m in sorted({min(2, mmax), min(4, mmax), mmax} - {0}):  # 4, 16, then 64 vertices, on the slabs still open
         bad = np.flatnonzero(out >= 0.0)
         if not bad.size:
@@ -282,36 +284,37 @@ def verify_negative(fun, enc: DataEnclosure, vertices: int = VERTEX_DIRECTIONS, 
         Gp = np.take_along_axis(Gb, pick[:, :, None, None], axis=1)  # (B, m, m, m)
         signs = np.array(np.meshgrid(*([[-1.0, 1.0]] * m), indexing="ij")).reshape(m, -1).T  # (2^m, m)
         best = np.full(bad.size, -np.inf)
+        arg = np.zeros(bad.size, dtype=int)
         for chunk in np.array_split(np.arange(bad.size), max(1, bad.size * signs.shape[0] // 20000)):
             V = C[bad[chunk]][:, None] + np.einsum("vk,bkij->bvij", signs, Gp[chunk], optimize=True)
-            best[chunk] = np.linalg.eigvalsh(V)[..., -1].max(axis=1)
+            tops = np.linalg.eigvalsh(V)[..., -1]
+            best[chunk], arg[chunk] = tops.max(axis=1), tops.argmax(axis=1)
         refined = best + norm2(rest) + 1e-10 * (fro(C[bad]) + fro(Gp).sum(axis=1) + fro(rest))
         out[bad] = np.minimum(out[bad], refined)
+        last = (bad, pick, Gb, signs, arg)
     if witnesses is not None:
-        _witnesses(witnesses, np.flatnonzero(out >= 0.0), C, coh, delta, DD, enc, live, mmax)
+        _witnesses(witnesses, np.flatnonzero(out >= 0.0), C, last, enc, live)
     return out
 
 
-def _witnesses(into: dict, bad, C, coh, delta, DD, enc: DataEnclosure, live, m: int) -> None:
-    """:func:`verify_negative`'s ``witnesses`` for the slabs ``bad``."""
-    if not bad.size:
+def _witnesses(into: dict, still, C, last, enc: DataEnclosure, live) -> None:
+    """:func:`verify_negative`'s ``witnesses`` for the slabs ``still`` unproved, from its last stage ``last``
+    (those slabs are among its slabs): the enumerated directions at the vertex of the top eigenvalue found there,
+    the others by the sign of v^T G_k v, v the top eigenvector at that vertex."""
+    if not still.size:
         return
-    G = coh[bad] * delta.T[bad][:, :, None, None] * DD[bad][:, None]  # (B, k, m, m)
-    sg = np.ones(G.shape[:2])
-    if m:
-        pick = np.argsort(-np.sqrt((G * G).sum(axis=(-2, -1))), axis=1)[:, :m]
-        Gp = np.take_along_axis(G, pick[:, :, None, None], axis=1)
-        signs = np.array(np.meshgrid(*([[-1.0, 1.0]] * m), indexing="ij")).reshape(m, -1).T
-        V = C[bad][:, None] + np.einsum("vk,bkij->bvij", signs, Gp, optimize=True)
-        top = np.linalg.eigvalsh(V)[..., -1].argmax(axis=1)
-        Vb = V[np.arange(bad.size), top]
-    else:
-        Vb = C[bad]
+    if last is None:  # no direction varies: the centre is the only point
+        for s in still:
+            into[int(s)] = enc.dc[:, s].copy()
+        return
+    slabs, pick, Gb, signs, arg = last
+    pos = np.searchsorted(slabs, still)
+    G, pk, chosen = Gb[pos], pick[pos], signs[arg[pos]]  # (B, k, m, m), (B, mm), (B, mm)
+    Vb = C[still] + np.einsum("bk,bkij->bij", chosen, np.take_along_axis(G, pk[:, :, None, None], axis=1))
     v = np.linalg.eigh(Vb)[1][..., -1]  # (B, m)
     sg = np.where(np.einsum("bi,bkij,bj->bk", v, G, v) >= 0.0, 1.0, -1.0)
-    if m:
-        np.put_along_axis(sg, pick, signs[top], axis=1)
-    for i, s in enumerate(bad):
+    np.put_along_axis(sg, pk, chosen, axis=1)
+    for i, s in enumerate(still):
         into[int(s)] = enc.dc[:, s] + enc.Jm[:, live, s] @ (sg[i] * enc.delta[live, s])
 
 
@@ -908,7 +911,6 @@ class OrbitLoop:
             ca.jacobian(data, z[self.wrt.tolist()]))))]))
         # the data to second order in the live parameters (enclose_data's ``second``): built on first use
         self._data_expr = (z, data)
-        self._data_second = False
         self.num_d = ca.Function("d_num", [z], [d])
         self.num_data = ca.Function("data_num", [z], [data])
         zs = z[:self.nzs]
@@ -921,22 +923,21 @@ class OrbitLoop:
             wrt=self.wrt_es)
         self.num_es = ca.Function("e_s_num", [zs], [ca.vertcat(es, des)])
 
+    @functools.cached_property
     def data_second(self):
         """(inputs, program) of the LMI data's Hessian in the live parameters for :func:`enclose_data`'s ``second``,
-        built on the first call (seconds on a 4-joint arm: only where the first-order form fails); None without
+        built on first use (seconds on a 4-joint arm: only where the first-order form fails); None without
         live parameters or above :data:`MAX_DATA_HESSIAN_ENTRIES` (a 6-joint arm's took 38 s to build)."""
-        if self._data_second is False:
-            self._data_second = None
-            z, data = self._data_expr
-            ip = (self.i_par + self.live).tolist()
-            iu, ju = np.triu_indices(len(ip))
-            if ip and self.ndata * iu.size <= MAX_DATA_HESSIAN_ENTRIES:
-                Jp = ca.densify(ca.jacobian(data, z[ip]))
-                H = ca.densify(ca.jacobian(ca.vec(Jp), z[ip]))  # row i + nd a, column b: d2 data_i / dp_a dp_b
-                nd = self.ndata
-                self._data_second = (np.asarray(ip, dtype=int), IntervalFunction(ca.Function("data_hess_p", [z], [
-                    ca.vertcat(*[H[i + nd * int(a), int(b)] for i in range(nd) for a, b in zip(iu, ju)])])))
-        return self._data_second
+        z, data = self._data_expr
+        ip = (self.i_par + self.live).tolist()
+        iu, ju = np.triu_indices(len(ip))
+        if not ip or self.ndata * iu.size > MAX_DATA_HESSIAN_ENTRIES:
+            return None
+        Jp = ca.densify(ca.jacobian(data, z[ip]))
+        H = ca.densify(ca.jacobian(ca.vec(Jp), z[ip]))  # row i + nd a, column b: d2 data_i / dp_a dp_b
+        nd = self.ndata
+        return np.asarray(ip, dtype=int), IntervalFunction(ca.Function("data_hess_p", [z], [
+            ca.vertcat(*[H[i + nd * int(a), int(b)] for i in range(nd) for a, b in zip(iu, ju)])]))
 
     def boxes(self, orbit: Orbit, tl, th, piece, alpha: float, T: np.ndarray):
         """Input boxes for slabs [tl, th] inside knot pieces ``piece`` (index of the piece's first knot)."""
@@ -976,6 +977,7 @@ class OrbitResult:
     level: float | None = None  # the verified level c of V <= max(V(t0), c) (scaled units)
     V0: float | None = None  # the bound on V at the start (scaled units)
     starts: str = "reference_t0"  # which starts the bound covers (certify.result.Starts.kind)
+    d_slabs: np.ndarray | None = field(default=None, repr=False)  # |d| per slab (n, S) at the tube last enclosed
 
     @property
     def ok(self) -> bool:
@@ -1058,8 +1060,8 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
         res = _iterate(loop, orbit, _slabs_of(orbit, sub), alpha, x0, phases, budget, max_iter, inflate, seed)
         if res.outcome is not Outcome.OPEN or not res.tube_grew or sub == 16:
             break
-        T = np.asarray(res.iterations[-1]["assumed"], dtype=float) if res.iterations else None
-        if T is not None and not _finer_helps(loop, orbit, alpha, sub, T):
+        if res.d_slabs is not None and not _finer_helps(loop, orbit, alpha, sub,
+                                                        np.asarray(res.iterations[-1]["assumed"]), res.d_slabs):
             res.reason += (" (finer slabs were not tried: 4x finer, d's largest enclosure shrinks by less than 10% at "
                            "the last tube, as where d comes from the parameter box or the tube rather than the time "
                            "slabs)")
@@ -1069,22 +1071,16 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
     return res
 
 
-def _finer_helps(loop: OrbitLoop, orbit: Orbit, alpha: float, sub: int, T: np.ndarray, top: int = 8) -> bool:
-    """Whether 4x finer slabs shrink d's largest enclosure by 10% or more at the tube T: the slabs carrying each
-    joint's largest d (``top`` per joint) are cut in 4 and enclosed again.  A pass at 4x the slabs costs 4x; where
-    d comes from the parameter box or the tube, not from the slabs' time width, it cannot close the tube."""
-    tl, th, piece = _slabs_of(orbit, sub)
-    lo, hi = loop.boxes(orbit, tl, th, piece, alpha, T)
-    gl, gh = loop.f_d.enclose(lo, hi)[:2]
-    m = np.maximum(np.abs(gl), np.abs(gh))
-    m[~np.isfinite(m)] = np.inf
+def _finer_helps(loop: OrbitLoop, orbit: Orbit, alpha: float, sub: int, T: np.ndarray, m: np.ndarray,
+                 top: int = 8) -> bool:
+    """Whether 4x finer slabs shrink d's largest enclosure by 10% or more at the tube T, where ``m`` (n, S) is |d| on
+    the ``sub`` slabs there: the slabs carrying each joint's largest d (``top`` per joint) are cut in 4 (slab i's
+    quarters are slabs 4i..4i+3 of ``_slabs_of(orbit, 4 sub)``) and enclosed again.  A pass at 4x the slabs costs
+    4x; where d comes from the parameter box or the tube, not from the slabs' time width, it cannot close the tube."""
     big = np.unique(np.argsort(-m, axis=1)[:, :top])
-    f = np.arange(4)[None] / 4.0
-    h = (th - tl)[big, None]
-    tl4, th4 = (tl[big, None] + h * f).ravel(), (tl[big, None] + h * (f + 0.25)).ravel()
-    th4 = np.where(np.tile(np.arange(4), big.size) == 3, np.repeat(th[big], 4), th4)
-    lo4, hi4 = loop.boxes(orbit, tl4, th4, np.repeat(piece[big], 4), alpha, T)
-    dl4, dh4 = loop.f_d.enclose(lo4, hi4)[:2]
+    kids = (4 * big[:, None] + np.arange(4)).ravel()
+    tl4, th4, piece4 = (x[kids] for x in _slabs_of(orbit, 4 * sub))
+    dl4, dh4 = loop.f_d.enclose(*loop.boxes(orbit, tl4, th4, piece4, alpha, T))[:2]
     m4 = np.maximum(np.abs(dl4), np.abs(dh4))
     m4[~np.isfinite(m4)] = np.inf
     return bool(np.any(m4.max(axis=1) < 0.9 * m.max(axis=1)))
@@ -1169,6 +1165,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
     its: list[dict] = []
     lam_best = None
     samples_extra: list[np.ndarray] = []
+    m = None  # |d| per slab at the tube last enclosed
     AK = np.block([[np.zeros((n, n)), np.eye(n)], [loop.parts.K[:, :n], loop.parts.K[:, n:]]])
     rate = float(np.min(-np.linalg.eigvals(AK).real))
     why = f"no self-consistent tube after {max_iter} iterations"
@@ -1185,7 +1182,7 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             lo, hi, m = enclose_d(T)
             dbar = iv.up(m.max(axis=1))
             enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget,
-                               second=loop.data_second() if use_second else None)
+                               second=loop.data_second if use_second else None)
         except BudgetSpent:
             why, outcome, grew = spent()
             break
@@ -1287,12 +1284,12 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             wit: dict = {}
             worst = verify_negative(fun, enc, witnesses=wit)
             bad = np.flatnonzero(worst >= 0.0)
-            if not bad.size or use_second or loop.data_second() is None:
+            if not bad.size or use_second or loop.data_second is None:
                 break
             # the data to second order in the parameters (tighter where their first-order terms cancel), from here on
             use_second = True
             try:
-                enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget, second=loop.data_second())
+                enc = enclose_data(loop.iv_data, loop.ndata, lo, hi, loop.wrt, budget=budget, second=loop.data_second)
             except BudgetSpent:
                 enc = None
                 break
@@ -1328,4 +1325,4 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
                                int(tl.size), its, orbit, time.perf_counter() - t_start, level=level, V0=V0)
         T = np.maximum(T, new) * (1.0 + inflate) + 1e-12
     return OrbitResult(outcome, why, lam=lam_best, slabs=int(tl.size), iterations=its, orbit=orbit,
-                       seconds=time.perf_counter() - t_start, tube_grew=grew)
+                       seconds=time.perf_counter() - t_start, tube_grew=grew, d_slabs=m)
