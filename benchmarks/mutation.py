@@ -95,7 +95,7 @@ EDITS = [
      ["tests/test_orbit.py"]),
     # the parameter box's split reporting the smallest bound over its sub-boxes instead of the largest
     ("split-keeps-the-smallest", "rfl_codegen/certify/tracking.py",
-     "worst = t if worst is None else np.maximum(worst, t)", "worst = t if worst is None else np.minimum(worst, t)",
+     "return np.max([getattr(r, k) for r in subs], axis=0)", "return np.min([getattr(r, k) for r in subs], axis=0)",
      ["tests/test_certificate.py"]),
 ]
 

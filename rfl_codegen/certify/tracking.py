@@ -93,43 +93,44 @@ def _hints(sg: ArgumentResult, orb, reasons: list[str]) -> list[str]:
     return out
 
 
-def _split_orbit(design, controller, unc, ref, bud: Budget, x0, starts, whole, max_live: int = 2, why=None,
-                 results=None):
+def _split_orbit(design, controller, unc, ref, bud: Budget, x0, starts, whole, max_live: int = 2):
     """The orbit argument on each half of the parameter box along every live parameter (2^L sub-boxes, L <=
     ``max_live``), each with its own orbit and sensitivities: the parameters' second-order effect in d drops
-    4x per halving.  Returns the elementwise largest tube over the sub-boxes when every one closes (each is a
-    bound for its plants, so the largest holds for the whole box), else None (``why``, a list, gets the reason;
-    ``results``, a list, each sub-box's result)."""
+    4x per halving.  Returns (result, reason): when every sub-box closes, one result for the whole box, its bounds
+    the elementwise largest over the sub-boxes (each is a bound for its plants, so the largest holds for the
+    whole box), else None and why not."""
     import itertools
 
     from .closed_loop import law_parts
 
     lo, hi = law_parts(design, controller, unc).par_box
     live = np.flatnonzero(hi > lo)
-    why = [] if why is None else why
     if not 0 < live.size <= max_live:
-        why.append(f"{live.size} live parameters (the split is tried for 1 to {max_live})")
-        return None
+        return None, f"{live.size} live parameters (the split is tried for 1 to {max_live})"
     mid = 0.5 * (lo + hi)
-    worst = None
+    subs = []
     for i, corner in enumerate(itertools.product((0, 1), repeat=live.size)):
         if bud.left() < 2.0 * whole.seconds:  # not enough time left for another orbit: keep the whole box's
-            why.append(f"the budget's {bud.left():.3g} s left would not see sub-box {i + 1} of {2 ** live.size} "
-                       f"through (the whole box took {whole.seconds:.3g} s)")
-            return None
+            return None, (f"the budget's {bud.left():.3g} s left would not see sub-box {i + 1} of {2 ** live.size} "
+                          f"through (the whole box took {whole.seconds:.3g} s)")
         slo, shi = lo.copy(), hi.copy()
         for k, c in zip(live, corner):
             slo[k], shi[k] = (lo[k], mid[k]) if c == 0 else (mid[k], hi[k])
         r = certify_orbit(design, controller, unc, ref, 1.0, budget=bud, x0_box=x0, starts=starts,
                           par_box=(slo, shi))
         if not r.ok:
-            why.append(f"sub-box {i + 1} of {2 ** live.size}: {r.reason}")
-            return None
-        if results is not None:
-            results.append(r)
-        t = np.concatenate([r.tracking_bound, r.velocity_bound])
-        worst = t if worst is None else np.maximum(worst, t)
-    return worst
+            return None, f"sub-box {i + 1} of {2 ** live.size}: {r.reason}"
+        subs.append(r)
+
+    def most(k):
+        return np.max([getattr(r, k) for r in subs], axis=0)
+
+    return dataclasses.replace(
+        subs[0], tracking_bound=most("tracking_bound"), velocity_bound=most("velocity_bound"), es_max=most("es_max"),
+        xi_bound=most("xi_bound"), d_upper=most("d_upper"), d_lower=most("d_lower"), lam=min(r.lam for r in subs),
+        level=float(most("level")), V0=float(most("V0")), slabs=sum(r.slabs for r in subs),
+        iterations=whole.iterations + [it for r in subs for it in r.iterations],
+        seconds=whole.seconds + sum(r.seconds for r in subs), d_slabs=None), ""
 
 
 def certify_tracking(design: Design, controller: str = "taylor_pd", reference: str | None = None,
@@ -242,36 +243,25 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         orb = certify_orbit(design, controller, unc, ref, 1.0, budget=bud, x0_box=x0, starts=starts)
         split = None
         if orb.ok and not unc.none:
-            split = _split_orbit(design, controller, unc, ref, bud, x0, starts, orb)
+            split, _ = _split_orbit(design, controller, unc, ref, bud, x0, starts, orb)
         elif orb.outcome is Outcome.OPEN and not unc.none and not bud.spent:
             # the whole box did not close: each half along every live parameter (up to 3: 8 sub-boxes) may, the
             # parameters' second-order part of d dropping 4x; the bound is the largest over them
-            whys: list[str] = []
-            subs: list = []
-            split = _split_orbit(design, controller, unc, ref, bud, x0, starts, orb, max_live=3, why=whys,
-                                 results=subs)
-            if split is None:
-                orb.reason += f"; on the parameter box split in halves: {whys[-1] if whys else 'not tried'}"
+            halves, why = _split_orbit(design, controller, unc, ref, bud, x0, starts, orb, max_live=3)
+            if halves is None:
+                orb.reason += f"; on the parameter box split in halves: {why}"
             else:
-                def most(k):
-                    return np.max([getattr(r, k) for r in subs], axis=0)
-
-                orb = dataclasses.replace(
-                    subs[0], tracking_bound=split[:n], velocity_bound=split[n:], es_max=most("es_max"),
-                    xi_bound=most("xi_bound"), d_upper=most("d_upper"), d_lower=most("d_lower"),
-                    lam=min(r.lam for r in subs), level=float(most("level")), V0=float(most("V0")),
-                    slabs=sum(r.slabs for r in subs), iterations=orb.iterations + [it for r in subs for it in r.iterations],
-                    seconds=orb.seconds + sum(r.seconds for r in subs))
+                orb = halves
                 notes.append("orbit certificate on the parameter box split in halves along each live parameter (one "
                              "orbit per sub-box, the bound the largest over them): the box as a whole did not close")
-                split = None
         if orb.ok:
             tube = np.concatenate([orb.tracking_bound, orb.velocity_bound])
             if split is not None:
-                tube = np.minimum(tube, split)
+                tube = np.minimum(tube, np.concatenate([split.tracking_bound, split.velocity_bound]))
                 notes.append(f"orbit certificate on the parameter box split in halves along each live parameter "
-                             f"(one orbit per sub-box; the bound is the largest over them): |e| <= {_fmt(split[:n])} "
-                             f"rad, against {_fmt(orb.tracking_bound)} for the box as a whole")
+                             f"(one orbit per sub-box; the bound is the largest over them): |e| <= "
+                             f"{_fmt(split.tracking_bound)} rad, against {_fmt(orb.tracking_bound)} for the box as a "
+                             f"whole")
             b = eta_bound(loop, ref, tube, 1.0, budget=min(bud.left(), 10.0))  # the torque over the region
             reg, lim = region_and_limits(design, ref, tube, loop.K, b.eta_upper, b.torque_upper, region, 1.0)
             o = orb.orbit
