@@ -87,34 +87,6 @@ def test_isolve_encloses_every_solution_and_refuses_singular_sets():
     assert np.all(np.isnan(lo)) and beta[0] >= 1
 
 
-def test_isolve_param_uses_the_psd_structure():
-    """M = sum_j theta_j M_j with PSD parts: 20% per-part spread on an ill-conditioned M stays regular."""
-    import casadi as ca
-
-    from rfl_codegen.certify.interval.linalg import isolve_param
-    from rfl_codegen.model.uncertain import UncertainDynamics
-
-    rng = np.random.default_rng(11)
-    ud = UncertainDynamics(load_robot("exo4"))  # exo4's own per-link parts and tip payload at q_l
-    q = ca.SX.sym("q", 4)
-    f = ca.Function("parts", [q], ud.M_parts(q))
-    parts = [np.array(x) for x in f(make_design(load_robot("exo4")).lin.point.q_l)]
-    n, P, K = 4, len(parts), 6
-    Pc = np.broadcast_to(np.array(parts), (K, P, n, n)).copy()
-    Plo, Phi = Pc - 1e-9, Pc + 1e-9
-    tl, th = np.r_[np.full(P - 1, 0.8), 0.0], np.r_[np.full(P - 1, 1.2), 0.05]
-    M0 = np.einsum("j,jab->ab", 0.5 * (tl + th), np.array(parts))
-    assert np.linalg.cond(M0) > 30
-    B = rng.normal(size=(K, n, 2))
-    lo, hi, beta = isolve_param(Plo, Phi, Pc, tl, th, P - 1, B, B)
-    assert np.all(beta < 1) and np.all(np.isfinite(lo))
-    for _ in range(300):
-        th_ = tl + rng.random(P) * (th - tl)
-        M = np.einsum("j,jab->ab", th_, np.array(parts))
-        x = np.linalg.solve(M, B[0])
-        assert np.all(lo[0] <= x + 1e-12) and np.all(x <= hi[0] + 1e-12)
-
-
 def test_closed_loop_enclosure_contains_the_exact_eta():
     """[eta] over random boxes contains eta at random points (exo4, Taylor-PD and computed torque, uncertain)."""
     robot = load_robot("exo4")

@@ -245,7 +245,7 @@ def test_sampled_torque_bound_holds_in_simulate():
 
 @pytest.mark.parametrize("ctrl,unc", [("taylor_pd", "mass=0.2"), ("computed_torque", "mass=0.1,payload=0.3")])
 def test_eta_enclosure_contains_vertex_and_interior_plants(ctrl, unc):
-    """ClosedLoop's [eta] (M(q)^-1 by the interval solve, the parameters by isolve_param) on a random 2-link
+    """ClosedLoop's [eta] (M(q)^-1 by the interval solve, the parameters as its generators: isolve_affine) on a random 2-link
     chain contains eta of plants at the vertices and random points of the parameter box."""
     robot = Robot(random_spec(2, seed=3, prismatic=False, friction=False))
     d = make_design(robot, np.zeros(2), omega=[12.0, 15.0])

@@ -127,7 +127,7 @@ class ClosedLoop:
     so the exact elimination of ddq keeps the cancellation of the PD action (the gains enter only
     through (N - I) v).  M and A_hat - M are enclosed by the centred form (their entries are
     trigonometric polynomials), and M^-1 [A_hat - M, rho - h] by the interval solve of
-    :func:`~.interval_linalg.isolve`.
+    :func:`~.interval.linalg.isolve_affine`.
     """
 
     def __init__(self, design: Design, name: str, unc: Uncertainty):

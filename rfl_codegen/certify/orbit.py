@@ -195,7 +195,7 @@ def enclose_data(f: IntervalFunction, nd: int, lo, hi, wrt=None, budget: Budget 
     if second is not None:
         hl, hh = second[1].eval(lo, hi)
         iu, ju = np.triu_indices(u.size)
-        habs = np.maximum(np.abs(hl), np.abs(hh)).reshape(nd, iu.size, S)
+        habs = iv.mag(hl, hh).reshape(nd, iu.size, S)
         habs[~np.isfinite(habs)] = np.inf
         du = iv.up(np.maximum(hi[u] - c[u], c[u] - lo[u]))  # (nu, S)
         # 1/2 sum_ab H_ab da db over the upper triangle: the diagonal's 1/2, each off-diagonal pair twice
@@ -1081,7 +1081,7 @@ def _finer_helps(loop: OrbitLoop, orbit: Orbit, alpha: float, sub: int, T: np.nd
     kids = (4 * big[:, None] + np.arange(4)).ravel()
     tl4, th4, piece4 = (x[kids] for x in _slabs_of(orbit, 4 * sub))
     dl4, dh4 = loop.f_d.enclose(*loop.boxes(orbit, tl4, th4, piece4, alpha, T))[:2]
-    m4 = np.maximum(np.abs(dl4), np.abs(dh4))
+    m4 = iv.mag(dl4, dh4)
     m4[~np.isfinite(m4)] = np.inf
     return bool(np.any(m4.max(axis=1) < 0.9 * m.max(axis=1)))
 
@@ -1143,13 +1143,13 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
         for cols in _chunks(S_n, budget):
             lo, hi = lo_all[:, cols], hi_all[:, cols]
             dl, dh = loop.f_d.enclose(lo, hi)[:2]
-            m[:, cols] = np.maximum(np.abs(dl), np.abs(dh))
+            m[:, cols] = iv.mag(dl, dh)
         m[~np.isfinite(m)] = np.inf
         return lo_all, hi_all, m
 
     lo0, hi0 = loop.boxes(orbit, tl, th, piece, alpha, np.zeros(2 * n))
     el, eh = loop.f_es.enclose(lo0[:loop.nzs], hi0[:loop.nzs])[:2]
-    es_abs = iv.up(np.maximum(np.abs(el), np.abs(eh)))  # (2n, S): |e_s|, |e_s'| on each slab, enclosed
+    es_abs = iv.up(iv.mag(el, eh))  # (2n, S): |e_s|, |e_s'| on each slab, enclosed
     es_max = es_abs.max(axis=1)
     start_enc = None
     if phases:

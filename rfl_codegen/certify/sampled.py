@@ -212,7 +212,7 @@ def _exogenous(ref: ReferenceEnclosure, alpha: float, Ts: float, delay: int, sen
     else:
         wl, wh = ref.between(None, None, alpha)
         ref_t = ref_j = (wl, wh)
-    mag = np.maximum(np.abs(wl), np.abs(wh)).max(axis=1)
+    mag = iv.mag(wl, wh).max(axis=1)
     q_sup, dq_sup, ddq_sup = mag[:n], mag[n:2 * n], mag[2 * n:]
     dddq = iv.up(np.max(wh[2 * n:] - wl[2 * n:], axis=1))
     rq, rv = reference_mismatch_bound(sensors, Ts, dq_sup, ddq_sup)
@@ -318,8 +318,8 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
                 return False, None, its, f"{bud.describe()} after {k} iterations", ex
             T, Tm, Tmu, Tdd = tubes
             el, eh, ul, uh = rem.enclose(ex.ref_t, ex.ref_j, T, Tm, Tmu, Tdd, ex.dq_sup, ex.ddq_sup)
-            eta = np.maximum(np.abs(el), np.abs(eh)).max(axis=1)
-            tau = np.maximum(np.abs(ul), np.abs(uh)).max(axis=1)
+            eta = iv.mag(el, eh).max(axis=1)
+            tau = iv.mag(ul, uh).max(axis=1)
             if not (np.all(np.isfinite(eta)) and np.all(np.isfinite(tau))):
                 grew = ""
                 if its:

@@ -79,9 +79,9 @@ def eta_bound(loop: ClosedLoop, ref: ReferenceEnclosure, T: np.ndarray, alpha: f
     def enclose(tlo, thi):
         lo, hi = ref.between(tlo, thi, alpha)
         el, eh, ul, uh = loop.enclose(lo, hi, T)
-        m = np.maximum(np.abs(el), np.abs(eh))
+        m = iv.mag(el, eh)
         m[~np.isfinite(m)] = np.inf
-        mu = np.maximum(np.abs(ul), np.abs(uh))
+        mu = iv.mag(ul, uh)
         mu[~np.isfinite(mu)] = np.inf
         return lo, hi, m, mu
 

@@ -488,7 +488,7 @@ class CentredForm:
             bad = np.isnan(s_lo) | np.isnan(s_hi)
             lo_out = np.where(np.isnan(nat_lo), np.nan, np.where(bad, nat_lo, np.maximum(nat_lo, s_lo)))
             hi_out = np.where(np.isnan(nat_hi), np.nan, np.where(bad, nat_hi, np.minimum(nat_hi, s_hi)))
-            jm = np.maximum(np.abs(J_lo), np.abs(J_hi))
+            jm = iv.mag(J_lo, J_hi)
         if nw == self.n_in:
             jmag = jm
         else:

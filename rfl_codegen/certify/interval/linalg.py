@@ -13,7 +13,6 @@ blows up (exo4: 0.5 wide on a 1e-3 rad box where M is 1e-3 wide), and a real arm
 - :func:`isym_eig` bounds the eigenvalues of every symmetric matrix of an interval matrix (Weyl, and the
   midpoint's float eigendecomposition verified through Ostrowski's theorem);
 - :func:`ispd` proves positive definiteness whatever the conditioning (congruence with chol(mid)^-1);
-- :func:`isolve_param` is the older norm-wise solve with PSD parts (kept for its callers and tests).
 
 Every operation rounds outward (the kernels of :mod:`.ops`); what is not proved is returned as NaN.
 """
@@ -26,7 +25,7 @@ import numpy as np
 
 from . import ops as iv
 
-__all__ = ["AffineSolve", "imatmul", "isolve", "isolve_affine", "isolve_param", "isym_eig", "ispd"]
+__all__ = ["AffineSolve", "imatmul", "isolve", "isolve_affine", "isym_eig", "ispd"]
 
 def imatmul(Alo, Ahi, Blo, Bhi):
     """[A] [B] for batches: A (K, n, m), B (K, m, p) -> (K, n, p), outward rounded."""
@@ -38,10 +37,6 @@ def imatmul(Alo, Ahi, Blo, Bhi):
         tl, th = iv.mul(Alo[:, :, j, None], Ahi[:, :, j, None], Blo[:, None, j, :], Bhi[:, None, j, :])
         lo, hi = iv.add(lo, hi, tl, th)
     return lo, hi
-
-
-def _mag(lo, hi):
-    return np.maximum(np.abs(lo), np.abs(hi))
 
 
 def isolve(Mlo, Mhi, Blo, Bhi):
@@ -57,62 +52,6 @@ def isolve(Mlo, Mhi, Blo, Bhi):
     """
     r = isolve_affine(Mlo, Mhi, Blo, Bhi)
     return r.lo, r.hi, r.gamma
-
-
-def isolve_param(Plo, Phi, Pc, theta_lo, theta_hi, spd: int, Blo, Bhi):
-    """Enclose {M^-1 B : M = sum_j theta_j M_j(q), q in the box, theta in [theta], B in [B]}.
-
-    For the plant's inertia with per-link mass factors and a payload, M = sum_i s_i M_i + m_p M_p with
-    every part positive semidefinite.  With Li ~ chol(M_c)^-1 (M_c the parts at the box centre
-    ``Pc``, theta at its midpoint), S = Li M Li' = S0 + D_theta + D_q where S0 ~ I, and for the first
-    ``spd`` parts, whose factors lie within delta of their midpoints relative to them,
-    -delta S_spd <= D_theta <= delta S_spd (the parts are PSD), so ||D_theta||_2 <= delta ||S_spd||_2
-    whatever the conditioning of M; the other parts add |theta_j - mid_j| ||Li M_j Li'||_2, and the
-    variation over the q box ||Li [M_j - M_j(c)] Li'||_F.  With beta = ||S - I||_2 < 1,
-    x = Li' S^-1 Li b lies within ||row_i(Li')|| beta / (1 - beta) ||Li b|| of Li' Li b.
-
-    Plo, Phi : (K, P, n, n) enclosures of the parts over the box; Pc : (K, P, n, n) the parts at its
-    centre; theta_lo, theta_hi : (P,); B : (K, n, p).  Returns lo, hi (K, n, p) and beta (K,).
-    """
-    Plo, Phi, Pc, Blo, Bhi = (np.asarray(x, dtype=float) for x in (Plo, Phi, Pc, Blo, Bhi))
-    tl, th = np.asarray(theta_lo, dtype=float), np.asarray(theta_hi, dtype=float)
-    K, P, n, _ = Plo.shape
-    p = Blo.shape[2]
-    tm = 0.5 * (tl + th)
-    xlo = np.full((K, n, p), np.nan)
-    xhi = np.full((K, n, p), np.nan)
-    beta = np.full(K, np.inf)
-    with np.errstate(all="ignore"):
-        for k in range(K):
-            if not (np.isfinite(Plo[k]).all() and np.isfinite(Phi[k]).all() and np.isfinite(Blo[k]).all()
-                    and np.isfinite(Bhi[k]).all()):
-                continue
-            Mc = np.einsum("j,jab->ab", tm, Pc[k])
-            try:
-                Li = np.linalg.inv(np.linalg.cholesky(0.5 * (Mc + Mc.T)))
-            except np.linalg.LinAlgError:
-                continue
-            norm2 = lambda A: float(np.linalg.norm(A, 2)) * (1 + 1e-12) + 1e-300  # noqa: E731
-            S0 = Li @ Mc @ Li.T
-            b = norm2(S0 - np.eye(n))
-            Sspd = Li @ np.einsum("j,jab->ab", tm[:spd], Pc[k, :spd]) @ Li.T
-            rel = np.max(np.where(tm[:spd] > 0, np.maximum(th[:spd] - tm[:spd], tm[:spd] - tl[:spd]) / tm[:spd], 0.0))
-            b += rel * norm2(Sspd)
-            for j in range(spd, P):
-                b += max(th[j] - tm[j], tm[j] - tl[j]) * norm2(Li @ Pc[k, j] @ Li.T)
-            # the variation over the q box, for theta anywhere in its box
-            mag_t = np.maximum(np.abs(tl), np.abs(th))
-            dq = np.einsum("j,jab->ab", mag_t, np.maximum(np.abs(Phi[k] - Pc[k]), np.abs(Pc[k] - Plo[k])))
-            b += float(np.linalg.norm(np.abs(Li) @ dq @ np.abs(Li.T), "fro")) * (1 + 1e-12)
-            beta[k] = b
-            if not b < 1.0:
-                continue
-            cl, ch = imatmul(Li[None], Li[None], Blo[k][None], Bhi[k][None])  # c = Li b
-            yl, yh = imatmul(Li.T[None], Li.T[None], cl, ch)  # Li' c
-            cn = np.linalg.norm(np.maximum(np.abs(cl[0]), np.abs(ch[0])), axis=0) * (1 + 1e-12)  # (p,)
-            rad = np.linalg.norm(Li.T, axis=1)[:, None] * cn[None, :] * (b / (1.0 - b)) * (1 + 1e-12)
-            xlo[k], xhi[k] = iv.down(yl[0] - rad), iv.up(yh[0] + rad)
-    return xlo, xhi, beta
 
 
 # ------------------------------------------------------------------ the affine solve with an H-matrix test
@@ -218,17 +157,17 @@ def isolve_affine(M0lo, M0hi, B0lo, B0hi, Mjlo=None, Mjhi=None, Bjlo=None, Bjhi=
         tl, th = imatmul(C, C, np.where(finite[:, None, None], M0lo, 0.0), np.where(finite[:, None, None], M0hi, 0.0))
         E0lo, E0hi = iv.sub(eye, eye, tl, th)
         Cb0lo, Cb0hi = imatmul(C, C, np.nan_to_num(B0lo), np.nan_to_num(B0hi))
-        Emag = _mag(E0lo, E0hi)
-        xi = _mag(Cb0lo, Cb0hi)
+        Emag = iv.mag(E0lo, E0hi)
+        xi = iv.mag(Cb0lo, Cb0hi)
         if P:
             Cr = np.repeat(C, P, axis=0)
             Ejlo, Ejhi = (x.reshape(K, P, n, n) for x in imatmul(Cr, Cr, np.nan_to_num(Mjlo).reshape(K * P, n, n),
                                                                 np.nan_to_num(Mjhi).reshape(K * P, n, n)))
             Cbjlo, Cbjhi = (x.reshape(K, P, n, p) for x in imatmul(Cr, Cr, np.nan_to_num(Bjlo).reshape(K * P, n, p),
                                                                  np.nan_to_num(Bjhi).reshape(K * P, n, p)))
-            Ejmag = _mag(Ejlo, Ejhi)
+            Ejmag = iv.mag(Ejlo, Ejhi)
             Emag = _up_nonneg(Emag + np.einsum("kj,kjab->kab", dl, Ejmag), 2 * P + 1)
-            xi = _up_nonneg(xi + np.einsum("kj,kjab->kab", dl, _mag(Cbjlo, Cbjhi)), 2 * P + 1)
+            xi = _up_nonneg(xi + np.einsum("kj,kjab->kab", dl, iv.mag(Cbjlo, Cbjhi)), 2 * P + 1)
         A = eye - Emag  # float: only its solutions are used, every claim is re-verified below
         # 1. the H-matrix test
         u = _solve_each(A, np.ones((K, n, 1)))
@@ -265,13 +204,13 @@ def isolve_affine(M0lo, M0hi, B0lo, B0hi, Mjlo=None, Mjhi=None, Bjlo=None, Bjhi=
                 ecl, ech = (x.reshape(K, P, n, p) for x in imatmul(Ejlo.reshape(K * P, n, n), Ejhi.reshape(K * P, n, n),
                                                                    cr, cr))
                 dlo, dhi = iv.sub(Cbjlo, Cbjhi, ecl, ech)
-                first = _mag(dlo, dhi) + _mm_up(Ejmag, np.repeat(rad[:, None], P, axis=1))
+                first = iv.mag(dlo, dhi) + _mm_up(Ejmag, np.repeat(rad[:, None], P, axis=1))
                 R = _up_nonneg(np.einsum("kj,kjab->kab", dl, _up_nonneg(first, n + 1)), P)
                 slo, shi = iv.down(slo - R), iv.up(shi + R)
             xlo, xhi = np.maximum(xlo, slo), np.minimum(xhi, shi)
         share = np.zeros((K, 1 + P))
         for k in np.flatnonzero(~ok & finite):  # what to split where the test failed (heuristic only)
-            share[k, 0] = np.max(np.abs(np.linalg.eigvals(_mag(E0lo[k], E0hi[k]))))
+            share[k, 0] = np.max(np.abs(np.linalg.eigvals(iv.mag(E0lo[k], E0hi[k]))))
             for j in range(P):
                 share[k, 1 + j] = dl[k, j] * np.max(np.abs(np.linalg.eigvals(Ejmag[k, j])))
     xlo, xhi = np.where(ok[:, None, None], xlo, np.nan), np.where(ok[:, None, None], xhi, np.nan)
@@ -306,7 +245,7 @@ def isym_eig(Alo, Ahi):
     with np.errstate(all="ignore"):
         Ac = np.where(good[:, None, None], 0.5 * lo + 0.5 * hi, 0.0)
         Ac = 0.5 * (Ac + np.swapaxes(Ac, 1, 2))  # exactly symmetric
-        Dl = _mag(iv.sub(lo, lo, Ac, Ac)[0], iv.sub(hi, hi, Ac, Ac)[1])
+        Dl = iv.mag(iv.sub(lo, lo, Ac, Ac)[0], iv.sub(hi, hi, Ac, Ac)[1])
         D = np.where(good[:, None, None], Dl, 0.0)
         rD = np.minimum(_up_nonneg(D.sum(axis=2), n).max(axis=1), _frob_up(D))
         _, V = np.linalg.eigh(Ac)
@@ -315,10 +254,10 @@ def isym_eig(Alo, Ahi):
         Bl, Bh = imatmul(tl, th, V, V)  # encloses V' Ac V
         Gl, Gh = imatmul(Vt, Vt, V, V)
         eye = np.broadcast_to(np.eye(n), (K, n, n))
-        eV = _frob_up(_mag(*iv.sub(Gl, Gh, eye, eye)))  # >= ||V'V - I||_2
+        eV = _frob_up(iv.mag(*iv.sub(Gl, Gh, eye, eye)))  # >= ||V'V - I||_2
         dm = 0.5 * (np.diagonal(Bl, axis1=1, axis2=2) + np.diagonal(Bh, axis1=1, axis2=2))
         Rl, Rh = iv.sub(Bl, Bh, dm[:, :, None] * eye, dm[:, :, None] * eye)
-        eB = _frob_up(_mag(Rl, Rh))  # >= ||V' Ac V - diag(dm)||_2
+        eB = _frob_up(iv.mag(Rl, Rh))  # >= ||V' Ac V - diag(dm)||_2
         ds = np.sort(dm, axis=1)
         bl, bh = iv.down(ds - eB[:, None]), iv.up(ds + eB[:, None])
         t_lo, t_hi = iv.down(1.0 - eV), iv.up(1.0 + eV)  # theta's range

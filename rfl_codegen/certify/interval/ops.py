@@ -59,6 +59,12 @@ def up(x):
     return np.nextafter(x, _INF)
 
 
+def mag(lo, hi):
+    """The magnitude of [lo, hi], max |x| over it, exactly (no rounding: |.| and max are exact); NaN where an end
+    is NaN, so a poisoned (not enclosed) interval stays poisoned."""
+    return np.maximum(np.abs(lo), np.abs(hi))
+
+
 def down_libm(x):
     """Widen a libm result downward by LIBM_ULPS ulps (+ subnormal quanta) and one more step."""
     return np.nextafter(np.minimum(x * (1.0 - _K), x * (1.0 + _K)) - _T, -_INF)
