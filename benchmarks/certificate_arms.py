@@ -10,7 +10,8 @@ The machine is shared: a fixed single-threaded reference workload is timed befor
 row, and each row's time is also given in units of it (seconds / baseline seconds), so runs under different
 loads compare.
 
-Run: ``python benchmarks/certificate_arms.py [--analyze] [--budget S] [--arms puma560,ur5,planar3,panda]``.
+Run: ``python benchmarks/certificate_arms.py [--analyze] [--budget S] [--arms puma560,ur5,planar3,panda]
+[--controllers taylor_pd,computed_torque] [--uncertainties none,mass=0.05]``.
 The UR5 and the Panda come from example-robot-data (installed with pinocchio) through design files written to
 a temporary directory; without it their rows say so.
 """
@@ -99,13 +100,14 @@ def plants(n: int, mass: float, interior: int, seed: int = 0) -> np.ndarray:
     return np.vstack([V, sample_params(n, SweepUncertainty(mass=mass), interior, seed)])
 
 
-def sim_worst(design, reference: str, mass: float, t_end: float, interior: int) -> tuple[np.ndarray, int]:
+def sim_worst(design, reference: str, mass: float, t_end: float, interior: int,
+              controller: str = "taylor_pd") -> tuple[np.ndarray, int]:
     """Worst |e_j| over the plants of :func:`plants`, by the sweep's compiled loop (no saturation)."""
     n = design.robot.n
-    spec, _, ctx = prepare(design, ["taylor_pd"], SweepUncertainty(mass=mass), 1, 0, reference=reference,
+    spec, _, ctx = prepare(design, [controller], SweepUncertainty(mass=mass), 1, 0, reference=reference,
                            sensors="ideal", t_end=t_end, saturate=False)
     P = plants(n, mass, interior)
-    rows, _ = run_batch(ctx, [(i, "taylor_pd", list(p)) for i, p in enumerate(P)])
+    rows, _ = run_batch(ctx, [(i, controller, list(p)) for i, p in enumerate(P)])
     E = np.array([r[2 + P.shape[1]: 2 + P.shape[1] + n] for r in rows], dtype=float)
     return E.max(axis=0), P.shape[0]
 
@@ -121,6 +123,9 @@ def main(argv=None) -> int:
     ap.add_argument("--arms", default="puma560,ur5,planar3,panda")
     ap.add_argument("--interior", type=int, default=8, help="Sobol interior plants per uncertain row (default 8)")
     ap.add_argument("--t-end", type=float, default=3.0, help="simulated seconds per plant (default 3)")
+    ap.add_argument("--controllers", default="taylor_pd",
+                    help="comma-separated laws, one row each (default taylor_pd; e.g. taylor_pd,computed_torque)")
+    ap.add_argument("--uncertainties", help="comma-separated subset of each arm's rows to run (none, mass=0.01, ...)")
     args = ap.parse_args(argv)
     # the acceptance rows of issue 20 (mass=0.1, planar3 0.05) and a smaller box that the small-gain argument does close
     cases = {"puma560": ["", "mass=0.02", "mass=0.1"], "ur5": ["", "mass=0.01", "mass=0.1"],
@@ -129,29 +134,31 @@ def main(argv=None) -> int:
     print(f"baseline workload: {b0:.2f} s; arguments: {'small gain and orbit (analyze)' if args.analyze else 'small gain'}"
           f", budget {args.budget:g} s")
     print()
-    print("| arm | uncertainty | verdict | |e_j| bound [rad] | simulated worst |e_j| (plants) | bound / worst | "
+    print("| arm | law | uncertainty | verdict | |e_j| bound [rad] | simulated worst |e_j| (plants) | bound / worst | "
           "inertia boxes (bisected) | seconds | baseline s | seconds / baseline |")
-    print("|---|---|---|---|---|---|---|--:|--:|--:|")
+    print("|---|---|---|---|---|---|---|---|--:|--:|--:|")
     unsound = False
     with tempfile.TemporaryDirectory() as tmp:
         table = arms(Path(tmp))
         for name in args.arms.split(","):
             src, why = table[name]
-            for unc_text in cases[name]:
+            for unc_text, law in itertools.product(cases[name], args.controllers.split(",")):
                 label = unc_text or "none"
+                if args.uncertainties and label not in args.uncertainties.split(","):
+                    continue
                 if src is None:
-                    print(f"| {name} | {label} | not run: {why} | | | | | | | |")
+                    print(f"| {name} | {law} | {label} | not run: {why} | | | | | | | |")
                     continue
                 robot = load_robot(src)
                 design = make_design(robot)
                 reference = "setpoint:" + ",".join(repr(float(x)) for x in design.lin.point.q_l)
                 unc = parse_uncertainty(unc_text) if unc_text else None
                 t0 = time.perf_counter()
-                tc = cm.certify_tracking(design, "taylor_pd", reference, uncertainty=unc, budget=args.budget,
+                tc = cm.certify_tracking(design, law, reference, uncertainty=unc, budget=args.budget,
                                          orbit=args.analyze, find_amplitude=False)
                 sec = time.perf_counter() - t0
                 mass = unc.mass if unc is not None else 0.0
-                worst, k = sim_worst(design, reference, mass, args.t_end, args.interior)
+                worst, k = sim_worst(design, reference, mass, args.t_end, args.interior, law)
                 boxes = [it.get("inertia_boxes") for it in tc.iterations if it.get("inertia_boxes")]
                 nb = sum(b["boxes"] for b in boxes)
                 nbis = sum(b["bisections"] for b in boxes)
@@ -168,7 +175,7 @@ def main(argv=None) -> int:
                     # each argument's reason (the small gain's and the orbit's), shortened
                     verdict = f"{tc.verdict}: " + "; ".join(r[:140] for r in tc.reasons
                                                             if r.startswith("the ") and "argument" in r[:30])
-                print(f"| {name} | {label} | {verdict} | {cell} | {fmt(worst)} ({k}) | {ratio} | {nb} ({nbis}) | "
+                print(f"| {name} | {law} | {label} | {verdict} | {cell} | {fmt(worst)} ({k}) | {ratio} | {nb} ({nbis}) | "
                       f"{sec:.1f} | {bl:.2f} | {sec / bl:.1f} |", flush=True)
     print()
     print(f"baseline workload after: {baseline():.2f} s")

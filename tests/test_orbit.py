@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
@@ -606,3 +607,53 @@ def test_lmi_witness_is_the_worst_vertex_of_an_unproved_slab():
         D = 1.0 / np.sqrt(np.abs(np.diag(C)))
         top = np.linalg.eigvalsh(D[:, None] * fun(wit[s]) * D[None])[-1]
         assert top == pytest.approx(_vertex_max(fun, J, c, r, s), rel=1e-9, abs=1e-12)
+
+
+def test_loop_for_a_sub_box_expands_about_the_sub_box_and_equals_a_fresh_build():
+    """``OrbitLoop.for_box`` (the split's sub-boxes share the whole box's programs): on a sub-box of a 3-link arm's
+    mass box its slab boxes and d's enclosure are those of a loop built for that sub-box, and its orbit family
+    e_s(t; p) at a corner p of the sub-box matches the orbit computed for the plant p on its own (an independent
+    integration) to second order, where keeping the whole box's expansion centre is off at first order.  A box
+    outside the uncertainty's, one that drops a live parameter, or a loop of another reference is refused."""
+    import pathlib
+    d = make_design(load_robot(str(pathlib.Path(__file__).parent.parent / "examples" / "planar3.toml")))
+    ref = ReferenceEnclosure("setpoint:" + ",".join(repr(float(x)) for x in d.lin.point.q_l), d, 10.0)
+    whole = om.OrbitLoop(d, "taylor_pd", Uncertainty(mass=0.05), ref)
+    lo, hi = whole.full_box
+    live = np.isin(np.arange(lo.size), whole.live)
+    assert live.sum() == 3
+    slo, shi = lo.copy(), np.where(live, 0.5 * (lo + hi), hi)
+    sub = whole.for_box((slo, shi))
+    fresh = om.OrbitLoop(d, "taylor_pd", Uncertainty(mass=0.05), ref, par_box=(slo, shi))
+    assert np.array_equal(sub.par_nominal, fresh.par_nominal) and np.array_equal(sub.parts.par_box[1], shi)
+    assert np.array_equal(whole.par_box[1], hi)  # the whole box's loop is left as it was
+    orb = om.compute_orbit(sub.parts, ref, sub.point, 1.0, sub.par_nominal, live=sub.live)
+    tl, th, piece = (x[::10] for x in om._slabs_of(orb))
+    T = np.full(6, 1e-3)
+    a, b = sub.boxes(orb, tl, th, piece, 1.0, T), fresh.boxes(orb, tl, th, piece, 1.0, T)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert all(np.array_equal(x, y) for x, y in zip(sub.f_d.enclose(*a)[:2], fresh.f_d.enclose(*b)[:2]))
+    p = slo.copy()  # the sub-box's lower corner
+    true = om.compute_orbit(sub.parts, ref, sub.point, 1.0, p)
+    _, ia, ib = np.intersect1d(orb.t, true.t, return_indices=True)
+    keep = ia < orb.t.size - 1
+    ia, ib = ia[keep], ib[keep]
+    assert ia.size > 100
+
+    def es_at(loop, orb):
+        blo, bhi = loop.boxes(orb, orb.t[ia], orb.t[ia], ia, 1.0, np.zeros(6))
+        z = 0.5 * (blo + bhi)
+        z[loop.i_par:loop.i_par + p.size] = p[:, None]
+        return np.array(loop.num_es.map(ia.size)(z[:loop.nzs]))[:3].T
+
+    err = np.abs(es_at(sub, orb) - true.e[ib]).max()
+    wrong = dataclasses.replace(orb, par0=whole.par_nominal)  # the sub-box's orbit about the whole box's centre
+    err_wrong = np.abs(es_at(sub, wrong) - true.e[ib]).max()
+    assert err <= 0.02 * np.abs(true.e).max() and err_wrong >= 10 * err, (err, err_wrong)
+    with pytest.raises(ValueError, match="inside"):
+        whole.for_box((lo - 1.0, hi))
+    with pytest.raises(ValueError, match="live"):
+        whole.for_box((lo, np.where(live, lo, hi)))
+    other = ReferenceEnclosure(ref.name, d, 10.0)
+    with pytest.raises(ValueError, match="not of this"):
+        om.certify_orbit(d, "taylor_pd", Uncertainty(mass=0.05), other, loop=whole)

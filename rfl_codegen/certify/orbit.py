@@ -46,7 +46,8 @@ parameters' whole effect, so the tube is that of the worst-case energy bound.
 
 from __future__ import annotations
 
-import functools
+import copy
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -837,16 +838,13 @@ class OrbitLoop:
         parts = self.parts = law_parts(design, name, unc)
         n = self.n = parts.n
         K1, K2 = parts.K[:, :n], parts.K[:, n:]
-        if par_box is not None:  # a sub-box of the uncertainty's box (the driver splits the box)
-            lo, hi = (np.asarray(x, dtype=float) for x in par_box)
-            if lo.shape != parts.par_box[0].shape or np.any(lo < parts.par_box[0]) or np.any(hi > parts.par_box[1]):
-                raise ValueError("OrbitLoop: par_box must lie inside the uncertainty's box")
-            parts.par_box = (lo, hi)
-        self.par_box = parts.par_box
-        self.par_nominal = 0.5 * (parts.par_box[0] + parts.par_box[1])
+        self.full_box = parts.par_box  # the uncertainty's whole box (par_box and :meth:`for_box` take sub-boxes)
         self.live = np.flatnonzero(parts.par_box[1] > parts.par_box[0])
+        self._set_box(parts.par_box if par_box is None else par_box)
+        self._lazy: dict = {}  # built on first use, shared with the loops of :meth:`for_box`
         self.point = design.lin.point
         self.ref = ref
+        self.design, self.name = design, name
         pt = self.point
         q, dq, par = parts.q, parts.dq, parts.par
         P = int(par.shape[0])
@@ -860,13 +858,14 @@ class OrbitLoop:
         fMd = ca.Function("Mdot", [q, dq, par], [ca.reshape(ca.mtimes(ca.jacobian(ca.vec(parts.M), q), dq), n, n)])
         self.i_sens = 4 + 6 * n
         self.i_par = self.i_sens + 6 * n * L
-        self.i_xi = self.i_par + P
+        self.i_pc = self.i_par + P  # the live parameters' expansion centre: an input, so that :meth:`for_box` can move it
+        self.i_xi = self.i_pc + int(self.live.size)
         self.nzs = self.i_xi  # e_s depends on z[:nzs]
         nz = self.i_xi + 2 * n
         self.nz = nz
         z = ca.SX.sym("z", nz)
         t, a, k0, k1 = z[0], z[1], z[2], z[3]
-        pz = z[self.i_par:self.i_xi]
+        pz = z[self.i_par:self.i_pc]
         xi, dxi = z[self.i_xi:self.i_xi + n], z[self.i_xi + n:]
         kn = [z[4 + i * n:4 + (i + 1) * n] for i in range(6)]  # p0, v0, a0, p1, v1, a1
         r_q, r_dq, r_dd = ref.sym.f(t)
@@ -875,7 +874,7 @@ class OrbitLoop:
         ddqd = pt.ddq_l + a * (r_dd - pt.ddq_l)
         es, des, ddes = _hermite(kn, t, k0, k1)
         if L:  # e_s(t; par) = e_s(t; par0) + sum_c phi_c(par - par0) e_s,c(t), each a Hermite piece of point knots
-            dp = [pz[int(k)] - float(self.par_nominal[k]) for k in self.live]
+            dp = [pz[int(k)] - z[self.i_pc + j] for j, k in enumerate(self.live)]
             for col, term in enumerate(self.basis):
                 kl = [ca.reshape(z[self.i_sens + i * n * L:self.i_sens + (i + 1) * n * L], n, L)[:, col]
                       for i in range(6)]
@@ -923,11 +922,36 @@ class OrbitLoop:
             wrt=self.wrt_es)
         self.num_es = ca.Function("e_s_num", [zs], [ca.vertcat(es, des)])
 
-    @functools.cached_property
+    def _set_box(self, par_box) -> None:
+        lo, hi = (np.asarray(x, dtype=float) for x in par_box)
+        flo, fhi = self.full_box
+        if lo.shape != flo.shape or hi.shape != flo.shape or np.any(lo < flo) or np.any(hi > fhi) or np.any(lo > hi):
+            raise ValueError("OrbitLoop: par_box must lie inside the uncertainty's box")
+        if not np.array_equal(np.flatnonzero(hi > lo), self.live):
+            raise ValueError("OrbitLoop: par_box must keep every live parameter of the uncertainty's box live")
+        self.parts = dataclasses.replace(self.parts, par_box=(lo, hi))
+        self.par_box = (lo, hi)
+        self.par_nominal = 0.5 * (lo + hi)
+
+    def for_box(self, par_box) -> OrbitLoop:
+        """This loop on a sub-box ``par_box`` (lo, hi) of the uncertainty's box, with the same live parameters: its
+        symbolic programs are shared (they take the expansion centre as an input), only the box and its centre change,
+        so a split of the box builds them once (2-4 s of each sub-box's 6-10 s on a 3-link arm)."""
+        other = copy.copy(self)
+        other._set_box(par_box)
+        return other
+
+    @property
     def data_second(self):
         """(inputs, program) of the LMI data's Hessian in the live parameters for :func:`enclose_data`'s ``second``,
-        built on first use (seconds on a 4-joint arm: only where the first-order form fails); None without
-        live parameters or above :data:`MAX_DATA_HESSIAN_ENTRIES` (a 6-joint arm's took 38 s to build)."""
+        built on first use (seconds on a 4-joint arm: only where the first-order form fails) and shared with the loops
+        of :meth:`for_box`; None without live parameters or above :data:`MAX_DATA_HESSIAN_ENTRIES` (a 6-joint arm's
+        took 38 s to build)."""
+        if "second" not in self._lazy:
+            self._lazy["second"] = self._build_data_second()
+        return self._lazy["second"]
+
+    def _build_data_second(self):
         z, data = self._data_expr
         ip = (self.i_par + self.live).tolist()
         iu, ju = np.triu_indices(len(ip))
@@ -951,8 +975,11 @@ class OrbitLoop:
                 raise ValueError("OrbitLoop.boxes: a parameter box needs the orbit's sensitivities, of the loop's order")
             # each (n, L) sensitivity block, column-major, per slab: (n L, S)
             rows += [sk[k].transpose(1, 2, 0).reshape(-1, S, order="F") for k in (k0, k1) for sk in orbit.sens]
-        mid_lo = np.vstack(rows + [np.repeat(self.par_box[0][:, None], S, axis=1)])
-        mid_hi = np.vstack([th[None]] + rows[1:] + [np.repeat(self.par_box[1][:, None], S, axis=1)])
+        # a point: the family's expansion centre, the orbit's own (which is the box's centre where the orbit is this
+        # loop's: certify_orbit), so e_s and the knots' sensitivities cannot disagree on it
+        centre = [np.repeat(orbit.par0[self.live][:, None], S, axis=1)] if self.live.size else []
+        mid_lo = np.vstack(rows + [np.repeat(self.par_box[0][:, None], S, axis=1)] + centre)
+        mid_hi = np.vstack([th[None]] + rows[1:] + [np.repeat(self.par_box[1][:, None], S, axis=1)] + centre)
         lo = np.vstack([mid_lo, np.repeat(-T[:, None], S, axis=1)])
         hi = np.vstack([mid_hi, np.repeat(T[:, None], S, axis=1)])
         return lo, hi
@@ -978,6 +1005,7 @@ class OrbitResult:
     V0: float | None = None  # the bound on V at the start (scaled units)
     starts: str = "reference_t0"  # which starts the bound covers (certify.result.Starts.kind)
     d_slabs: np.ndarray | None = field(default=None, repr=False)  # |d| per slab (n, S) at the tube last enclosed
+    loop: OrbitLoop | None = field(default=None, repr=False)  # the loop it was computed on (certify_orbit's loop=)
 
     @property
     def ok(self) -> bool:
@@ -1002,7 +1030,8 @@ def periodic_part(orbit: Orbit) -> Orbit:
 
 def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, alpha: float = 1.0,
                   budget: Budget | float = 60.0, x0_box=None, starts: str = "reference", max_iter: int = 8,
-                  inflate: float = 0.3, seed: int = 0, par_box=None, order: int = 1) -> OrbitResult:
+                  inflate: float = 0.3, seed: int = 0, par_box=None, order: int = 1,
+                  loop: OrbitLoop | None = None) -> OrbitResult:
     """The orbit certificate (module docstring) of ``name`` on ``design`` along ``ref`` scaled by ``alpha``.
 
     ``starts`` is the start set the bound must cover (:class:`~.result.Starts`):
@@ -1015,7 +1044,9 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
       bounded on every slab from the enclosure of e_s there, and the bound covers the worst phase;
     - ``"box"``: a start at t = 0 with |xi(0)| = |x(0)| <= ``x0_box``.
 
-    ``par_box`` (lo, hi): a sub-box of the uncertainty's parameter box to certify instead of the whole.
+    ``par_box`` (lo, hi): a sub-box of the uncertainty's parameter box to certify instead of the whole, with the
+    same live parameters.  ``loop``: an :class:`OrbitLoop` of the same design, law, uncertainty, reference and
+    ``order`` (a result's ``loop``) to reuse instead of building one, on ``par_box`` through :meth:`OrbitLoop.for_box`.
 
     ``order``: the orbit's Taylor order in the live parameters (:class:`Orbit`).  2 makes the orbit's own
     parametric error third order (exo4 under mass=0.2: d sampled at the vertex plants [0.025, 0.010, 0.087, 0.0024]
@@ -1037,7 +1068,12 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
         return OrbitResult(Outcome.NOT_APPLICABLE, "the orbit certificate needs clarabel (pip install clarabel)")
     if starts == "box" and x0_box is None:
         raise ValueError("certify_orbit: starts='box' needs x0_box")
-    loop = OrbitLoop(design, name, unc, ref, par_box, order=order)
+    if loop is None:
+        loop = OrbitLoop(design, name, unc, ref, par_box, order=order)
+    else:
+        if loop.ref is not ref or loop.order != int(order) or loop.name != name or loop.design is not design:
+            raise ValueError("certify_orbit: the loop given is not of this design, law, reference and order")
+        loop = loop.for_box(loop.full_box if par_box is None else par_box)
     try:
         orbit = compute_orbit(loop.parts, ref, loop.point, alpha, loop.par_nominal, budget=budget, live=loop.live,
                               order=loop.order)
@@ -1045,12 +1081,12 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
         coul = any(j.coulomb > 0 for j in design.robot.spec.joints)
         why = " (the plant has Coulomb friction: the integration crawls across the sign(dq) switches)" if coul else ""
         return OrbitResult(Outcome.BUDGET, f"{budget.describe()} while computing the orbit{why}",
-                           seconds=time.perf_counter() - t_start, starts=starts)
+                           seconds=time.perf_counter() - t_start, starts=starts, loop=loop)
     if orbit is None:
         span = "1.5 periods" if ref.period else "the integration window"
         return OrbitResult(Outcome.OPEN,
                            f"the computed loop did not settle (onto the reference's period, or at rest) within {span}",
-                           seconds=time.perf_counter() - t_start, starts=starts)
+                           seconds=time.perf_counter() - t_start, starts=starts, loop=loop)
     phases = starts == "reference" and bool(ref.period)
     if phases:
         orbit = periodic_part(orbit)
@@ -1068,6 +1104,7 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
             break
     res.starts = starts  # a constant reference: every start time is the t = 0 one shifted (time invariance)
     res.seconds = time.perf_counter() - t_start
+    res.loop = loop
     return res
 
 

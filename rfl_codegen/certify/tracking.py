@@ -110,14 +110,17 @@ def _split_orbit(design, controller, unc, ref, bud: Budget, x0, starts, whole, m
     mid = 0.5 * (lo + hi)
     subs = []
     for i, corner in enumerate(itertools.product((0, 1), repeat=live.size)):
-        if bud.left() < 2.0 * whole.seconds:  # not enough time left for another orbit: keep the whole box's
+        # not enough time left for another orbit (judged by twice the last sub-box's, or the whole box's, which also
+        # built the programs the sub-boxes share): keep the whole box's
+        last, took = (subs[-1].seconds, f"sub-box {i} took") if subs else (whole.seconds, "the whole box took")
+        if bud.left() < 2.0 * last:
             return None, (f"the budget's {bud.left():.3g} s left would not see sub-box {i + 1} of {2 ** live.size} "
-                          f"through (the whole box took {whole.seconds:.3g} s)")
+                          f"through ({took} {last:.3g} s)")
         slo, shi = lo.copy(), hi.copy()
         for k, c in zip(live, corner):
             slo[k], shi[k] = (lo[k], mid[k]) if c == 0 else (mid[k], hi[k])
         r = certify_orbit(design, controller, unc, ref, 1.0, budget=bud, x0_box=x0, starts=starts,
-                          par_box=(slo, shi))
+                          par_box=(slo, shi), loop=whole.loop)  # the whole box's programs, on the sub-box
         if not r.ok:
             return None, f"sub-box {i + 1} of {2 ** live.size}: {r.reason}"
         subs.append(r)
