@@ -94,3 +94,22 @@ def test_a_users_box_is_checked_on_every_quantity(tmp_path, spec):
         _, reasons = region_and_limits(d, ref, TUBE, K, EXTRA, TAU, SimpleNamespace(**box))
         assert len(reasons) == 1 and f"the user's region: {w} of joint" in reasons[0], (
             f"unsound: a user's box short in {w} is accepted: {reasons}")
+
+
+@pytest.mark.parametrize("what", ["tube", "torque", "user"])
+def test_a_nan_bound_fails_the_limit_checks(tmp_path, what):
+    """A NaN in the tube or the torque bound (an enclosure that failed) is refused by every limit it meets (a
+    comparison with NaN is False, so "is it outside?" would pass it), and by a user's box."""
+    d, ref = _design(tmp_path, "position = [-12.0, 12.0], velocity = 40.0, torque = 120.0")
+    tube, tau, user = TUBE.copy(), TAU.copy(), None
+    if what == "tube":
+        tube[0] = np.nan
+    elif what == "torque":
+        tau[0] = np.nan
+    else:
+        tube[1] = np.nan
+        d, ref = _design(tmp_path, "torque = 120.0")  # no position or velocity limit: the user's box alone
+        user = SimpleNamespace(q=np.array([10.0]), dq=np.array([100.0]), ddq=np.array([1e4]))
+    _, reasons = region_and_limits(d, ref, tube, K, EXTRA, tau, user)
+    want = {"tube": "position limits", "torque": "torque limits", "user": "the user's region"}[what]
+    assert any(want in r for r in reasons), f"unsound: a NaN {what} bound passed the checks: {reasons}"

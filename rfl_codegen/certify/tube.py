@@ -141,20 +141,21 @@ def region_and_limits(design, ref, tube: np.ndarray, K: np.ndarray, accel_extra:
     names = robot.joint_names
     for j, js in enumerate(robot.spec.joints):
         lim = js.limits
-        if lim.position is not None and (q_lo[j] < lim.position[0] or q_hi[j] > lim.position[1]):
+        # each check written as "not inside", so that a NaN end (a failed enclosure) is refused, never passed
+        if lim.position is not None and not (q_lo[j] >= lim.position[0] and q_hi[j] <= lim.position[1]):
             reasons.append(f"joint {names[j]}: the region q in [{q_lo[j]:.4g}, {q_hi[j]:.4g}] leaves the position "
                            f"limits [{lim.position[0]:g}, {lim.position[1]:g}]")
-        if lim.velocity is not None and (dq_lo[j] < lim.velocity[0] or dq_hi[j] > lim.velocity[1]):
+        if lim.velocity is not None and not (dq_lo[j] >= lim.velocity[0] and dq_hi[j] <= lim.velocity[1]):
             reasons.append(f"joint {names[j]}: the region dq in [{dq_lo[j]:.4g}, {dq_hi[j]:.4g}] leaves the velocity "
                            f"limits [{lim.velocity[0]:g}, {lim.velocity[1]:g}]")
-        if lim.torque is not None and (-torque_upper[j] < lim.torque[0] or torque_upper[j] > lim.torque[1]):
+        if lim.torque is not None and not (-torque_upper[j] >= lim.torque[0] and torque_upper[j] <= lim.torque[1]):
             reasons.append(f"joint {names[j]}: |tau| up to {torque_upper[j]:.4g} N m over the region exceeds the torque "
                            f"limits [{lim.torque[0]:g}, {lim.torque[1]:g}] (saturation would void the argument)")
     if user_region is not None:
         for what, lo_, hi_, c in (("q", q_lo, q_hi, p.q_l), ("dq", dq_lo, dq_hi, p.dq_l),
                                   ("ddq", ddq_lo, ddq_hi, p.ddq_l)):
             hw = np.asarray(getattr(user_region, what))
-            out = np.flatnonzero((lo_ < c - hw) | (hi_ > c + hw))
+            out = np.flatnonzero(~((lo_ >= c - hw) & (hi_ <= c + hw)))
             if out.size:
                 j = int(out[0])
                 reasons.append(f"the user's region: {what} of joint {names[j]} needs [{lo_[j]:.4g}, {hi_[j]:.4g}] "
