@@ -647,7 +647,7 @@ def test_loop_for_a_sub_box_expands_about_the_sub_box_and_equals_a_fresh_build()
         return np.array(loop.num_es.map(ia.size)(z[:loop.nzs]))[:3].T
 
     err = np.abs(es_at(sub, orb) - true.e[ib]).max()
-    wrong = dataclasses.replace(orb, par0=whole.par_nominal)  # the sub-box's orbit about the whole box's centre
+    wrong = dataclasses.replace(orb, par0=whole.par_nominal[whole.live])  # the sub-box's orbit about the whole box's centre
     err_wrong = np.abs(es_at(sub, wrong) - true.e[ib]).max()
     assert err <= 0.02 * np.abs(true.e).max() and err_wrong >= 10 * err, (err, err_wrong)
     with pytest.raises(ValueError, match="inside"):
@@ -657,3 +657,49 @@ def test_loop_for_a_sub_box_expands_about_the_sub_box_and_equals_a_fresh_build()
     other = ReferenceEnclosure(ref.name, d, 10.0)
     with pytest.raises(ValueError, match="not of this"):
         om.certify_orbit(d, "taylor_pd", Uncertainty(mass=0.05), other, loop=whole)
+
+
+def test_phase_family_is_the_loop_started_at_each_phase_to_second_order():
+    """The reference's phase as a parameter of the orbit (LawParts.with_phase): the family e_s(t; tau) over a phase
+    box starts at 0 for every tau (a start on the reference) and matches the loop started on the reference at phase
+    tau (DOP853 of tests/oracle.py, an independent integration): exactly at the box's centre, and at its ends to
+    second order (5x narrower, 25x closer), where the family without its phase sensitivity is off at first order."""
+    robot = load_robot("pendulum1")
+    d = make_design(robot)
+    spec = "sine:0.6,2"
+    ref = ReferenceEnclosure(spec, d, 12.0)
+    whole = om.OrbitLoop(d, "taylor_pd", Uncertainty(), ref, phase_box=(0.0, 2.0))
+    assert whole.parts.phase == 0 and np.array_equal(whole.live, [0])
+    oracle = Loop(robot, d, "taylor_pd", spec)
+    runs = {}
+    errs = []
+    for w in (0.1, 0.02):
+        loop = whole.for_box((np.array([0.75 - w / 2]), np.array([0.75 + w / 2])))
+        orb = om.compute_orbit(loop.parts, ref, loop.point, 1.0, loop.par_nominal, live=loop.live)
+        assert orb.e[0, 0] == 0.0 and orb.de[0, 0] == 0.0 and np.all(orb.sens[0][0] == 0.0)
+        ia = np.flatnonzero(orb.t <= 3.0)[:-1]
+
+        def es_at(o, tau, loop=loop, ia=ia):
+            blo, bhi = loop.boxes(o, o.t[ia], o.t[ia], ia, 1.0, np.zeros(2))
+            z = 0.5 * (blo + bhi)
+            z[loop.i_par] = tau
+            return np.array(loop.num_es.map(ia.size)(z[:loop.nzs]))[0]
+
+        flat = dataclasses.replace(orb, sens=tuple(np.zeros_like(x) for x in orb.sens))
+        e_w = []
+        for tau in (0.75 - w / 2, 0.75, 0.75 + w / 2):
+            if tau not in runs:
+                runs[tau] = oracle.run(tau, 3.0, points=30001)
+            ts, e = runs[tau][0], runs[tau][1][:, 0]
+            truth = np.interp(orb.t[ia] + tau, ts, e)
+            e_w.append(np.abs(es_at(orb, tau) - truth).max())
+            if tau != 0.75:
+                err_flat = np.abs(es_at(flat, tau) - truth).max()
+                assert err_flat >= 5 * e_w[-1], (w, tau, e_w[-1], err_flat)
+        assert e_w[1] <= 1e-9, e_w  # the centre: the orbit of that start itself
+        errs.append(max(e_w[0], e_w[2]))
+    assert 15 <= errs[0] / errs[1] <= 40, errs  # second order: 5x narrower, 25x closer
+    with pytest.raises(ValueError, match="periodic"):
+        om.OrbitLoop(d, "taylor_pd", Uncertainty(), ReferenceEnclosure("setpoint:0.3", d, 4.0), phase_box=(0.0, 1.0))
+    with pytest.raises(ValueError, match="'reference'"):
+        om.certify_orbit(d, "taylor_pd", Uncertainty(), ref, starts="reference_t0", loop=whole)

@@ -92,6 +92,34 @@ def test_pendulum_every_phase_of_a_sine_inside_both_bounds(pend):
         assert np.all(b <= 3.0 * we), (method, b, we)
 
 
+def test_phase_family_covers_the_period_and_holds_from_every_phase(monkeypatch):
+    """certify_phases (the orbit as a family over the start's phase): its phase boxes tile [0, P) exactly, the boxes
+    that set the bound were halved to tighten it, and the bound holds from starts on the reference at 24 phases
+    (DOP853 of tests/oracle.py) within 1.5x of the worst; tighter than the periodic part's argument, whose one
+    level set must hold every start."""
+    robot = load_robot("pendulum1")
+    d = make_design(robot)
+    spec = "sine:0.6,2"
+    ref = ReferenceEnclosure(spec, d, 12.0)
+    monkeypatch.setattr(om, "TIGHT_XI", 0.3)  # fewer halvings than the default 0.05: a shorter test
+    r = om.certify_phases(d, "taylor_pd", Uncertainty(), ref, budget=120, tighten=10.0)
+    assert r.ok, r.reason
+    edges = np.array(r.phase_boxes)
+    assert edges[0, 0] == 0.0 and edges[-1, 1] == 2.0 and np.array_equal(edges[1:, 0], edges[:-1, 1]), edges
+    assert len(r.phase_boxes) > om.PHASE_BOXES and "halvings" in r.reason
+    # each box's bound holds for its own starts only: the result's is the largest (the starts' transients differ)
+    per_box = np.array(r.phase_bounds)
+    assert per_box.shape == (len(r.phase_boxes), 1) and np.array_equal(r.tracking_bound, per_box.max(axis=0)), (
+        f"unsound: the bound {r.tracking_bound} is not the largest over the phase boxes {per_box.ravel()}")
+    assert per_box.max() > per_box.min()
+    we, wde, _ = _phases_worst(Loop(robot, d, "taylor_pd", spec), 2.0, 24, 4.0)
+    assert np.all(we <= r.tracking_bound + TOL) and np.all(wde <= r.velocity_bound + TOL), (
+        f"unsound: a start at some phase reaches {we} > {r.tracking_bound}")
+    assert np.all(r.tracking_bound <= 1.5 * we), (r.tracking_bound, we)
+    periodic = om.certify_orbit(d, "taylor_pd", Uncertainty(), ref, budget=60, starts="reference")
+    assert periodic.ok and np.all(r.tracking_bound < periodic.tracking_bound)
+
+
 def _random_case(seed: int):
     rng = np.random.default_rng(900 + seed)
     robot = Robot(random_spec(2, seed=seed, prismatic=False, friction=False))

@@ -7,7 +7,7 @@ reference over time slabs.  :mod:`.small_gain` and :mod:`.orbit` turn them into 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -54,6 +54,19 @@ class LawParts:
     K: np.ndarray
     par_box: tuple
     ud: UncertainDynamics | None
+    phase: int | None = None  # the index in par of the reference's phase (:func:`with_phase`), if it is one
+
+    def with_phase(self, lo: float, hi: float) -> LawParts:
+        """These parts with the reference's phase as one more parameter, last in ``par``, over [lo, hi] s: the loop
+        then tracks q_d(t + phase), which M, h, A_hat and rho do not depend on (the orbit certificate's starts on
+        a periodic reference at every phase of a box: :func:`~.orbit.certify_orbit`'s ``phase_box``)."""
+        if self.phase is not None:
+            raise ValueError("LawParts.with_phase: the parts already have a phase")
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+            raise ValueError(f"LawParts.with_phase: the phase box [{lo}, {hi}] is not an interval")
+        phi = ca.SX.sym("phase")
+        box = (np.append(self.par_box[0], float(lo)), np.append(self.par_box[1], float(hi)))
+        return replace(self, par=ca.vertcat(self.par, phi), par_box=box, phase=int(self.par.shape[0]))
 
 
 def law_parts(design: Design, name: str, unc: Uncertainty) -> LawParts:

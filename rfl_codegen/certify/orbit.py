@@ -582,7 +582,7 @@ class Orbit:
     seconds: float
     sens: tuple | None = None
     live: np.ndarray | None = None
-    par0: np.ndarray | None = None
+    par0: np.ndarray | None = None  # the live parameters' values (in the order of live) the family expands about
     basis: tuple = ()  # the monomials of sens's columns: (l,) or (l, m), positions in live
 
     def restrict(self, k: int) -> Orbit:
@@ -652,17 +652,18 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
     live = np.zeros(0, dtype=int) if live is None else np.asarray(live, dtype=int)
     P = live.size
     t = ca.SX.sym("t")
-    r_q, r_dq, r_dd = ref.sym.f(t)
+    sp = ca.SX.sym("sp", P)  # the live parameters
+    full = ca.SX(ca.DM(np.asarray(par, dtype=float)))
+    for i, k in enumerate(live):
+        full[int(k)] = sp[i]
+    # the reference's phase, where it is a parameter (LawParts.with_phase): the loop tracks q_d(t + phase)
+    r_q, r_dq, r_dd = ref.sym.f(t if parts.phase is None else t + full[parts.phase])
     qd = point.q_l + alpha * (r_q - point.q_l)
     dqd = point.dq_l + alpha * (r_dq - point.dq_l)
     ddqd = point.ddq_l + alpha * (r_dd - point.ddq_l)
     sub = ca.Function("parts", [parts.q, parts.dq, parts.par], [parts.M, parts.h, parts.Ahat, parts.rho])
     x = ca.SX.sym("x", 2 * n)
     q, dq = x[:n], x[n:]
-    sp = ca.SX.sym("sp", P)  # the live parameters
-    full = ca.SX(ca.DM(np.asarray(par, dtype=float)))
-    for i, k in enumerate(live):
-        full[int(k)] = sp[i]
     M, h, Ah, rho = sub(q, dq, full)
     e, de = qd - q, dqd - dq
     u = ca.mtimes(Ah, ddqd - ca.mtimes(ca.DM(K1), e) - ca.mtimes(ca.DM(K2), de)) + rho
@@ -697,8 +698,19 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
     else:
         AK = np.block([[np.zeros((n, n)), np.eye(n)], [K1, K2]])
         T_end = 300.0 / float(np.min(-np.linalg.eigvals(AK).real))  # the plant's softest direction is slower
-    x0 = np.array(ca.Function("r0", [t], [ca.vertcat(qd, dqd)])(0.0)).ravel()
-    x0 = np.concatenate([x0, np.zeros(f.nnz_in(1) - 2 * n)])  # a start on the reference: x(0) does not depend on par
+    # a start on the reference: x(0) = (q_d(0), dq_d(0)) depends on the parameters only through the phase; its
+    # sensitivities (first, and second at order 2) start there, those of e = q_d - q at zero
+    xr0 = ca.substitute(ca.vertcat(qd, dqd), t, ca.DM(0.0))
+    start = [xr0]
+    if P:
+        S0 = ca.jacobian(xr0, sp)  # (2n, P)
+        start.append(ca.vec(S0))
+        if order == 2:
+            start.append(ca.vec(ca.jacobian(ca.vec(S0), sp)))  # (2n P, P): d S0 / d par, as Tm
+    x0 = np.array(ca.Function("x0", [sp], [ca.vertcat(*start)])(p0)).ravel() if P else \
+        np.array(ca.Function("x0", [], [xr0])()["o0"]).ravel()
+    if x0.size != f.nnz_in(1):
+        raise AssertionError("compute_orbit: the start's layout does not match the integrated state")
     calls = [0]
     f_fast = _buffered(f)
 
@@ -832,10 +844,14 @@ class OrbitLoop:
     """
 
     def __init__(self, design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, par_box=None,
-                 order: int = 1):
+                 order: int = 1, phase_box=None):
         if ref.sym is None:
             raise ValueError("the orbit certificate needs a closed-form reference")
         parts = self.parts = law_parts(design, name, unc)
+        if phase_box is not None:  # the reference's phase, one more parameter (last): q_d(t + phase)
+            if not ref.period:
+                raise ValueError("OrbitLoop: a phase box needs a periodic reference")
+            parts = self.parts = parts.with_phase(*phase_box)
         n = self.n = parts.n
         K1, K2 = parts.K[:, :n], parts.K[:, n:]
         self.full_box = parts.par_box  # the uncertainty's whole box (par_box and :meth:`for_box` take sub-boxes)
@@ -868,7 +884,7 @@ class OrbitLoop:
         pz = z[self.i_par:self.i_pc]
         xi, dxi = z[self.i_xi:self.i_xi + n], z[self.i_xi + n:]
         kn = [z[4 + i * n:4 + (i + 1) * n] for i in range(6)]  # p0, v0, a0, p1, v1, a1
-        r_q, r_dq, r_dd = ref.sym.f(t)
+        r_q, r_dq, r_dd = ref.sym.f(t if parts.phase is None else t + pz[parts.phase])
         qd = pt.q_l + a * (r_q - pt.q_l)
         dqd = pt.dq_l + a * (r_dq - pt.dq_l)
         ddqd = pt.ddq_l + a * (r_dd - pt.ddq_l)
@@ -977,7 +993,7 @@ class OrbitLoop:
             rows += [sk[k].transpose(1, 2, 0).reshape(-1, S, order="F") for k in (k0, k1) for sk in orbit.sens]
         # a point: the family's expansion centre, the orbit's own (which is the box's centre where the orbit is this
         # loop's: certify_orbit), so e_s and the knots' sensitivities cannot disagree on it
-        centre = [np.repeat(orbit.par0[self.live][:, None], S, axis=1)] if self.live.size else []
+        centre = [np.repeat(np.asarray(orbit.par0, dtype=float)[:, None], S, axis=1)] if self.live.size else []
         mid_lo = np.vstack(rows + [np.repeat(self.par_box[0][:, None], S, axis=1)] + centre)
         mid_hi = np.vstack([th[None]] + rows[1:] + [np.repeat(self.par_box[1][:, None], S, axis=1)] + centre)
         lo = np.vstack([mid_lo, np.repeat(-T[:, None], S, axis=1)])
@@ -1006,6 +1022,10 @@ class OrbitResult:
     starts: str = "reference_t0"  # which starts the bound covers (certify.result.Starts.kind)
     d_slabs: np.ndarray | None = field(default=None, repr=False)  # |d| per slab (n, S) at the tube last enclosed
     loop: OrbitLoop | None = field(default=None, repr=False)  # the loop it was computed on (certify_orbit's loop=)
+    phase_box: tuple | None = None  # (lo, hi) s: the reference's phases of the starts covered (certify_phases)
+    phase_boxes: list = field(default_factory=list)  # certify_phases: the phase boxes certified, in order
+    phase_bounds: list = field(default_factory=list)  # certify_phases: each box's |e_j| bound (the result's is the max)
+    slab_level: int = 1  # slabs per knot piece of the last pass (certify_orbit's slab_levels)
 
     @property
     def ok(self) -> bool:
@@ -1031,7 +1051,7 @@ def periodic_part(orbit: Orbit) -> Orbit:
 def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, alpha: float = 1.0,
                   budget: Budget | float = 60.0, x0_box=None, starts: str = "reference", max_iter: int = 8,
                   inflate: float = 0.3, seed: int = 0, par_box=None, order: int = 1,
-                  loop: OrbitLoop | None = None) -> OrbitResult:
+                  loop: OrbitLoop | None = None, slab_levels: tuple = (1, 4, 16)) -> OrbitResult:
     """The orbit certificate (module docstring) of ``name`` on ``design`` along ``ref`` scaled by ``alpha``.
 
     ``starts`` is the start set the bound must cover (:class:`~.result.Starts`):
@@ -1044,9 +1064,17 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
       bounded on every slab from the enclosure of e_s there, and the bound covers the worst phase;
     - ``"box"``: a start at t = 0 with |xi(0)| = |x(0)| <= ``x0_box``.
 
+    With a ``loop`` whose parts have the reference's phase as a parameter (``OrbitLoop(..., phase_box=)``; see
+    :func:`certify_phases`), the start is on the reference at local time 0 of q_d(t + phase) for every phase of
+    the box (``starts`` must be ``"reference"``): the orbit is the family over the phases, xi(0) = 0, and the result's
+    ``phase_box`` says which phases it covers.
+
     ``par_box`` (lo, hi): a sub-box of the uncertainty's parameter box to certify instead of the whole, with the
     same live parameters.  ``loop``: an :class:`OrbitLoop` of the same design, law, uncertainty, reference and
     ``order`` (a result's ``loop``) to reuse instead of building one, on ``par_box`` through :meth:`OrbitLoop.for_box`.
+
+    ``slab_levels``: the slabs per knot piece tried in turn while the tube grows (finer slabs shrink d); the
+    result's ``slab_level`` is the one it ended on.
 
     ``order``: the orbit's Taylor order in the live parameters (:class:`Orbit`).  2 makes the orbit's own
     parametric error third order (exo4 under mass=0.2: d sampled at the vertex plants [0.025, 0.010, 0.087, 0.0024]
@@ -1087,14 +1115,18 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
         return OrbitResult(Outcome.OPEN,
                            f"the computed loop did not settle (onto the reference's period, or at rest) within {span}",
                            seconds=time.perf_counter() - t_start, starts=starts, loop=loop)
-    phases = starts == "reference" and bool(ref.period)
+    phase = loop.parts.phase
+    if phase is not None and starts != "reference":
+        raise ValueError("certify_orbit: a loop with a phase box is for starts on the reference ('reference')")
+    phases = starts == "reference" and bool(ref.period) and phase is None
     if phases:
         orbit = periodic_part(orbit)
     x0 = np.asarray(x0_box, dtype=float) if starts == "box" else None
     res = None
-    for sub in (1, 4, 16):  # finer slabs when the tube does not close: d's enclosure shrinks with them
+    for sub in slab_levels:  # finer slabs when the tube does not close: d's enclosure shrinks with them
         res = _iterate(loop, orbit, _slabs_of(orbit, sub), alpha, x0, phases, budget, max_iter, inflate, seed)
-        if res.outcome is not Outcome.OPEN or not res.tube_grew or sub == 16:
+        res.slab_level = sub
+        if res.outcome is not Outcome.OPEN or not res.tube_grew or sub == slab_levels[-1]:
             break
         if res.d_slabs is not None and not _finer_helps(loop, orbit, alpha, sub,
                                                         np.asarray(res.iterations[-1]["assumed"]), res.d_slabs):
@@ -1105,7 +1137,130 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
     res.starts = starts  # a constant reference: every start time is the t = 0 one shifted (time invariance)
     res.seconds = time.perf_counter() - t_start
     res.loop = loop
+    if phase is not None:
+        res.phase_box = (float(loop.par_box[0][phase]), float(loop.par_box[1][phase]))
     return res
+
+
+#: Phase boxes a period is first cut into by :func:`certify_phases`, and how often a box that fails is halved.
+PHASE_BOXES = 8
+PHASE_HALVINGS = 3
+#: certify_phases halves a box that sets the bound while its xi exceeds this fraction of its max |e_s|.
+TIGHT_XI = 0.05
+
+
+def certify_phases(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure,
+                   budget: Budget | float = 60.0, boxes: int = PHASE_BOXES, halvings: int = PHASE_HALVINGS,
+                   order: int = 1, par_box=None, progress=None, tighten: float = 1.0) -> OrbitResult:
+    """The orbit certificate for a start on a periodic reference at *any* phase, as a family of orbits over the phase.
+
+    A start on the reference at time tau is the start at local time 0 of the loop tracking q_d(t + tau): the phase
+    is one more parameter of the orbit (``LawParts.with_phase``), whose family x(t; tau) is integrated with its
+    sensitivity to tau, as the plant's parameters are.  The period is cut into ``boxes`` phase boxes; each is
+    certified as a start at local time 0 (xi(0) = 0, so the tube is the family's own defect, not the periodic
+    orbit's size as with :func:`certify_orbit`'s ``"reference"`` starts, whose level set must hold every -e_s(tau)),
+    a box that does not close is halved up to ``halvings`` times, and the bound is the largest over the boxes.  All
+    boxes share one :class:`OrbitLoop` (:meth:`OrbitLoop.for_box`).  On exo4's (36) the family's second-order
+    remainder is 0.03-0.09 mrad for a 0.1 s box and 0.3-2.2 mrad for 0.5 s (finite differences of DOP853 orbits,
+    docs/stability.md).
+
+    ``tighten``: the halvings that tighten the bound get at most this many times the covering's time.
+
+    Outcome CLOSED when every phase of [0, P) is covered (``phase_box`` (0, P)); BUDGET when the budget ends first
+    (the reason says how much of the period was covered); OPEN or the failing box's outcome when a box still fails
+    after its halvings.  ``par_box``: a sub-box of the uncertainty's box for the plant's parameters.
+    """
+    if not isinstance(budget, Budget):
+        budget = Budget(float(budget))
+    t_start = time.perf_counter()
+    Pd = ref.period
+    if ref.sym is None or not Pd:
+        return OrbitResult(Outcome.NOT_APPLICABLE, "the phase family needs a periodic closed-form reference",
+                           starts="reference")
+    if boxes < 1 or halvings < 0:
+        raise ValueError("certify_phases: boxes >= 1 and halvings >= 0")
+    loop = OrbitLoop(design, name, unc, ref, order=order, phase_box=(0.0, float(Pd)))  # each box: for_box
+    plo, phi = (x[:-1] for x in loop.full_box)
+    if par_box is not None:
+        plo, phi = (np.asarray(x, dtype=float) for x in par_box)
+    edges = np.linspace(0.0, float(Pd), boxes + 1)
+    todo = [(float(a), float(b), 0) for a, b in zip(edges[:-1], edges[1:])]
+    done: list[OrbitResult] = []
+    its: list = []
+    covered = 0.0
+    levels = (1, 4, 16)  # the slabs per knot piece: from the finest a box needed on (its neighbours need as many)
+    while todo:
+        a, b, depth = todo.pop(0)
+        if budget.spent:
+            return OrbitResult(Outcome.BUDGET, f"{budget.describe()} in the phase family after covering "
+                               f"{covered / Pd:.0%} of the period ({len(done)} phase boxes certified)",
+                               iterations=its, seconds=time.perf_counter() - t_start, starts="reference", loop=loop)
+        r = certify_orbit(design, name, unc, ref, 1.0, budget=budget, starts="reference", order=order, loop=loop,
+                          par_box=(np.append(plo, a), np.append(phi, b)), slab_levels=levels)
+        its += [dict(it, phase_box=[a, b]) for it in r.iterations]
+        if progress is not None:
+            progress()
+        if r.ok:
+            done.append(r)
+            covered += b - a
+            levels = tuple(x for x in (1, 4, 16) if x >= r.slab_level)
+            continue
+        if r.outcome is Outcome.BUDGET:
+            return OrbitResult(Outcome.BUDGET, f"{r.reason}, in the phase family after covering {covered / Pd:.0%} "
+                               f"of the period ({len(done)} phase boxes certified)", iterations=its,
+                               seconds=time.perf_counter() - t_start, starts="reference", loop=loop)
+        if depth >= halvings:
+            return OrbitResult(r.outcome, f"the start at phases [{a:.4g}, {b:.4g}] s of the period: {r.reason}",
+                               iterations=its, seconds=time.perf_counter() - t_start, starts="reference", loop=loop,
+                               tube_grew=r.tube_grew)
+        m = 0.5 * (a + b)
+        todo[:0] = [(a, m, depth + 1), (m, b, depth + 1)]
+    # tighten: the bound is the largest over the boxes, so halve a box that sets it while its xi (the family's
+    # second-order remainder in the phase, 4x smaller per halving) is a sizeable part of its bound, until the budget
+    # ends or ``tighten`` times the covering's time is spent (the boxes certified so far stand), or no such box is left
+    halved = 0
+    final: set = set()
+    t_cover = time.perf_counter() - t_start
+    while not budget.spent and time.perf_counter() - t_start < (1.0 + tighten) * t_cover:
+        B = np.max([x.tracking_bound for x in done], axis=0)
+        k = next((i for i, x in enumerate(done) if x.phase_box not in final
+                  and np.any(x.tracking_bound >= B * (1 - 1e-12))), None)
+        if k is None:
+            break
+        r = done[k]
+        a, b = r.phase_box
+        if np.all(r.xi_bound[:loop.n] <= TIGHT_XI * r.es_max[:loop.n]) or b - a < 1e-3 * Pd:
+            final.add(r.phase_box)
+            continue
+        m = 0.5 * (a + b)
+        halves = []
+        for lo_, hi_ in ((a, m), (m, b)):
+            h = certify_orbit(design, name, unc, ref, 1.0, budget=budget, starts="reference", order=order, loop=loop,
+                              par_box=(np.append(plo, lo_), np.append(phi, hi_)), slab_levels=levels)
+            its += [dict(it, phase_box=[lo_, hi_]) for it in h.iterations]
+            if progress is not None:
+                progress()
+            if not h.ok:
+                break
+            halves.append(h)
+        if len(halves) < 2:  # a half did not close (or the budget ended): this box stays as it is
+            final.add(r.phase_box)
+            continue
+        if np.all(np.maximum(halves[0].tracking_bound, halves[1].tracking_bound) >= 0.99 * r.tracking_bound):
+            final.update(h.phase_box for h in halves)  # halving no longer helps here
+        done[k:k + 1] = halves
+        halved += 1
+
+    def most(k):
+        return np.max([getattr(x, k) for x in done], axis=0)
+
+    return dataclasses.replace(
+        done[0], tracking_bound=most("tracking_bound"), velocity_bound=most("velocity_bound"), es_max=most("es_max"),
+        xi_bound=most("xi_bound"), d_upper=most("d_upper"), d_lower=most("d_lower"), lam=min(x.lam for x in done),
+        level=float(most("level")), V0=float(most("V0")), slabs=sum(x.slabs for x in done), iterations=its,
+        seconds=time.perf_counter() - t_start, d_slabs=None, starts="reference", phase_box=(0.0, float(Pd)),
+        phase_boxes=[x.phase_box for x in done], phase_bounds=[x.tracking_bound.tolist() for x in done],
+        reason=f"{len(done)} phase boxes, after {halved} halvings to tighten the bound")
 
 
 def _finer_helps(loop: OrbitLoop, orbit: Orbit, alpha: float, sub: int, T: np.ndarray, m: np.ndarray,

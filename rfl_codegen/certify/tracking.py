@@ -34,7 +34,7 @@ from ..model.uncertain import Uncertainty
 from .closed_loop import ClosedLoop, ReferenceEnclosure, intended_AK
 from .interval import ops as iv
 from .linear_bounds import decay_rate, l1_gain_matrix, sup_transition
-from .orbit import certify_orbit
+from .orbit import certify_orbit, certify_phases
 from .result import Starts, TrackingCertificate, Verdict
 from .small_gain import eta_bound, small_gain
 from .tube import ArgumentResult, Budget, Outcome, bisect_amplitude, region_and_limits
@@ -257,6 +257,31 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                 orb = halves
                 notes.append("orbit certificate on the parameter box split in halves along each live parameter (one "
                              "orbit per sub-box, the bound the largest over them): the box as a whole did not close")
+        # every phase of a periodic reference, as a family of orbits over the start's phase (certify_phases): each
+        # start begins at xi = 0 rather than inside one level set holding every -e_s(tau), so it is tighter (a random
+        # 2-link chain under mass=0.05: 1.4x the simulated worst against 4.2-4.7x) and dearer; where an argument has
+        # already closed, it gets 10x the orbit argument's time (at least 5 s, at most a quarter of the budget: a larger
+        # budget buys a tighter bound) to tighten it, else what is left (half, with the amplitude search to come);
+        # where it is still covering the period when its budget ends, the verdict is "budget spent" (more would do)
+        if starts == "reference" and ref.period and n <= 4 and not bud.spent:
+            cap = bud.sub(0.5) if find_amplitude else bud
+            if orb.ok or sg.ok:
+                allow = min(0.25 * bud.seconds, max(5.0, 10.0 * orb.seconds))
+                cap = bud.sub(min(1.0, allow / max(bud.left(), 1e-9)))
+            ph = certify_phases(design, controller, unc, ref, budget=cap)
+            if ph.ok and (not orb.ok or float(np.sum(ph.tracking_bound / orb.tracking_bound)) < n):
+                if orb.ok:
+                    notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): |e| <= "
+                                 f"{_fmt(ph.tracking_bound)} rad, against {_fmt(orb.tracking_bound)} from the "
+                                 "periodic part with every start in one level set")
+                else:
+                    notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): "
+                                 f"the periodic part's argument did not close ({orb.reason})")
+                orb, split = ph, None
+            elif not orb.ok:
+                orb.reason += f"; as a family of orbits over the start's phase: {ph.reason}"
+                if ph.outcome is Outcome.BUDGET:
+                    orb.outcome = Outcome.BUDGET
         if orb.ok:
             tube = np.concatenate([orb.tracking_bound, orb.velocity_bound])
             if split is not None:
@@ -268,8 +293,9 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
             b = eta_bound(loop, ref, tube, 1.0, budget=min(bud.left(), 10.0))  # the torque over the region
             reg, lim = region_and_limits(design, ref, tube, loop.K, b.eta_upper, b.torque_upper, region, 1.0)
             o = orb.orbit
-            note = (f"orbit certificate: |e_j| <= max |e_s,j| + xi_j with max |e_s| = {_fmt(orb.es_max[:n])} rad (the "
-                    f"computed orbit{', its periodic part' if starts == 'reference' and ref.period else ''}, "
+            fam = ("the family of orbits over the start's phase" if orb.phase_box is not None else
+                   f"the computed orbit{', its periodic part' if starts == 'reference' and ref.period else ''}")
+            note = (f"orbit certificate: |e_j| <= max |e_s,j| + xi_j with max |e_s| = {_fmt(orb.es_max[:n])} rad ({fam}, "
                     f"enclosed) and xi <= {_fmt(orb.xi_bound[:n])} rad (energy function, lambda = {orb.lam:.3g} 1/s, "
                     f"V <= max(V(t0) = {orb.V0:.3g}, {orb.level:.3g}) verified on {orb.slabs} slabs); orbit settled "
                     f"after {o.t_b:.3g} s to {o.settle:.1e}")
