@@ -9,8 +9,8 @@ Two parts (``make mutation``; not run in CI, it takes long):
   at every phase without its cross term, the orbit family declared settled when the nominal orbit is) two for the
   C kernels and the scaled SDP (the kernels' sum rounded to nearest, the gammas mapped back unscaled), and three
   since (the LMI verification's vertex bound without its remainder, the LMI data's second-order form without its
-  Hessian, the parameter box's split keeping the smallest bound) and two in the family of orbits over the start's
-  phase (boxes over half the period, the smallest bound over the boxes).  Each is
+  Hessian, a cover (the parameter box's split, the phase boxes) keeping the smallest bound over its parts) and one
+  in the family of orbits over the start's phase (boxes over half the period).  Each is
   applied to a copy of the source tree and the test files named with it are run there: the edit must be
   *killed* (at least one test fails).  Prints one row per edit with the first failing test.
 * ``mutmut``: mutmut (``pip install -e '.[mutation]'``) over the certificate package and the interval
@@ -94,17 +94,14 @@ EDITS = [
     ("data-second-remainder-dropped", "rfl_codegen/certify/orbit.py",
      "rc = iv.up(rc + r2)", "rc = iv.up(rc + 0.0 * r2)",
      ["tests/test_orbit.py"]),
-    # the parameter box's split reporting the smallest bound over its sub-boxes instead of the largest
-    ("split-keeps-the-smallest", "rfl_codegen/certify/tracking.py",
-     "return np.max([getattr(r, k) for r in subs], axis=0)", "return np.min([getattr(r, k) for r in subs], axis=0)",
-     ["tests/test_certificate.py"]),
-    # the family of orbits over the start's phase: phase boxes over half the period only, or the smallest bound over
-    # the boxes instead of the largest
+    # a cover (the parameter box's split into sub-boxes, the period's phase boxes) reporting the smallest bound over
+    # its parts instead of the largest
+    ("cover-keeps-the-smallest", "rfl_codegen/certify/orbit.py",
+     "return np.max([getattr(x, k) for x in parts], axis=0)", "return np.min([getattr(x, k) for x in parts], axis=0)",
+     ["tests/test_certificate.py", "tests/test_soundness.py"]),
+    # the family of orbits over the start's phase: phase boxes over half the period only
     ("phases-half-period", "rfl_codegen/certify/orbit.py",
      "edges = np.linspace(0.0, float(Pd), boxes + 1)", "edges = np.linspace(0.0, 0.5 * float(Pd), boxes + 1)",
-     ["tests/test_soundness.py"]),
-    ("phases-keep-the-smallest", "rfl_codegen/certify/orbit.py",
-     "return np.max([getattr(x, k) for x in done], axis=0)", "return np.min([getattr(x, k) for x in done], axis=0)",
      ["tests/test_soundness.py"]),
 ]
 

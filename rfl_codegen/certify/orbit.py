@@ -707,8 +707,7 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         start.append(ca.vec(S0))
         if order == 2:
             start.append(ca.vec(ca.jacobian(ca.vec(S0), sp)))  # (2n P, P): d S0 / d par, as Tm
-    x0 = np.array(ca.Function("x0", [sp], [ca.vertcat(*start)])(p0)).ravel() if P else \
-        np.array(ca.Function("x0", [], [xr0])()["o0"]).ravel()
+    x0 = np.array(ca.Function("x0", [sp], [ca.vertcat(*start)])(p0)).ravel()
     if x0.size != f.nnz_in(1):
         raise AssertionError("compute_orbit: the start's layout does not match the integrated state")
     calls = [0]
@@ -1187,28 +1186,34 @@ def certify_phases(design: Design, name: str, unc: Uncertainty, ref: ReferenceEn
     todo = [(float(a), float(b), 0) for a, b in zip(edges[:-1], edges[1:])]
     done: list[OrbitResult] = []
     its: list = []
-    covered = 0.0
     levels = (1, 4, 16)  # the slabs per knot piece: from the finest a box needed on (its neighbours need as many)
+
+    def one(a: float, b: float) -> OrbitResult:
+        """The starts at phases [a, b], on the shared loop (its iterations kept, labelled with the box)."""
+        r = certify_orbit(design, name, unc, ref, 1.0, budget=budget, starts="reference", order=order, loop=loop,
+                          par_box=(np.append(plo, a), np.append(phi, b)), slab_levels=levels)
+        its.extend(dict(it, phase_box=[a, b]) for it in r.iterations)
+        if progress is not None:
+            progress()
+        return r
+
+    def spent(why: str) -> OrbitResult:
+        covered = sum(x.phase_box[1] - x.phase_box[0] for x in done) / Pd
+        return OrbitResult(Outcome.BUDGET, f"{why} in the phase family after covering {covered:.0%} of the period "
+                           f"({len(done)} phase boxes certified)", iterations=its,
+                           seconds=time.perf_counter() - t_start, starts="reference", loop=loop)
+
     while todo:
         a, b, depth = todo.pop(0)
         if budget.spent:
-            return OrbitResult(Outcome.BUDGET, f"{budget.describe()} in the phase family after covering "
-                               f"{covered / Pd:.0%} of the period ({len(done)} phase boxes certified)",
-                               iterations=its, seconds=time.perf_counter() - t_start, starts="reference", loop=loop)
-        r = certify_orbit(design, name, unc, ref, 1.0, budget=budget, starts="reference", order=order, loop=loop,
-                          par_box=(np.append(plo, a), np.append(phi, b)), slab_levels=levels)
-        its += [dict(it, phase_box=[a, b]) for it in r.iterations]
-        if progress is not None:
-            progress()
+            return spent(budget.describe())
+        r = one(a, b)
         if r.ok:
             done.append(r)
-            covered += b - a
             levels = tuple(x for x in (1, 4, 16) if x >= r.slab_level)
             continue
         if r.outcome is Outcome.BUDGET:
-            return OrbitResult(Outcome.BUDGET, f"{r.reason}, in the phase family after covering {covered / Pd:.0%} "
-                               f"of the period ({len(done)} phase boxes certified)", iterations=its,
-                               seconds=time.perf_counter() - t_start, starts="reference", loop=loop)
+            return spent(f"{r.reason},")
         if depth >= halvings:
             return OrbitResult(r.outcome, f"the start at phases [{a:.4g}, {b:.4g}] s of the period: {r.reason}",
                                iterations=its, seconds=time.perf_counter() - t_start, starts="reference", loop=loop,
@@ -1235,11 +1240,7 @@ def certify_phases(design: Design, name: str, unc: Uncertainty, ref: ReferenceEn
         m = 0.5 * (a + b)
         halves = []
         for lo_, hi_ in ((a, m), (m, b)):
-            h = certify_orbit(design, name, unc, ref, 1.0, budget=budget, starts="reference", order=order, loop=loop,
-                              par_box=(np.append(plo, lo_), np.append(phi, hi_)), slab_levels=levels)
-            its += [dict(it, phase_box=[lo_, hi_]) for it in h.iterations]
-            if progress is not None:
-                progress()
+            h = one(lo_, hi_)
             if not h.ok:
                 break
             halves.append(h)
@@ -1251,16 +1252,23 @@ def certify_phases(design: Design, name: str, unc: Uncertainty, ref: ReferenceEn
         done[k:k + 1] = halves
         halved += 1
 
+    return largest_over(done, iterations=its, seconds=time.perf_counter() - t_start, starts="reference",
+                        phase_box=(0.0, float(Pd)), phase_boxes=[x.phase_box for x in done],
+                        phase_bounds=[x.tracking_bound.tolist() for x in done],
+                        reason=f"{len(done)} phase boxes, after {halved} halvings to tighten the bound")
+
+
+def largest_over(parts: list[OrbitResult], **changes) -> OrbitResult:
+    """One result for a cover by closed results (the sub-boxes of a parameter box, the phase boxes of a period): each
+    bound holds for its own plants and starts, so the elementwise largest (and the smallest lambda, the total slabs)
+    holds for the union; ``changes`` set the rest (iterations, seconds, what the union is)."""
     def most(k):
-        return np.max([getattr(x, k) for x in done], axis=0)
+        return np.max([getattr(x, k) for x in parts], axis=0)
 
     return dataclasses.replace(
-        done[0], tracking_bound=most("tracking_bound"), velocity_bound=most("velocity_bound"), es_max=most("es_max"),
-        xi_bound=most("xi_bound"), d_upper=most("d_upper"), d_lower=most("d_lower"), lam=min(x.lam for x in done),
-        level=float(most("level")), V0=float(most("V0")), slabs=sum(x.slabs for x in done), iterations=its,
-        seconds=time.perf_counter() - t_start, d_slabs=None, starts="reference", phase_box=(0.0, float(Pd)),
-        phase_boxes=[x.phase_box for x in done], phase_bounds=[x.tracking_bound.tolist() for x in done],
-        reason=f"{len(done)} phase boxes, after {halved} halvings to tighten the bound")
+        parts[0], tracking_bound=most("tracking_bound"), velocity_bound=most("velocity_bound"), es_max=most("es_max"),
+        xi_bound=most("xi_bound"), d_upper=most("d_upper"), d_lower=most("d_lower"), lam=min(x.lam for x in parts),
+        level=float(most("level")), V0=float(most("V0")), slabs=sum(x.slabs for x in parts), d_slabs=None, **changes)
 
 
 def _finer_helps(loop: OrbitLoop, orbit: Orbit, alpha: float, sub: int, T: np.ndarray, m: np.ndarray,

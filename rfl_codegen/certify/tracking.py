@@ -21,7 +21,6 @@ cannot close, or a limit is violated) or ``budget spent`` (no argument reached a
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import numpy as np
@@ -34,7 +33,7 @@ from ..model.uncertain import Uncertainty
 from .closed_loop import ClosedLoop, ReferenceEnclosure, intended_AK
 from .interval import ops as iv
 from .linear_bounds import decay_rate, l1_gain_matrix, sup_transition
-from .orbit import certify_orbit, certify_phases
+from .orbit import certify_orbit, certify_phases, largest_over
 from .result import Starts, TrackingCertificate, Verdict
 from .small_gain import eta_bound, small_gain
 from .tube import ArgumentResult, Budget, Outcome, bisect_amplitude, region_and_limits
@@ -125,15 +124,8 @@ def _split_orbit(design, controller, unc, ref, bud: Budget, x0, starts, whole, m
             return None, f"sub-box {i + 1} of {2 ** live.size}: {r.reason}"
         subs.append(r)
 
-    def most(k):
-        return np.max([getattr(r, k) for r in subs], axis=0)
-
-    return dataclasses.replace(
-        subs[0], tracking_bound=most("tracking_bound"), velocity_bound=most("velocity_bound"), es_max=most("es_max"),
-        xi_bound=most("xi_bound"), d_upper=most("d_upper"), d_lower=most("d_lower"), lam=min(r.lam for r in subs),
-        level=float(most("level")), V0=float(most("V0")), slabs=sum(r.slabs for r in subs),
-        iterations=whole.iterations + [it for r in subs for it in r.iterations],
-        seconds=whole.seconds + sum(r.seconds for r in subs), d_slabs=None), ""
+    return largest_over(subs, iterations=whole.iterations + [it for r in subs for it in r.iterations],
+                        seconds=whole.seconds + sum(r.seconds for r in subs)), ""
 
 
 def certify_tracking(design: Design, controller: str = "taylor_pd", reference: str | None = None,
