@@ -703,3 +703,63 @@ def test_phase_family_is_the_loop_started_at_each_phase_to_second_order():
         om.OrbitLoop(d, "taylor_pd", Uncertainty(), ReferenceEnclosure("setpoint:0.3", d, 4.0), phase_box=(0.0, 1.0))
     with pytest.raises(ValueError, match="'reference'"):
         om.certify_orbit(d, "taylor_pd", Uncertainty(), ref, starts="reference_t0", loop=whole)
+
+
+def test_orbit_integration_stops_once_periodic_and_equals_the_full_integration(monkeypatch):
+    """The orbit along a periodic reference is integrated in stages (ORBIT_STAGES) and stops once the loop has been
+    periodic for a quarter period past where it settled: its knots are those of the one integration over three
+    periods (to the integrator's tolerance), it settles at the same time, and it integrated less."""
+    pend = load_robot("pendulum1")
+    d = make_design(pend, "operating_point", [20.0], [100.0])
+    ref = ReferenceEnclosure("sine:0.6,4", d, 12.0)  # settled after about 2 s: in the stage ending at 2 periods
+    loop = om.OrbitLoop(d, "taylor_pd", Uncertainty(), ref)
+    ends = []
+    import scipy.integrate as si
+
+    real = si.solve_ivp
+
+    def spy(fun, span, *a, **k):
+        ends.append(span[1])
+        return real(fun, span, *a, **k)
+
+    monkeypatch.setattr(si, "solve_ivp", spy)  # (compute_orbit imports it from scipy.integrate at each call)
+    staged = om.compute_orbit(loop.parts, ref, loop.point, 1.0, loop.par_nominal)
+    assert ends and max(ends) < 3.0 * ref.period  # it stopped before the last stage
+    ends.clear()
+    monkeypatch.setattr(om, "ORBIT_STAGES", (3.0,))
+    full = om.compute_orbit(loop.parts, ref, loop.point, 1.0, loop.par_nominal)
+    assert ends == [3.0 * ref.period]
+    assert staged.t_b == full.t_b and np.array_equal(staged.t, full.t)
+    for a, b in ((staged.e, full.e), (staged.de, full.de), (staged.dde, full.dde)):
+        assert np.max(np.abs(a - b)) <= 1e-9 * max(1.0, float(np.max(np.abs(b))))
+    # the stages join into one dense output: each stage's own values at its ends, and at every time the stage
+    # holding it
+    sols = [real(lambda t, x: -x, (0.0, 1.0), [1.0], dense_output=True, rtol=1e-12, atol=1e-14)]
+    sols.append(real(lambda t, x: -x, (1.0, 2.0), sols[0].y[:, -1], dense_output=True, rtol=1e-12,
+                             atol=1e-14))
+    ts = np.linspace(0.0, 2.0, 41)
+    assert np.allclose(om._Staged(sols).sol(ts)[0], np.exp(-ts), rtol=1e-9, atol=0)
+
+
+def test_a_first_guess_of_the_tube_saves_iterations_and_is_proved_not_assumed():
+    """certify_orbit's tube0: from the closed tube of a first run, the same certificate closes in one iteration
+    with the same bound; from a tube 10x too large it still closes (the bound proved there, wider, and sound in
+    simulation); from a tube too small to hold the bound it grows as from its own first guess."""
+    pend = load_robot("pendulum1")
+    d = make_design(pend, "operating_point", [20.0], [100.0])
+    spec = "sine:0.6,2"
+    ref = ReferenceEnclosure(spec, d, 6.0)
+    cold = om.certify_orbit(d, "taylor_pd", Uncertainty(), ref, budget=120, starts="reference_t0")
+    assert cold.ok and len(cold.iterations) >= 2, cold.reason
+    closed = np.asarray(cold.iterations[-1]["assumed"])
+    warm = om.certify_orbit(d, "taylor_pd", Uncertainty(), ref, budget=120, starts="reference_t0", tube0=closed)
+    assert warm.ok and len(warm.iterations) == 1
+    assert np.allclose(warm.tracking_bound, cold.tracking_bound, rtol=1e-9)
+    big = om.certify_orbit(d, "taylor_pd", Uncertainty(), ref, budget=120, starts="reference_t0", tube0=10 * closed)
+    assert big.ok and len(big.iterations) == 1
+    assert np.all(big.tracking_bound >= cold.tracking_bound) and np.all(big.xi_bound < 10 * closed)
+    worst = _sim_worst(pend, d, "taylor_pd", spec, 6.0)
+    assert np.all(worst <= big.tracking_bound + 1e-5)
+    small = om.certify_orbit(d, "taylor_pd", Uncertainty(), ref, budget=120, starts="reference_t0",
+                             tube0=0.01 * closed)
+    assert small.ok and len(small.iterations) >= 2

@@ -633,6 +633,65 @@ def _buffered(f: ca.Function):
     return call
 
 
+#: Where the integration of an orbit along a periodic reference may stop, in periods (the last is its end).
+ORBIT_STAGES = (1.25, 1.5, 2.0, 3.0)
+
+
+class _Staged:
+    """The dense outputs of consecutive ``solve_ivp`` stages as one: ``sol(t)`` from the stage holding each t."""
+
+    def __init__(self, stages: list):
+        self.stages = stages
+        self.ends = np.array([s.t[-1] for s in stages])
+
+    def sol(self, ts):
+        ts = np.atleast_1d(np.asarray(ts, dtype=float))
+        k = np.minimum(np.searchsorted(self.ends, ts), len(self.stages) - 1)
+        out = None
+        for i in np.unique(k):
+            at = k == i
+            v = self.stages[int(i)].sol(ts[at])
+            if out is None:
+                out = np.empty((v.shape[0], ts.size))
+            out[:, at] = v
+        return out
+
+
+def blocks_of(n: int, P: int, order: int) -> list:
+    """The blocks of the integrated state judged on their own scale when settling: x, its first-order sensitivities,
+    the second-order ones (the family of orbits settles when they do, and a family cut off while they still move
+    leaves its whole transient in d)."""
+    return [slice(0, 2 * n)] + ([slice(2 * n, 2 * n * (1 + P))] if P else []) \
+        + ([slice(2 * n * (1 + P), None)] if P and order == 2 else [])
+
+
+def _settled_at(sol, t0: float, T_end: float, Pd, blocks, quarter: bool = False):
+    """(t_b, settle) of an integration over [t0, T_end]: the loop is within 1e-9 (each block relative to its size) of
+    itself a period later (or of its end state, without a period) from t_b on, on a 10 ms grid; settle is the state's
+    largest such gap from t_b on.  None where it has not settled (past 1.5 periods, or 0.9 of the window at rest), or,
+    with ``quarter``, where it has been settled for less than a quarter period."""
+    grid = np.arange(t0, T_end - (Pd or 0.0) + 1e-12, 0.01)
+    if grid.size < 2:
+        return None
+    Xall = sol.sol(grid)
+    Nall = sol.sol(grid + Pd) if Pd else Xall[:, -1:]
+    gap = np.zeros(grid.size)
+    for b in blocks:
+        sc_b = max(1.0, float(np.max(np.abs(Xall[b]))))
+        gap = np.maximum(gap, np.max(np.abs(Xall[b] - Nall[b]), axis=0) / sc_b)
+    ok = np.flatnonzero(gap > 1e-9)
+    t_b = float(grid[ok[-1] + 1]) if ok.size and ok[-1] + 1 < grid.size else (0.0 if not ok.size else None)
+    if t_b is None or (Pd and t_b > 1.5 * Pd) or (not Pd and t_b > 0.9 * T_end):
+        return None
+    if quarter and grid[-1] - t_b < 0.25 * Pd:
+        return None
+    t_b = max(t_b, 0.05)
+    n2 = blocks[0].stop
+    gap_x = np.max(np.abs(Xall[:n2] - Nall[:n2]), axis=0)
+    settle = float(np.max(gap_x[grid >= t_b])) if np.any(grid >= t_b) else 0.0
+    return t_b, settle
+
+
 def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fast: float = 1e-3,
                   h_slow: float = 1e-2, budget: Budget | None = None, live=None, h_mid: float = 1e-2,
                   order: int = 1) -> Orbit | None:
@@ -719,9 +778,21 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
             budget.check()
         return f_fast(tt, xx)
 
-    sol = solve_ivp(rhs, (0.0, T_end), x0, method="DOP853", rtol=1e-12, atol=1e-13, dense_output=True)
-    if not sol.success:
-        return None
+    # a periodic reference: integrated in stages of up to 3 periods, stopping once the loop has been periodic (to
+    # 1e-9) for a quarter period past where it settled: exo4's (36) 9 s instead of 18, half of each orbit's time
+    stage_ends = [Pd * k for k in ORBIT_STAGES] if Pd else [T_end]
+    sols = []
+    t_a, x_a = 0.0, x0
+    for T_k in stage_ends:
+        s_k = solve_ivp(rhs, (t_a, T_k), x_a, method="DOP853", rtol=1e-12, atol=1e-13, dense_output=True)
+        if not s_k.success:
+            return None
+        sols.append(s_k)
+        t_a, x_a = T_k, s_k.y[:, -1]
+        if Pd and _settled_at(_Staged(sols), 0.0, T_k, Pd, blocks_of(n, P, order), quarter=True) is not None:
+            break
+    sol = _Staged(sols)
+    T_end = t_a
 
     def at(ts):
         out = np.array(err.map(ts.size)(ts[None, :], sol.sol(ts)))  # (3n (1 + P), K)
@@ -737,24 +808,10 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         return base, tuple(C[i * n:(i + 1) * n].transpose(2, 0, 1) for i in range(3))  # (K, n, C) each
 
     # where the loop has settled: onto the period (x(t) = x(t + P)) or onto its rest point
-    grid = np.arange(0.0, T_end - (Pd or 0.0) + 1e-12, 0.01)
-    # (the sensitivities too, each block on its own scale: the family of orbits settles when they do, and a family
-    # cut off while they still move leaves its whole transient in d)
-    blocks = [slice(0, 2 * n)] + ([slice(2 * n, 2 * n * (1 + P))] if P else []) \
-        + ([slice(2 * n * (1 + P), None)] if P and order == 2 else [])
-    Xall = sol.sol(grid)
-    Nall = sol.sol(grid + Pd) if Pd else Xall[:, -1:]
-    gap = np.zeros(grid.size)
-    for b in blocks:
-        sc_b = max(1.0, float(np.max(np.abs(Xall[b]))))
-        gap = np.maximum(gap, np.max(np.abs(Xall[b] - Nall[b]), axis=0) / sc_b)
-    ok = np.flatnonzero(gap > 1e-9)
-    t_b = float(grid[ok[-1] + 1]) if ok.size and ok[-1] + 1 < grid.size else (0.0 if not ok.size else None)
-    if t_b is None or (Pd and t_b > 1.5 * Pd) or (not Pd and t_b > 0.9 * T_end):
+    got = _settled_at(sol, 0.0, T_end, Pd, blocks_of(n, P, order))
+    if got is None:
         return None
-    t_b = max(t_b, 0.05)
-    gap_x = np.max(np.abs(Xall[:2 * n] - Nall[:2 * n]), axis=0)
-    settle = float(np.max(gap_x[grid >= t_b])) if np.any(grid >= t_b) else 0.0
+    t_b, settle = got
     # knots h_fast apart while the start's transient is fast (the first t_fast), h_mid apart after it: the
     # settling tail is smooth, and e_s is only a guess (its defect is in d).  h_mid = 10 ms rather than 1 ms: a
     # 3-link arm's set-point under mass=0.025 on 430 slabs instead of 2500, 5.6 CPU s instead of 12.7, the bound
@@ -1050,7 +1107,7 @@ def periodic_part(orbit: Orbit) -> Orbit:
 def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, alpha: float = 1.0,
                   budget: Budget | float = 60.0, x0_box=None, starts: str = "reference", max_iter: int = 8,
                   inflate: float = 0.3, seed: int = 0, par_box=None, order: int = 1,
-                  loop: OrbitLoop | None = None, slab_levels: tuple = (1, 4, 16)) -> OrbitResult:
+                  loop: OrbitLoop | None = None, slab_levels: tuple = (1, 4, 16), tube0=None) -> OrbitResult:
     """The orbit certificate (module docstring) of ``name`` on ``design`` along ``ref`` scaled by ``alpha``.
 
     ``starts`` is the start set the bound must cover (:class:`~.result.Starts`):
@@ -1074,6 +1131,9 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
 
     ``slab_levels``: the slabs per knot piece tried in turn while the tube grows (finer slabs shrink d); the
     result's ``slab_level`` is the one it ended on.
+
+    ``tube0`` (2n): the tube of xi, xi' the iteration starts from (at least its own first guess), e.g. a neighbouring
+    phase box's closed one: a guess that saves iterations, never an assumption (the tube is proved as always).
 
     ``order``: the orbit's Taylor order in the live parameters (:class:`Orbit`).  2 makes the orbit's own
     parametric error third order (exo4 under mass=0.2: d sampled at the vertex plants [0.025, 0.010, 0.087, 0.0024]
@@ -1123,7 +1183,8 @@ def certify_orbit(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnc
     x0 = np.asarray(x0_box, dtype=float) if starts == "box" else None
     res = None
     for sub in slab_levels:  # finer slabs when the tube does not close: d's enclosure shrinks with them
-        res = _iterate(loop, orbit, _slabs_of(orbit, sub), alpha, x0, phases, budget, max_iter, inflate, seed)
+        res = _iterate(loop, orbit, _slabs_of(orbit, sub), alpha, x0, phases, budget, max_iter, inflate, seed,
+                       tube0 if sub == slab_levels[0] else None)
         res.slab_level = sub
         if res.outcome is not Outcome.OPEN or not res.tube_grew or sub == slab_levels[-1]:
             break
@@ -1187,11 +1248,14 @@ def certify_phases(design: Design, name: str, unc: Uncertainty, ref: ReferenceEn
     done: list[OrbitResult] = []
     its: list = []
     levels = (1, 4, 16)  # the slabs per knot piece: from the finest a box needed on (its neighbours need as many)
+    guess: list = [None]  # the last closed box's tube (certify_orbit's tube0)
 
     def one(a: float, b: float) -> OrbitResult:
         """The starts at phases [a, b], on the shared loop (its iterations kept, labelled with the box)."""
         r = certify_orbit(design, name, unc, ref, 1.0, budget=budget, starts="reference", order=order, loop=loop,
-                          par_box=(np.append(plo, a), np.append(phi, b)), slab_levels=levels)
+                          par_box=(np.append(plo, a), np.append(phi, b)), slab_levels=levels, tube0=guess[0])
+        if r.ok:  # the next box (a neighbour, or a half of this one) starts from this box's closed tube
+            guess[0] = np.asarray(r.iterations[-1]["assumed"], dtype=float)
         its.extend(dict(it, phase_box=[a, b]) for it in r.iterations)
         if progress is not None:
             progress()
@@ -1319,7 +1383,7 @@ def _phase_start_level(start_lo, start_hi, S, g, sc, n: int, kappa: float) -> fl
 
 
 def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budget: Budget, max_iter, inflate,
-             seed) -> OrbitResult:
+             seed, tube0=None) -> OrbitResult:
     """The tube's fixed-point iteration of :func:`certify_orbit` on the given slabs.
 
     The start: ``x0`` (2n,) bounds |xi(0)| on the first slab (a start off the reference at t = 0), or with
@@ -1362,6 +1426,8 @@ def _iterate(loop: OrbitLoop, orbit: Orbit, slabs, alpha, x0, phases: bool, budg
             x0s[:, 0] = x0
     x0max = x0s.max(axis=1)
     T = np.concatenate([np.full(n, 1e-6), np.full(n, 1e-5)]) + x0max * (1.0 + inflate)
+    if tube0 is not None:  # a first guess (a neighbouring phase box's closed tube): iterations saved, not assumed true
+        T = np.maximum(T, np.asarray(tube0, dtype=float))
     its: list[dict] = []
     lam_best = None
     samples_extra: list[np.ndarray] = []
