@@ -367,3 +367,39 @@ def test_orbit_split_when_the_whole_box_fails_covers_the_box_and_keeps_the_large
     assert len(boxes) == 3
     assert c2.method != "orbit" and all(a["method"] != "orbit" for a in c2.alternatives)
     assert not any("split in halves" in x for x in c2.notes)
+
+
+@pytest.mark.parametrize("family, chosen", [(0.8, "split"), (0.4, "family")])
+def test_the_tightest_proved_bound_wins_between_the_split_and_the_phase_family(monkeypatch, family, chosen):
+    """certify_tracking keeps the tightest bound it proved: a phase family looser than the parameter box's split but
+    tighter than the whole box does not replace the split (the split's bound is returned), and one tighter than
+    both does.  The split and the family are stand-ins (scaled copies of the whole box's result), so only the
+    choice is under test; the arguments themselves are tested in test_orbit and test_soundness."""
+    import dataclasses
+
+    import rfl_codegen.certify.tracking as tr
+
+    pend = load_robot("pendulum1")
+    d = make_design(pend, "operating_point", [20.0], [100.0])
+    seen = {}
+
+    def scaled(r, f):
+        return dataclasses.replace(r, tracking_bound=r.tracking_bound * f, velocity_bound=r.velocity_bound * f)
+
+    def split(design, controller, unc, ref, bud, x0, starts, whole, max_live=2):
+        seen["whole"] = whole.tracking_bound.copy()
+        return scaled(whole, 0.5), ""
+
+    def phases(design, controller, unc, ref, budget=None, **k):
+        return scaled(dataclasses.replace(tr.certify_orbit(design, controller, unc, ref, 1.0, budget=budget,
+                                                           starts="reference"), reason="stand-in"), family)
+
+    monkeypatch.setattr(tr, "_split_orbit", split)
+    monkeypatch.setattr(tr, "certify_phases", phases)
+    tc = certify_tracking(d, "taylor_pd", "sine:0.3,2", parse_uncertainty("mass=0.1"), budget=120,
+                          find_amplitude=False)
+    assert tc.verdict == "certified", tc.reasons
+    whole = seen["whole"]
+    want = whole * (0.5 if chosen == "split" else 0.4)
+    assert np.allclose(tc.tracking_bound, want, rtol=1e-9), (tc.tracking_bound, whole)
+    assert any("family of orbits over the start's phase" in x for x in tc.notes) == (chosen == "family")

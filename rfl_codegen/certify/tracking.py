@@ -261,11 +261,14 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                 allow = min(0.25 * bud.seconds, max(5.0, 10.0 * orb.seconds))
                 cap = bud.sub(min(1.0, allow / max(bud.left(), 1e-9)))
             ph = certify_phases(design, controller, unc, ref, budget=cap)
-            if ph.ok and (not orb.ok or float(np.sum(ph.tracking_bound / orb.tracking_bound)) < n):
+            # judged against the tightest bound already proved (the split's, where it tightened the whole box's)
+            best = None if not orb.ok else (orb.tracking_bound if split is None else
+                                            np.minimum(orb.tracking_bound, split.tracking_bound))
+            if ph.ok and (best is None or float(np.sum(ph.tracking_bound / best)) < n):
                 if orb.ok:
                     notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): |e| <= "
-                                 f"{_fmt(ph.tracking_bound)} rad, against {_fmt(orb.tracking_bound)} from the "
-                                 "periodic part with every start in one level set")
+                                 f"{_fmt(ph.tracking_bound)} rad, against {_fmt(best)} from the periodic part with "
+                                 f"every start in one level set{' (its parameter box split)' if split else ''}")
                 else:
                     notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): "
                                  f"the periodic part's argument did not close ({orb.reason})")
