@@ -1,7 +1,7 @@
 """The tracking certificate on real arms at a set-point (issue 20 item 2): verdict, bound, simulated worst, seconds.
 
 Per arm and uncertainty: the certificate ``certify_tracking`` (what ``rfl-codegen analyze`` runs; by default the
-small-gain argument only, ``--analyze`` adds the orbit argument as ``analyze`` does), the boxes its inertia
+small-gain and equilibrium arguments, ``--analyze`` adds the orbit argument as ``analyze`` does), the boxes its inertia
 solves needed, and the worst |e_j| simulated (the compiled loop of ``sweep``, 0.1 ms, exact state feedback, start
 on the reference) over the vertex plants of the mass box (all of them up to 64, else 64 of them) and a Sobol sample
 of interior plants.  A certified bound below a simulated error is a soundness failure and stops the run.
@@ -127,11 +127,13 @@ def main(argv=None) -> int:
                     help="comma-separated laws, one row each (default taylor_pd; e.g. taylor_pd,computed_torque)")
     ap.add_argument("--uncertainties", help="comma-separated subset of each arm's rows to run (none, mass=0.01, ...)")
     args = ap.parse_args(argv)
-    # the acceptance rows of issue 20 (mass=0.1, planar3 0.05) and a smaller box that the small-gain argument does close
-    cases = {"puma560": ["", "mass=0.02", "mass=0.1"], "ur5": ["", "mass=0.01", "mass=0.1"],
-             "planar3": ["", "mass=0.01", "mass=0.05"], "panda": ["", "mass=0.01", "mass=0.1"]}
+    # the acceptance rows of issue 20 (mass=0.1, planar3 0.05), a smaller box that the small-gain argument does close,
+    # and the half box the equilibrium argument closes on the 6- and 7-joint arms
+    cases = {"puma560": ["", "mass=0.02", "mass=0.05", "mass=0.1"], "ur5": ["", "mass=0.01", "mass=0.05", "mass=0.1"],
+             "planar3": ["", "mass=0.01", "mass=0.05"], "panda": ["", "mass=0.01", "mass=0.05", "mass=0.1"]}
     b0 = baseline()
-    print(f"baseline workload: {b0:.2f} s; arguments: {'small gain and orbit (analyze)' if args.analyze else 'small gain'}"
+    what = "small gain, equilibrium and orbit (analyze)" if args.analyze else "small gain and equilibrium"
+    print(f"baseline workload: {b0:.2f} s; arguments: {what}"
           f", budget {args.budget:g} s")
     print()
     print("| arm | law | uncertainty | verdict | |e_j| bound [rad] | simulated worst |e_j| (plants) | bound / worst | "

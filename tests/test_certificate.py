@@ -344,6 +344,10 @@ def test_orbit_split_when_the_whole_box_fails_covers_the_box_and_keeps_the_large
                            types.SimpleNamespace(t_b=0.0, settle=1e-12), 0.01, level=0.5, V0=0.0)
 
     monkeypatch.setattr(tr, "certify_orbit", fake)
+    # (the equilibrium argument certifies this set-point on its own, and the orbit is then not run: out of the way)
+    from rfl_codegen.certify.equilibrium import EquilibriumResult
+
+    monkeypatch.setattr(tr, "certify_equilibrium", lambda *a, **k: EquilibriumResult(Outcome.NOT_APPLICABLE, "off"))
     ref = "setpoint:" + repr(float(d.lin.point.q_l[0]))
     c = certify_tracking(d, "taylor_pd", ref, unc, budget=60.0, find_amplitude=False)
     from rfl_codegen.certify.closed_loop import law_parts

@@ -48,7 +48,8 @@ def test_limits_just_outside_the_region_certify(free, tmp_path):
 @pytest.mark.parametrize("which", ["position", "velocity", "torque"])
 def test_limit_inside_the_region_is_refused_with_its_name(free, tmp_path, which):
     q_hi = 0.5 + float(free.tracking_bound[0])
-    vel = float(free.velocity_bound[0])
+    # inside every argument's region, not only the chosen one's (another argument's may be smaller in velocity)
+    vel = min([float(free.velocity_bound[0])] + [float(a["velocity_bound"][0]) for a in free.alternatives])
     tau = float(free.torque_upper[0])
     lim = {"position": f"position = [-12.0, {0.5 + 0.5 * (q_hi - 0.5):.9f}], velocity = 40.0, torque = 120.0",
            "velocity": f"position = [-12.0, 12.0], velocity = {0.5 * vel:.9g}, torque = 120.0",

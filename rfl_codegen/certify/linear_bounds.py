@@ -17,8 +17,10 @@ from ..errors import DesignError
 __all__ = ["decay_rate", "l1_gain_matrix", "sup_transition"]
 
 
-def l1_gain_matrix(AK: np.ndarray, E: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-7):
-    """Rigorous upper bound on H_ik = int_0^inf |(e^{A_K s} E)_ik| ds, and a quadrature estimate.
+def l1_gain_matrix(AK: np.ndarray, E: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-7, C=None):
+    """Rigorous upper bound on H_ik = int_0^inf |(e^{A_K s} E)_ik| ds, and a quadrature estimate; with ``C``, of
+    the output's int_0^inf |(C e^{A_K s} E)_ik| ds (the step margin |C| W |h(s_j)|, the tail ||C||_2 times the
+    state's).
 
     On [s_j, s_j + d], h(s) = e^{A_K (s - s_j)} h(s_j), so entrywise |h(s) - h(s_j)|
     <= (e^{|A_K| d} - I) |h(s_j)| (the series of e^{A tau} - I bounded term by term
@@ -56,29 +58,39 @@ def l1_gain_matrix(AK: np.ndarray, E: np.ndarray, rel: float = 0.01, tail_rel: f
     W = sla.expm(np.abs(AK) * d) - np.eye(AK.shape[0])
     W = np.maximum(W, 0.0) * (1.0 + 1e-12)
     h0 = E.copy()
-    upper = np.zeros(E.shape)
-    est = np.zeros(E.shape)
+    Cm = None if C is None else np.asarray(C, dtype=float)
+    ny = E.shape[0] if Cm is None else Cm.shape[0]
+    cn = 1.0 if Cm is None else float(np.linalg.norm(Cm, 2)) * (1.0 + 1e-12)
+    upper = np.zeros((ny, E.shape[1]))
+    est = np.zeros((ny, E.shape[1]))
     horizon = 200.0 / slow
     s = 0.0
     while True:
         H = np.einsum("jab,bk->jak", powers, h0)  # (m, 2n, n)
         S = np.abs(H).sum(axis=0)
-        upper += d * (S + W @ S)
-        est += d * S
+        if Cm is None:
+            upper += d * (S + W @ S)
+            est += d * S
+        else:
+            Sy = np.abs(np.einsum("ia,jak->jik", Cm, H)).sum(axis=0)
+            upper += d * (Sy + np.abs(Cm) @ (W @ S))
+            est += d * Sy
         h0 = Phim @ h0
         s += m * d
-        tail = kappa * np.linalg.norm(h0, axis=0) / a  # per column
+        tail = cn * kappa * np.linalg.norm(h0, axis=0) / a  # per column
         if np.all(tail <= tail_rel * np.maximum(upper.max(axis=0), 1e-300)) or s > horizon:
             break
     return upper + tail[None, :], est
 
 
-def sup_transition(AK: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-9) -> np.ndarray:
-    """Rigorous entrywise upper bound on sup_{t >= 0} |e^{A_K t}| (for the transient of a start off the reference).
+def sup_transition(AK: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-9, B=None, C=None, D=None) -> np.ndarray:
+    """Rigorous entrywise upper bound on sup_{t >= 0} |e^{A_K t}| (for the transient of a start off the reference),
+    or on sup_{t >= 0} |D + C e^{A_K t} B| with ``B``, ``C`` and/or ``D`` (an input's directions kept coherent;
+    D a constant offset, e.g. the rest point a transient settles on: past the horizon |D| + the tail).
 
     The same step margins as :func:`l1_gain_matrix`: on each step of length d, |e^{A t}| <=
-    |e^{A t_j}| + (e^{|A| d} - I) |e^{A t_j}|; past the horizon every entry is below
-    ||e^{A t}||_2 <= kappa ||e^{A t_h}||_2.
+    |e^{A t_j}| + (e^{|A| d} - I) |e^{A t_j}| (with C: |C| times that margin); past the horizon every entry is below
+    ||C||_2 ||e^{A t} B||_2 <= ||C||_2 kappa ||e^{A t_h} B||_2.
     """
     AK = np.asarray(AK, dtype=float)
     nx = AK.shape[0]
@@ -98,18 +110,25 @@ def sup_transition(AK: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-9) ->
         powers[j] = Phi @ powers[j - 1]
     Phim = Phi @ powers[-1]
     W = np.maximum(sla.expm(np.abs(AK) * d) - np.eye(nx), 0.0) * (1.0 + 1e-12)
-    G = np.eye(nx)
-    U = np.zeros((nx, nx))
+    G = np.eye(nx) if B is None else np.asarray(B, dtype=float).copy()
+    Cm = None if C is None else np.asarray(C, dtype=float)
+    cn = 1.0 if Cm is None else float(np.linalg.norm(Cm, 2)) * (1.0 + 1e-12)
+    U = np.zeros((nx if Cm is None else Cm.shape[0], G.shape[1]))
+    Dm = np.zeros(U.shape) if D is None else np.broadcast_to(np.asarray(D, dtype=float), U.shape)
     s, horizon = 0.0, 200.0 / slow
     while True:
-        A_ = np.abs(np.einsum("jab,bc->jac", powers, G)).max(axis=0)
-        U = np.maximum(U, A_ + W @ A_)
+        X = np.einsum("jab,bc->jac", powers, G)
+        A_ = np.abs(X).max(axis=0)
+        if Cm is None:
+            U = np.maximum(U, np.abs(Dm[None] + X).max(axis=0) + W @ A_)
+        else:
+            U = np.maximum(U, np.abs(Dm[None] + np.einsum("ia,jac->jic", Cm, X)).max(axis=0) + np.abs(Cm) @ (W @ A_))
         G = Phim @ G
         s += m * d
-        tail = kappa * float(np.linalg.norm(G, 2))
+        tail = cn * kappa * float(np.linalg.norm(G, 2))
         if tail <= tail_rel * float(U.max()) or s > horizon:
             break
-    return np.maximum(U, tail)
+    return np.maximum(U, np.abs(Dm) + tail)
 
 
 def decay_rate(AK: np.ndarray, frac: float = 0.9) -> dict:

@@ -5,15 +5,19 @@ The error x = [e; de], e = q_d - q, of the robot under a controller obeys
     x' = A_K x + [0; -eta],     eta = K1 e + K2 de - ddq_d + ddq,
 
 where [K1, K2] is the lower block row of the intended linear closed loop A_K (eq. 11; for Taylor-PD with
-gains from Lambdas, K1 = -Lambda2, K2 = -Lambda1) and ddq is what the plant does under the law.  Two
+gains from Lambdas, K1 = -Lambda2, K2 = -Lambda1) and ddq is what the plant does under the law.  Three
 arguments prove a bound on it (docs/stability.md):
 
 - :mod:`.small_gain`: the L1 gain of the designed loop against a rigorous enclosure of eta over a tube;
+- :mod:`.equilibrium` (a set-point): the loop linearized at its own rest point, the parameters' first-order push
+  through it coherently, the rest by its L1 gain (seconds on a 6-joint arm, and within a few percent of the
+  simulated worst plant where it closes);
 - :mod:`.orbit`: a validated enclosure of the loop's own computed orbit, with an energy function in the
   true inertia (much tighter where the plant's inertia scales the designed gains, as on exo4 along (36)).
 
-Both run within the budget; each bound that holds is a guarantee for the stated start set, the tightest is
-reported and the other kept under ``alternatives``.  The region the bound holds on is checked against the
+Each runs within the budget (the orbit not where the equilibrium argument has certified a set-point); each bound
+that holds is a guarantee for the stated start set, the tightest is reported and the others kept under
+``alternatives``.  The region the bound holds on is checked against the
 joint limits (:func:`~.tube.region_and_limits`).  On failure, the largest reference amplitude the small-gain
 argument certifies is bisected.  The verdict is ``certified``, ``not certified`` (an argument concluded it
 cannot close, or a limit is violated) or ``budget spent`` (no argument reached a conclusion in time).
@@ -31,6 +35,7 @@ from ..control.stability import is_hurwitz
 from ..errors import DesignError
 from ..model.uncertain import Uncertainty
 from .closed_loop import ClosedLoop, ReferenceEnclosure, intended_AK
+from .equilibrium import certify_equilibrium
 from .interval import ops as iv
 from .linear_bounds import decay_rate, l1_gain_matrix, sup_transition
 from .orbit import certify_orbit, certify_phases, largest_over
@@ -228,11 +233,36 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                               "eliminated exactly) on time slabs of the reference, outward rounding, centred forms "
                               "and an interval linear solve; slabs bisected where the bound exceeds 1.1x the sampled "
                               "value; lower = largest |eta| at sampled points"))))
-    # 2. the orbit argument, within what is left of the budget
+    # 2. a set-point: the loop linearized at its own rest point (equilibrium.py), seconds even on a 7-joint arm
+    eq = None
+    if ref.rigorous and ref.sym is not None and not ref.period and not bud.spent:
+        t0 = time.perf_counter()
+        eq = certify_equilibrium(design, controller, unc, ref, x0_box=x0, budget=bud)
+        secs["equilibrium"] = time.perf_counter() - t0
+        if eq.ok:
+            tube = np.concatenate([eq.tracking_bound, eq.velocity_bound])
+            b = eta_bound(loop, ref, tube, 1.0, budget=min(bud.left(), 10.0))  # the torque over the region
+            reg, lim = region_and_limits(design, ref, tube, loop.K, b.eta_upper, b.torque_upper, region, 1.0)
+            note = (f"equilibrium certificate: |e_j| <= |e*_j| + xi_j about the rest point e* = {_fmt(eq.e_star)} rad "
+                    f"of the box's centre plant, the loop linearized there (slowest pole {eq.slowest_pole:.3g} 1/s); "
+                    f"the parameters' first-order push {_fmt(eq.first_order[:n])} rad of xi, the rest by the "
+                    f"linearized loop's l1 gain")
+            cands.append((ArgumentResult("equilibrium", Outcome.CLOSED, tube=tube, iterations=eq.iterations), reg,
+                          lim, dict(eta_upper=eq.d_upper, eta_lower=eq.d_lower, eta_norm_upper=None,
+                                    method="equilibrium", remainder_label="d", torque_upper=b.torque_upper, note=note,
+                                    remainder_method=("the parameters' first-order push G_p (p - p0) through the "
+                                                      "linearized loop per parameter (coherent), the rest enclosed "
+                                                      "over the tube and the box (second-order Taylor form, outward "
+                                                      "rounding); lower = largest |G_p (p - p0) + R| at sampled "
+                                                      "corners"),
+                                    remainder_quantity=("d = G_p (p - p0) + R - (M(q; p) - M0) xi'', the forcing of "
+                                                        "the loop linearized at its rest point, per joint, N m"))))
+    # 3. the orbit argument, within what is left of the budget
     orb = None
     # the orbit argument to tighten a bound small gain already proves: only up to 4 joints (its interval programs
-    # grow as n^4, and one step on a 6-joint arm runs minutes past any budget check)
-    tighten = not sg.ok or n <= 4
+    # grow as n^4, and one step on a 6-joint arm runs minutes past any budget check); not at a set-point the
+    # equilibrium argument has certified (the orbit's minutes buy little there)
+    tighten = (not sg.ok or n <= 4) and not (eq is not None and eq.ok)
     if orbit and ref.rigorous and not bud.spent and tighten:
         t0 = time.perf_counter()
         orb = certify_orbit(design, controller, unc, ref, 1.0, budget=bud, x0_box=x0, starts=starts)
@@ -304,7 +334,8 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                                     "tube (the orbit certificate's remainder), per joint, N m"))))
         secs["orbit"] = time.perf_counter() - t0
     # the tightest bound that holds and respects the limits (or, failing that, the tightest that holds)
-    its = list(sg.iterations) + ([{"orbit": it} for it in orb.iterations] if orb is not None else [])
+    its = (list(sg.iterations) + ([{"equilibrium": it} for it in eq.iterations] if eq is not None else [])
+           + ([{"orbit": it} for it in orb.iterations] if orb is not None else []))
     chosen = None
     alternatives = []
     if cands:
@@ -328,6 +359,10 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
             spent.append(sg)
             reasons.append(f"the orbit argument: not tried ({bud.describe()})")
         reasons.append(f"the small-gain argument: {sg.reason}")
+        if eq is not None:
+            reasons.append(f"the equilibrium argument: {eq.reason}")
+            if eq.outcome is Outcome.BUDGET:
+                spent.append(eq)
         if orb is not None:
             reasons.append(f"the orbit argument: {orb.reason}")
         verdict = Verdict.BUDGET_SPENT if spent else Verdict.NOT_CERTIFIED

@@ -208,7 +208,8 @@ def tracking_payload(tc, sampled, cert, gains) -> dict:
         c = cert.as_dict()
         tube = None if tc.tracking_bound is None else float(np.linalg.norm(np.r_[tc.tracking_bound, tc.velocity_bound]))
         kind = ("rigorous upper bound" if tc.certified and tc.eta_norm_upper is not None else
-                "none (the orbit certificate bounds d, not eta)" if tc.certified else "none (no certified remainder bound)")
+                f"none (the {tc.method} certificate bounds d, not eta)" if tc.certified else
+                "none (no certified remainder bound)")
         c["bounds"] = {"xi_bar": tc.eta_norm_upper, "xi_bar_kind": kind, **_section4_bounds(cert, tube)}
         out["certificate"] = c
     if gains is not None:
@@ -257,8 +258,8 @@ def tracking_text(tc, sampled, cert, gains) -> str:
                          f"{dec['spectral_radius']:.8g}, {dec['fraction_of_slowest']:.0%} of its rate "
                          f"{fmt_num(-dec['slowest_pole'], 4)} 1/s)")
     else:
-        if tc.method == "orbit":
-            lines.append(f"method: the orbit certificate (docs/stability.md); remainder {tc.remainder_quantity}: "
+        if tc.method in ("orbit", "equilibrium"):
+            lines.append(f"method: the {tc.method} certificate (docs/stability.md); remainder {tc.remainder_quantity}: "
                          f"{tc.remainder_method}")
         else:
             lines.append(f"remainder eta = A^-1 eps_f along the loop: {tc.remainder_method}")
@@ -285,7 +286,8 @@ def tracking_text(tc, sampled, cert, gains) -> str:
                      f"{fmt_num(cert.gamma2, 4)} 1/s; the paper's alpha, gamma2 use beta2 (not valid)")
         tube = None if tc.tracking_bound is None else float(np.linalg.norm(np.r_[tc.tracking_bound, tc.velocity_bound]))
         xi = ("rigorous" if tc.certified and tc.eta_norm_upper is not None else
-              "none: the orbit certificate bounds d, not eta" if tc.certified else "none: no certified bound on eta")
+              f"none: the {tc.method} certificate bounds d, not eta" if tc.certified else
+              "none: no certified bound on eta")
         lines.append(f"  norm bounds with xi_bar = {fmt_num(tc.eta_norm_upper, 5) if tc.eta_norm_upper else 'n/a'} "
                      f"({xi}):")
         for key, b in _section4_bounds(cert, tube).items():
