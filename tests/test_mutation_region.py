@@ -469,11 +469,12 @@ def test_the_box_must_contain_the_exo4_reference_joint_by_joint(exo):
              f"{OPT}: {WHERE}: the box of joint elbow does not contain the range of its reference 'exo4'")
 
 
-def test_a_sampled_reference_is_not_reread(exo):
+def test_a_sampled_reference_is_refused_not_skipped(exo):
     doc = _doc(exo)
     doc["reference"] = "csv:/nonexistent/reference.csv"
     doc["q_lo"], doc["q_hi"] = [0.5] * 4, [0.5] * 4  # would not contain any reference
-    CertifiedRegion.from_json(doc).check_design(exo, ("taylor_pd",))
+    with pytest.raises(GenerationError, match="no closed-form reference"):
+        CertifiedRegion.from_json(doc).check_design(exo, ("taylor_pd",))
 
 
 # ---------------------------------------------------------------- bounds, region_status, face_states
@@ -667,3 +668,25 @@ def test_face_states_straddle_every_face(prec, kind):
     assert np.array_equal(other["q"][:rows], fs["q"][:rows]) and not np.array_equal(other["q"], fs["q"])
     default = face_states(reg, prec, n)  # the documented default seed
     assert all(np.array_equal(default[k], face_states(reg, prec, n, seed=0)[k]) for k in fs)
+
+
+def test_a_region_naming_no_closed_form_reference_of_the_robot_is_refused():
+    """A certified region always names a closed-form reference (a sampled one is never certified), so a region whose
+    reference is not one of this robot's (duffing on a 4-joint arm, a csv file) cannot have its box checked against
+    it and is refused, naming the reference (helper-13: it used to pass unchecked)."""
+    import dataclasses
+
+    from rfl_codegen import load_robot
+    from rfl_codegen.certify.region import CertifiedRegion
+    from rfl_codegen.control.design import make_design
+    from rfl_codegen.errors import GenerationError
+
+    d = make_design(load_robot("exo4"))
+    n = d.robot.n
+    base = CertifiedRegion(robot="exo4", robot_sha256="x", controller="taylor_pd", n=n, q_lo=(-1.0,) * n,
+                           q_hi=(1.0,) * n, dq_lo=(-1.0,) * n, dq_hi=(1.0,) * n, tube_e=(0.01,) * n,
+                           tube_de=(0.01,) * n, design={}, reference="duffing")
+    for ref in ("duffing", "csv:/nonexistent.csv"):
+        with pytest.raises(GenerationError, match="no closed-form reference"):
+            dataclasses.replace(base, reference=ref)._check_reference(d, "r.json")
+    dataclasses.replace(base, reference="setpoint:0.1,0.1,0.1,0.1")._check_reference(d, "r.json")  # inside: accepted

@@ -221,8 +221,9 @@ class CertifiedRegion:
             sym = symbolic_reference(self.reference, design.robot.n, design.robot.name, q_l=design.lin.point.q_l)
         except RflError:
             sym = None
-        if sym is None:  # a sampled reference (csv): not re-read here
-            return
+        if sym is None:  # (a certified region always names a closed form: a sampled reference is never certified)
+            raise _err("--certified-region", f"{src}: its reference {self.reference!r} is no closed-form reference of "
+                                             f"{design.robot.name}: the box cannot be checked against it")
         from .closed_loop import ReferenceEnclosure
 
         lo, hi = ReferenceEnclosure(self.reference, design, 1.0).slabs(
