@@ -9,8 +9,9 @@ Two parts (``make mutation``; not run in CI, it takes long):
   at every phase without its cross term, the orbit family declared settled when the nominal orbit is) two for the
   C kernels and the scaled SDP (the kernels' sum rounded to nearest, the gammas mapped back unscaled), and three
   since (the LMI verification's vertex bound without its remainder, the LMI data's second-order form without its
-  Hessian, a cover (the parameter box's split, the phase boxes) keeping the smallest bound over its parts) and one
-  in the family of orbits over the start's phase (boxes over half the period).  Each is
+  Hessian, a cover (the parameter box's split, the phase boxes) keeping the smallest bound over its parts), one
+  in the family of orbits over the start's phase (boxes over half the period) and one in the equilibrium argument
+  (its bound the first-order push alone).  Each is
   applied to a copy of the source tree and the test files named with it are run there: the edit must be
   *killed* (at least one test fails).  Prints one row per edit with the first failing test.
 * ``mutmut``: mutmut (``pip install -e '.[mutation]'``) over the certificate package and the interval
@@ -74,9 +75,9 @@ EDITS = [
      ["tests/test_orbit.py", "tests/test_soundness.py"]),
     # the family of orbits (a parameter box) declared settled when the nominal orbit is, its sensitivities not
     ("family-settle-x-only", "rfl_codegen/certify/orbit.py",
-     "blocks = [slice(0, 2 * n)] + ([slice(2 * n, 2 * n * (1 + P))] if P else []) \\\n"
+     "return [slice(0, 2 * n)] + ([slice(2 * n, 2 * n * (1 + P))] if P else []) \\\n"
      "        + ([slice(2 * n * (1 + P), None)] if P and order == 2 else [])",
-     "blocks = [slice(0, 2 * n)]",
+     "return [slice(0, 2 * n)]",
      ["tests/test_mutation_orbit.py", "tests/test_orbit_taylor.py", "tests/test_orbit.py"]),
     # the C kernels' sum without its outward steps (rounded to nearest: no enclosure)
     ("c-add-not-outward", "rfl_codegen/certify/interval/_kernels.c",
@@ -103,6 +104,10 @@ EDITS = [
     ("phases-half-period", "rfl_codegen/certify/orbit.py",
      "edges = np.linspace(0.0, float(Pd), boxes + 1)", "edges = np.linspace(0.0, 0.5 * float(Pd), boxes + 1)",
      ["tests/test_soundness.py"]),
+    # the equilibrium argument (a set-point) with its bound the parameters' first-order push alone
+    ("equilibrium-first-order-only", "rfl_codegen/certify/equilibrium.py",
+     "rest_part = iv.up(first + second + H @ rest * _UP)", "rest_part = iv.up(first + 0.0 * (second + H @ rest))",
+     ["tests/test_equilibrium.py"]),
 ]
 
 COPY = ["rfl_codegen", "tests", "templates", "generated", "examples", "docs", "pyproject.toml", "README.md",
