@@ -385,24 +385,22 @@ def test_another_operating_point_or_other_gains_are_refused(exo):
     # q_l[1] = pi/2 + 0.1: a difference far below the tolerance is accepted
     ok = _edit(base, ("design", "operating_point", "q_l", 1), base["design"]["operating_point"]["q_l"][1] * (1 + 1e-15))
     CertifiedRegion.from_json(ok).check_design(exo, ("taylor_pd",))
+    def other_gains(doc, k, i, j, value):
+        bad = _edit(doc, ("design", k, i, j), value)
+        _refused(lambda: CertifiedRegion.from_json(bad).check_design(exo, ("taylor_pd",)),
+                 f"{OPT}: {WHERE} certifies other gains ({k} differs): {HINT}")
+
     for k in ("Kp", "Kd"):
         v = base["design"][k][2][2]
-        bad = _edit(base, ("design", k, 2, 2), v * (1 + 1e-7))
-        _refused(lambda bad=bad: CertifiedRegion.from_json(bad).check_design(exo, ("taylor_pd",)),
-                 f"{OPT}: {WHERE} certifies other gains ({k} differs): {HINT}")
-        bad = _edit(base, ("design", k, 0, 3), 1e-9)  # an off-diagonal entry that should be 0
-        _refused(lambda bad=bad: CertifiedRegion.from_json(bad).check_design(exo, ("taylor_pd",)),
-                 f"{OPT}: {WHERE} certifies other gains ({k} differs): {HINT}")
+        other_gains(base, k, 2, 2, v * (1 + 1e-7))
+        other_gains(base, k, 0, 3, 1e-9)  # an off-diagonal entry that should be 0
         near = _edit(base, ("design", k, 2, 2), v * (1 + 1e-12))
         CertifiedRegion.from_json(near).check_design(exo, ("taylor_pd",))
     # a Taylor-PD region with Lambdas only is compared by its Lambdas
     only_l = _edit(_edit(base, ("design", "Kp"), ...), ("design", "Kd"), ...)
     CertifiedRegion.from_json(only_l).check_design(exo, ("taylor_pd",))
     for k in ("lambda1", "lambda2"):
-        v = only_l["design"][k][1][1]
-        bad = _edit(only_l, ("design", k, 1, 1), v * (1 + 1e-7))
-        _refused(lambda bad=bad: CertifiedRegion.from_json(bad).check_design(exo, ("taylor_pd",)),
-                 f"{OPT}: {WHERE} certifies other gains ({k} differs): {HINT}")
+        other_gains(only_l, k, 1, 1, only_l["design"][k][1][1] * (1 + 1e-7))
     # computed torque has no Taylor gains: its Lambdas are compared, and a region without them cannot be matched
     ct = _edit(base, ("controller",), "computed_torque")
     CertifiedRegion.from_json(ct).check_design(exo, ("computed_torque",))
