@@ -177,12 +177,28 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
     # (coherent), and per unit of the rest (its l1 gain, plus the rest itself)
     Cacc = np.hstack([-KP, -KD])
     acc_start = iv.up(sup_transition(J, C=Cacc) @ x_start * _UP)
-    acc_push = np.zeros(n)
-    if live.size:
-        acc_push = iv.up(sup_transition(J, B=E @ Gp[:, live], C=np.hstack([np.zeros((n, n)), M0]))
-                         @ w[live] * _UP)
+    acc_push = jacc_push = np.zeros(n)
+    if live.size:  # the push's inertia torque M0 xi1'' and its acceleration xi1'' (the lower block of e^{J t} E G_p)
+        U = sup_transition(J, B=E @ Gp[:, live], C=np.vstack([np.hstack([np.zeros((n, n)), M0]),
+                                                              np.hstack([np.zeros((n, n)), np.eye(n)])])) @ w[live]
+        acc_push, jacc_push = iv.up(U[:n] * _UP), iv.up(U[n:] * _UP)
     L_acc = l1_gain_matrix(J, E, C=Cacc)[0]
     I_L = iv.up(np.eye(n) + L_acc)
+    # floating point: the linear model is J, E as computed, with Mi only nearly M0^-1.  With M0' = Mi^-1 (exactly) the
+    # identities below hold for M0', and M(q; p) - M0' = (M - M0) + (M0 - M0'), (M0 - M0') Mi = M0 Mi - I: its bound
+    # joins Qq; J's lower block differs from -Mi [K_P, K_D] by its matmul's rounding, a torque M0' (delta x) moved
+    # into the rest (gam: n ulps of the products' magnitudes, with a margin)
+    gam = 4.0 * (n + 2) * np.finfo(float).eps
+    aM0, aMi = np.abs(M0), np.abs(Mi)
+    inv_res = iv.up(np.abs(np.eye(n) - M0 @ Mi) + gam * (aM0 @ aMi))
+    J_res = iv.up(gam * np.hstack([aMi @ np.abs(KP), aMi @ np.abs(KD)]))  # |fl(-Mi K) + Mi K|
+    N_res = _neumann(inv_res)  # M0' = (I - (I - M0 Mi))^-1 M0, so |M0'| <= N_res |M0|
+    if N_res is None:
+        return EquilibriumResult(Outcome.OPEN, "the inertia at the rest point is too ill-conditioned to invert in "
+                                 "floating point", e_star=es, seconds=time.perf_counter() - t_start)
+    M0p = iv.up(N_res @ aM0 * _UP)
+    if live.size:  # acc_push is of M0 xi1'': M0' xi1'' differs by (M0' - M0) xi1'' = (I - M0 Mi) M0' xi1''
+        acc_push = iv.up(acc_push + inv_res @ (M0p @ jacc_push) * _UP)
     # 2. R and M - M0 over a tube: z = (xi, xi', p), centred at (0, 0, p0)
     xi, dxi = ca.SX.sym("xi", n), ca.SX.sym("dxi", n)
     z = ca.vertcat(xi, dxi, pars)
@@ -223,7 +239,7 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
         ql, qh = f_Q.enclose(np.concatenate([-T, p0])[:, None], np.concatenate([T, p0])[:, None])[:2]
         parts_ = iv.mag(ql, qh)[:, 0].reshape(-1, n * n)
         Qq = parts_[0] + (iv.up(w[live] @ parts_[1:] * _UP) if live.size else 0.0)
-        return Rb, iv.up(Qq).reshape(n, n, order="F")
+        return Rb, iv.up(iv.up(Qq).reshape(n, n, order="F") + inv_res)
 
     T = iv.up(start + first) * (1.0 + inflate) + 1e-9
     its: list[dict] = []
@@ -249,7 +265,8 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
                    "loop's inertia-torque gain is not below 1")
             its.append({"assumed": T.tolist(), "R_upper": Rb.tolist(), "inertia_change": q_inf})
             break
-        drive = iv.up(Rb + Qp @ iv.up(acc_start + acc2) * _UP + Qq @ iv.up(acc_start + acc_push + acc2) * _UP)
+        drive = iv.up(Rb + Qp @ iv.up(acc_start + acc2) * _UP + Qq @ iv.up(acc_start + acc_push + acc2) * _UP
+                      + M0p @ (J_res @ T) * _UP)
         rest = iv.up(N @ drive * _UP)
         rest_part = iv.up(first + second + H @ rest * _UP)
         new = iv.up(start + rest_part)
