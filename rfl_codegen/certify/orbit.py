@@ -665,12 +665,12 @@ def blocks_of(n: int, P: int, order: int) -> list:
         + ([slice(2 * n * (1 + P), None)] if P and order == 2 else [])
 
 
-def _settled_at(sol, t0: float, T_end: float, Pd, blocks, quarter: bool = False):
-    """(t_b, settle) of an integration over [t0, T_end]: the loop is within 1e-9 (each block relative to its size) of
+def _settled_at(sol, T_end: float, Pd, blocks, quarter: bool = False):
+    """(t_b, settle) of an integration over [0, T_end]: the loop is within 1e-9 (each block relative to its size) of
     itself a period later (or of its end state, without a period) from t_b on, on a 10 ms grid; settle is the state's
     largest such gap from t_b on.  None where it has not settled (past 1.5 periods, or 0.9 of the window at rest), or,
     with ``quarter``, where it has been settled for less than a quarter period."""
-    grid = np.arange(t0, T_end - (Pd or 0.0) + 1e-12, 0.01)
+    grid = np.arange(0.0, T_end - (Pd or 0.0) + 1e-12, 0.01)
     if grid.size < 2:
         return None
     Xall = sol.sol(grid)
@@ -752,11 +752,11 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         f = ca.Function("rhs", [t, x], [ca.densify(fx)])
         err = ca.Function("err", [t, x], [errx])
     Pd = ref.period
-    if Pd:
-        T_end = 3.0 * Pd
+    if Pd:  # the integration's end: ORBIT_STAGES, below
+        stage_ends = [Pd * k for k in ORBIT_STAGES]
     else:
         AK = np.block([[np.zeros((n, n)), np.eye(n)], [K1, K2]])
-        T_end = 300.0 / float(np.min(-np.linalg.eigvals(AK).real))  # the plant's softest direction is slower
+        stage_ends = [300.0 / float(np.min(-np.linalg.eigvals(AK).real))]  # the plant's softest direction is slower
     # a start on the reference: x(0) = (q_d(0), dq_d(0)) depends on the parameters only through the phase; its
     # sensitivities (first, and second at order 2) start there, those of e = q_d - q at zero
     xr0 = ca.substitute(ca.vertcat(qd, dqd), t, ca.DM(0.0))
@@ -780,19 +780,20 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
 
     # a periodic reference: integrated in stages of up to 3 periods, stopping once the loop has been periodic (to
     # 1e-9) for a quarter period past where it settled: exo4's (36) 9 s instead of 18, half of each orbit's time
-    stage_ends = [Pd * k for k in ORBIT_STAGES] if Pd else [T_end]
     sols = []
     t_a, x_a = 0.0, x0
+    got = None
     for T_k in stage_ends:
         s_k = solve_ivp(rhs, (t_a, T_k), x_a, method="DOP853", rtol=1e-12, atol=1e-13, dense_output=True)
         if not s_k.success:
             return None
         sols.append(s_k)
         t_a, x_a = T_k, s_k.y[:, -1]
-        if Pd and _settled_at(_Staged(sols), 0.0, T_k, Pd, blocks_of(n, P, order), quarter=True) is not None:
-            break
+        if Pd:
+            got = _settled_at(_Staged(sols), T_k, Pd, blocks_of(n, P, order), quarter=True)
+            if got is not None:
+                break
     sol = _Staged(sols)
-    T_end = t_a
 
     def at(ts):
         out = np.array(err.map(ts.size)(ts[None, :], sol.sol(ts)))  # (3n (1 + P), K)
@@ -807,8 +808,10 @@ def compute_orbit(parts, ref: ReferenceEnclosure, point, alpha: float, par, h_fa
         C = np.stack(cols, axis=1)  # (3n, C, K)
         return base, tuple(C[i * n:(i + 1) * n].transpose(2, 0, 1) for i in range(3))  # (K, n, C) each
 
-    # where the loop has settled: onto the period (x(t) = x(t + P)) or onto its rest point
-    got = _settled_at(sol, 0.0, T_end, Pd, blocks_of(n, P, order))
+    # where the loop has settled: onto the period (x(t) = x(t + P)) or onto its rest point (found above where the
+    # stages stopped early; at the last stage without the quarter-period requirement)
+    if got is None:
+        got = _settled_at(sol, t_a, Pd, blocks_of(n, P, order))
     if got is None:
         return None
     t_b, settle = got

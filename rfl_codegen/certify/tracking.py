@@ -233,6 +233,11 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                               "eliminated exactly) on time slabs of the reference, outward rounding, centred forms "
                               "and an interval linear solve; slabs bisected where the bound exceeds 1.1x the sampled "
                               "value; lower = largest |eta| at sampled points"))))
+    def torque_and_limits(tube):
+        """The torque over the region of a tube (an argument that bounds d, not eta), and the region and limits."""
+        b = eta_bound(loop, ref, tube, 1.0, budget=min(bud.left(), 10.0))
+        return (b, *region_and_limits(design, ref, tube, loop.K, b.eta_upper, b.torque_upper, region, 1.0))
+
     # 2. a set-point: the loop linearized at its own rest point (equilibrium.py), seconds even on a 7-joint arm
     eq = None
     if ref.rigorous and ref.sym is not None and not ref.period and not bud.spent:
@@ -241,8 +246,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         secs["equilibrium"] = time.perf_counter() - t0
         if eq.ok:
             tube = np.concatenate([eq.tracking_bound, eq.velocity_bound])
-            b = eta_bound(loop, ref, tube, 1.0, budget=min(bud.left(), 10.0))  # the torque over the region
-            reg, lim = region_and_limits(design, ref, tube, loop.K, b.eta_upper, b.torque_upper, region, 1.0)
+            b, reg, lim = torque_and_limits(tube)
             note = (f"equilibrium certificate: |e_j| <= |e*_j| + xi_j about the rest point e* = {_fmt(eq.e_star)} rad "
                     f"of the box's centre plant, the loop linearized there (slowest pole {eq.slowest_pole:.3g} 1/s); "
                     f"the parameters' first-order push {_fmt(eq.first_order[:n])} rad of xi, the rest by the "
@@ -315,8 +319,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                              f"(one orbit per sub-box; the bound is the largest over them): |e| <= "
                              f"{_fmt(split.tracking_bound)} rad, against {_fmt(orb.tracking_bound)} for the box as a "
                              f"whole")
-            b = eta_bound(loop, ref, tube, 1.0, budget=min(bud.left(), 10.0))  # the torque over the region
-            reg, lim = region_and_limits(design, ref, tube, loop.K, b.eta_upper, b.torque_upper, region, 1.0)
+            b, reg, lim = torque_and_limits(tube)
             o = orb.orbit
             fam = ("the family of orbits over the start's phase" if orb.phase_box is not None else
                    f"the computed orbit{', its periodic part' if starts == 'reference' and ref.period else ''}")
