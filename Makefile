@@ -42,6 +42,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/certificate.py
 	$(PY) benchmarks/certificate_arms.py
 	$(PY) benchmarks/orbit_remainder.py
+	$(PY) benchmarks/equilibrium_slack.py
 	$(PY) benchmarks/exo4_readings.py
 	$(PY) benchmarks/speed.py
 	$(PY) benchmarks/speed.py --robots puma560,exo4 --fp-contract

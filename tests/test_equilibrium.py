@@ -107,6 +107,24 @@ def test_random_chain_set_point_off_the_operating_point_holds_at_every_plant(see
     assert np.all(worst > 1e-5)
 
 
+@pytest.mark.parametrize("seed", [0, 2])
+def test_nominal_set_point_off_the_operating_point_is_tight_from_its_coherent_start(seed):
+    """The nominal plant of a random 3-link chain off its operating point: it moves from e = 0 to its rest point
+    e* along one direction, so the start's transient is bounded as e^{J t} (-x*) (coherent), not through |x*| joint
+    by joint (which gives 1.074x on seed 0's first joint).  Sound against DOP853 and within 5%."""
+    rng = np.random.default_rng(900 + seed)
+    robot = Robot(random_spec(3, seed=seed, prismatic=False, friction=False))
+    d = make_design(robot, np.zeros(3), omega=rng.uniform(10.0, 20.0, 3))
+    q = d.lin.point.q_l + rng.uniform(-0.15, 0.15, 3)
+    spec = "setpoint:" + ",".join(repr(float(x)) for x in q)
+    r = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(), ReferenceEnclosure(spec, d, 10.0), budget=60)
+    assert r.ok, r.reason
+    assert np.all(np.abs(r.e_star) > 1e-4)
+    worst, _ = Loop(robot, d, "taylor_pd", spec).worst(0.0, 6.0)
+    assert np.all(worst <= r.tracking_bound + TOL), f"unsound: the plant reaches {worst} > certified {r.tracking_bound}"
+    assert np.all(r.tracking_bound <= 1.05 * worst), (r.tracking_bound, worst)
+
+
 def test_dropping_the_rest_or_the_second_order_response_is_caught(monkeypatch):
     """With the remainder R enclosed as zero, or the parameters' second-order response dropped, the bound falls below
     the worst vertex plant on planar3 under mass=0.02: the soundness comparison above would fail."""

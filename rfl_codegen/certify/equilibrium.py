@@ -36,13 +36,20 @@ it comes to rest.  This argument linearizes the *actual* loop there and bounds t
    for all time (at the first time it were reached, the bound, which depends on the past only, would still hold
    there).  Then |e| <= the start's part + the bounds on xi1, xi2 and the rest's response.
 
-Where it fails: the inertia's change times the loop's inertia-torque gain reaches 1 (W's Neumann bound), as on the
-PUMA 560 and the UR5 under mass=0.1 (Q_p's row sums 0.3-0.5: six independent link scales, each |M_i0 M0^-1|
-summed without the cancellations a common scale would have); mass=0.05 closes on both.
+Where it fails: the tube grows, not the linear loop (``benchmarks/equilibrium_slack.py``).  On the PUMA 560 under
+mass=0.1, W's spectral radius is 0.43 on the first tube; but that tube must hold the push's whole travel (98 mrad on
+joint 5), and R's enclosure over it and the box, [0.087, 0.197, 0.095] N m on joints 1-3, is 2.4-4.5x R's largest
+sampled value over the same box and 7-30x the largest |R| along the vertex plants' trajectories: the box forgets that
+xi is tied to the parameters (close to their push) and that velocity peaks early while position peaks late.  Its
+response grows the tube (9.5x on joint 6) until W's radius passes 1.  Enclosures of R and Q_q 3x tighter would close
+it; the centred form of R's Hessian gives 1.5-1.9x (not enough), and splitting the box does not help, since each part
+still travels from e = 0.  A tube about the push's own trajectory (xi = its first-order response + a small rest, R
+enclosed per time window) is what the measurements point to.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -166,17 +173,19 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
     if live.size:  # the parameters' first-order push, each direction coherent
         first = iv.up(l1_gain_matrix(J, E @ Gp[:, live])[0] @ w[live] * _UP)
     x0 = np.zeros(2 * n) if x0_box is None else np.asarray(x0_box, dtype=float)
-    x_start = iv.up(np.concatenate([np.abs(es), np.zeros(n)]) + x0)  # |xi(0)|, |xi'(0)|
     # the error itself from a start on the reference: e* + [e^{J t} (-x*)], coherent (it moves from 0 towards e*), and
     # a start box x0 about it through sup |e^{J t}|
     xs = np.concatenate([es, np.zeros(n)])
+    sup_J = sup_transition(J)
     settle = sup_transition(J, B=-xs[:, None], D=xs[:, None])[:, 0]  # sup |x* + e^{J t} (-x*)|: e and e' (e*' = 0)
-    start_e = iv.up(settle + sup_transition(J) @ x0 * _UP)  # the bound on |e|, |e'| from the start alone
-    start = iv.up(sup_transition(J) @ x_start * _UP)  # on |xi|, |xi'|: the tube's part from the start
+    start_e = iv.up(settle + sup_J @ x0 * _UP)  # the bound on |e|, |e'| from the start alone
+    # on |xi|, |xi'|: the tube's part from the start, xi(0) = (e(0) - e*, e'(0)): e^{J t} (-x*) coherent (one direction,
+    # not |x*| joint by joint), a start box x0 about it through sup |e^{J t}|
+    start = iv.up(sup_transition(J, B=-xs[:, None])[:, 0] + sup_J @ x0 * _UP)
     # the inertia torque M0 xi'' = d - K_D xi' - K_P xi of the linear loop: from the start, from the parameters' push
     # (coherent), and per unit of the rest (its l1 gain, plus the rest itself)
     Cacc = np.hstack([-KP, -KD])
-    acc_start = iv.up(sup_transition(J, C=Cacc) @ x_start * _UP)
+    acc_start = iv.up(sup_transition(J, B=-xs[:, None], C=Cacc)[:, 0] + sup_transition(J, C=Cacc) @ x0 * _UP)
     acc_push = jacc_push = np.zeros(n)
     if live.size:  # the push's inertia torque M0 xi1'' and its acceleration xi1'' (the lower block of e^{J t} E G_p)
         U = sup_transition(J, B=E @ Gp[:, live], C=np.vstack([np.hstack([np.zeros((n, n)), M0]),
@@ -259,19 +268,25 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
         # |r| <= (I - (Qp + |Qq|)(I + L_acc))^-1 (|R| + Qp (acc_start + acc2) + |Qq| (acc_start + acc_push + acc2))
         Qall = iv.up(Qp + Qq)
         q_inf = float(np.max(Qall.sum(axis=1)))
-        N = _neumann(iv.up(Qall @ I_L * _UP))
+        W = iv.up(Qall @ I_L * _UP)
+        gain = float(np.max(np.abs(np.linalg.eigvals(W)))) if np.all(np.isfinite(W)) else math.inf  # an estimate
+        N = _neumann(W)
         if N is None:
             why = (f"the inertia's change over the tube and the box, ||(M - M0) M0^-1||_inf <= {q_inf:.3g}, times the "
-                   "loop's inertia-torque gain is not below 1")
-            its.append({"assumed": T.tolist(), "R_upper": Rb.tolist(), "inertia_change": q_inf})
+                   f"loop's inertia-torque gain is not below 1 (spectral radius about {gain:.3g})")
+            if ratios:  # it was below 1 on a smaller tube: the tube's growth is what failed
+                why += (f", after the tube grew by {', '.join(f'{x:.3g}x' for x in ratios)} (the remainder over each "
+                        f"tube larger than the loop absorbs: R up to {its[0]['R_upper_max']:.3g} N m on the first)")
+            its.append({"assumed": T.tolist(), "R_upper": Rb.tolist(), "R_upper_max": float(np.max(Rb)),
+                        "inertia_change": q_inf, "loop_gain": gain})
             break
         drive = iv.up(Rb + Qp @ iv.up(acc_start + acc2) * _UP + Qq @ iv.up(acc_start + acc_push + acc2) * _UP
                       + M0p @ (J_res @ T) * _UP)
         rest = iv.up(N @ drive * _UP)
         rest_part = iv.up(first + second + H @ rest * _UP)
         new = iv.up(start + rest_part)
-        its.append({"assumed": T.tolist(), "bound": new.tolist(), "R_upper": Rb.tolist(),
-                    "inertia_change": q_inf})
+        its.append({"assumed": T.tolist(), "bound": new.tolist(), "R_upper": Rb.tolist(), "R_upper_max": float(np.max(Rb)),
+                    "inertia_change": q_inf, "loop_gain": gain})
         if np.all(new < T):
             d_up = iv.up(push + rest)
             lower = _sampled_d(num_R, T, lo_p, hi_p, Gp, p0, n, seed)
