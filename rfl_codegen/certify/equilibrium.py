@@ -59,6 +59,7 @@ import numpy as np
 from ..control.design import Design
 from ..model.uncertain import Uncertainty
 from .closed_loop import ReferenceEnclosure, law_parts
+from .equilibrium_windows import windowed_tube
 from .interval import ops as iv
 from .interval.function import CentredForm, TaylorForm2
 from .linear_bounds import l1_gain_matrix, sup_transition
@@ -83,6 +84,7 @@ class EquilibriumResult:
     slowest_pole: float | None = None  # 1/s, of J
     iterations: list = field(default_factory=list)
     seconds: float = 0.0
+    windows: list | None = None  # the windowed argument's window edges (s), where it is the one that closed
 
     @property
     def ok(self) -> bool:
@@ -103,7 +105,7 @@ def _constant_reference(ref: ReferenceEnclosure):
 
 def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, x0_box=None,
                         budget: Budget | float = 30.0, max_iter: int = 40, inflate: float = 0.15,
-                        seed: int = 0) -> EquilibriumResult:
+                        seed: int = 0, windows: int = 32) -> EquilibriumResult:
     """The equilibrium certificate (module docstring) of law ``name`` on ``design`` at the set-point ``ref``, for the
     plants of ``unc``'s box: from a start on the reference (e = e' = 0, at any time: the loop is time-invariant),
     or with ``x0_box`` (2n) from any start |e(0) - 0|, |e'(0)| <= x0_box at t = 0."""
@@ -301,6 +303,24 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
             break
         ratios.append(ratio)
         T = np.maximum(T, new * (1.0 + inflate) + 1e-12)  # the components already inside keep their tube
+    if windows:  # the tube about the linear response's own trajectory, per time window (equilibrium_windows.py)
+        ok, why_w, info = windowed_tube(n=n, P=P, J=J, E=E, KP=KP, KD=KD, Gp=Gp, M0=M0, Mi=Mi, es=es, x0=x0, p0=p0,
+                                        lo_p=lo_p, hi_p=hi_p, g_z=g_z, M_z=M_z, xi=xi, dxi=dxi, pars=pars,
+                                        inv_res=inv_res, J_res=J_res, M0p=M0p, live=live, Mk0=Mk0, Qp=Qp,
+                                        neumann=_neumann, budget=budget.sub(WINDOWED_SHARE),
+                                        windows=windows)
+        its = its + [dict(it, argument="windowed") for it in info["iterations"]]
+        if ok:
+            e_all = info["e_bound"], info["de_bound"]
+            d_up = iv.up(push + info["rho_upper"])
+            lower = _sampled_d(num_R, info["xi_bound"], lo_p, hi_p, Gp, p0, n, seed)
+            return EquilibriumResult(Outcome.CLOSED, "", e_all[0], e_all[1], es, info["xi_bound"], info["first"],
+                                     d_up, np.minimum(lower, d_up), slowest, its, time.perf_counter() - t_start,
+                                     windows=info["windows"])
+        if info.get("budget"):
+            return EquilibriumResult(Outcome.BUDGET, why_w, e_star=es, iterations=its, slowest_pole=slowest,
+                                     seconds=time.perf_counter() - t_start)
+        why = f"{why}; per time window: {why_w}"
     return EquilibriumResult(Outcome.OPEN, why, e_star=es, first_order=first, slowest_pole=slowest,
                              iterations=its, seconds=time.perf_counter() - t_start)
 
@@ -351,6 +371,10 @@ def _neumann(W: np.ndarray) -> np.ndarray | None:
     S = iv.up((np.eye(n) + V + iv.up(V @ V * _UP) + eta ** 3 / (1.0 - eta)) * _UP)
     return iv.up(S * D[:, None] / D[None, :] * (1.0 + 1e-12))
 
+
+#: The windowed argument's share of what is left of the budget when the single tube does not close (the rest stays for
+#: the arguments a caller tries next)
+WINDOWED_SHARE = 0.6
 
 #: The largest Hessian (entries: outputs x pairs of inputs) the remainder's second-order Taylor form is built with.
 MAX_R_HESSIAN = 4000

@@ -249,16 +249,19 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
             b, reg, lim = torque_and_limits(tube)
             note = (f"equilibrium certificate: |e_j| <= |e*_j| + xi_j about the rest point e* = {_fmt(eq.e_star)} rad "
                     f"of the box's centre plant, the loop linearized there (slowest pole {eq.slowest_pole:.3g} 1/s); "
-                    f"the parameters' first-order push {_fmt(eq.first_order[:n])} rad of xi, the rest by the "
-                    f"linearized loop's l1 gain")
+                    f"the parameters' first-order push {_fmt(eq.first_order[:n])} rad of xi, "
+                    + ("the rest by the linearized loop's l1 gain" if eq.windows is None else
+                       f"the rest per time window ({len(eq.windows)} windows to {eq.windows[-1]:.3g} s and past it) "
+                       "about the push's own trajectory"))
             cands.append((ArgumentResult("equilibrium", Outcome.CLOSED, tube=tube, iterations=eq.iterations), reg,
                           lim, dict(eta_upper=eq.d_upper, eta_lower=eq.d_lower, eta_norm_upper=None,
                                     method="equilibrium", remainder_label="d", torque_upper=b.torque_upper, note=note,
                                     remainder_method=("the parameters' first-order push G_p (p - p0) through the "
                                                       "linearized loop per parameter (coherent), the rest enclosed "
-                                                      "over the tube and the box (second-order Taylor form, outward "
-                                                      "rounding); lower = largest |G_p (p - p0) + R| at sampled "
-                                                      "corners"),
+                                                      + ("over the tube and the box" if eq.windows is None else
+                                                         "per time window about the push's trajectory") +
+                                                      " (second-order Taylor form, outward rounding); lower = "
+                                                      "largest |G_p (p - p0) + R| at sampled corners"),
                                     remainder_quantity=("d = G_p (p - p0) + R - (M(q; p) - M0) xi'', the forcing of "
                                                         "the loop linearized at its rest point, per joint, N m"))))
     # 3. the orbit argument, within what is left of the budget

@@ -1,0 +1,164 @@
+"""The equilibrium certificate's windowed argument (certify/equilibrium_windows.py): its linear pieces against dense
+expm sampling, quadrature and a piecewise-constant convolution stepped exactly, and its bound against the DOP853
+oracle on cases the single tube does not certify (planar3 under mass=0.03; off its operating point)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from rfl_codegen import load_robot
+from rfl_codegen.certify import equilibrium as eqm
+from rfl_codegen.certify import equilibrium_windows as ew
+from rfl_codegen.certify.closed_loop import ReferenceEnclosure
+from rfl_codegen.control.design import make_design
+from rfl_codegen.model.uncertain import Uncertainty
+
+from .oracle import TOL, Loop
+from .test_equilibrium import PLANAR3, _hurwitz, _vertex_worst
+
+
+def _system(seed, k=4):
+    rng = np.random.default_rng(seed)
+    J = _hurwitz(rng, k) * rng.uniform(5.0, 20.0)
+    return rng, J
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_transition_hulls_contain_dense_samples_and_are_tight(seed):
+    """D + C e^{J t} B sampled every tenth of a grid step inside each window (and far past the last edge for the open
+    window) lies inside the window's hull; the hull is within 3% (of the signal's range) of the samples' range."""
+    rng, J = _system(seed)
+    B = rng.standard_normal((4, 2))
+    D = rng.standard_normal((3, 2))
+    C = rng.standard_normal((3, 4))
+    d = ew.step_of([J])
+    edges = ew.window_edges(J, 8, d=d)
+    lo, hi = ew.transition_hulls(J, B, D, edges, d=d, C=C)
+    blk = d * ew.STEPS
+    slow = -float(np.max(np.linalg.eigvals(J).real))
+    h = d / 10  # samples every tenth of a grid step, stepped exactly: e^{J (t + h)} = e^{J h} e^{J t}
+    T_end = edges[-1] * blk + 20.0 / slow
+    Phi = sla.expm(J * h)
+    X = B.copy()
+    t = 0.0
+    samples = [[] for _ in range(edges.size)]
+    while t <= T_end:
+        i = min(int(np.searchsorted(edges * blk, t, side="right")) - 1, edges.size - 1)
+        samples[i].append(D + C @ X)
+        X = Phi @ X
+        t += h
+    scale = max(float(np.max(np.abs(np.array(v) - D))) for v in samples if v)
+    for i, v in enumerate(samples):
+        S = np.array(v)
+        assert np.all(S >= lo[i] - 1e-12) and np.all(S <= hi[i] + 1e-12), (i, S.min(axis=0), lo[i], S.max(axis=0), hi[i])
+        if i + 1 < edges.size:
+            assert np.all(lo[i] >= S.min(axis=0) - 0.03 * scale) and np.all(hi[i] <= S.max(axis=0) + 0.03 * scale)
+
+
+def test_cumulative_l1_brackets_quadrature():
+    """int_0^tau |C e^{J s} E| ds by a fine trapezoid (the step a thousandth of the slowest time constant) lies between
+    the lower and upper tables at every fifth block, and the upper bound on L(inf) holds against a long quadrature;
+    the upper ones within 3% of it."""
+    rng, J = _system(3)
+    E = rng.standard_normal((4, 2))
+    C = rng.standard_normal((2, 4))
+    d = ew.step_of([J])
+    blocks = 40
+    up, lo, inf = ew.cumulative_l1(J, E, blocks, d=d, C=C)
+    slow = -float(np.max(np.linalg.eigvals(J).real))
+    T = max(blocks * ew.STEPS * d, 60.0 / slow)
+    h = T / 60000
+    Phi = sla.expm(J * h)
+    S = E.copy()
+    vals = [np.abs(C @ S)]
+    for _ in range(int(T / h)):
+        S = Phi @ S
+        vals.append(np.abs(C @ S))
+    V = np.array(vals)
+    cum = np.concatenate([np.zeros((1, 2, 2)), np.cumsum(0.5 * (V[1:] + V[:-1]) * h, axis=0)])
+    for b in range(0, blocks + 1, 5):
+        k = b * ew.STEPS * d / h
+        k0 = int(np.floor(k))
+        ref = cum[k0] + (cum[min(k0 + 1, len(cum) - 1)] - cum[k0]) * (k - k0)
+        assert np.all(lo[b] <= ref * (1 + 1e-4) + 1e-12) and np.all(ref <= up[b] * (1 + 1e-4) + 1e-12), (b, lo[b], ref, up[b])
+        assert np.all(up[b] <= 1.03 * ref + 0.03 * ref.max() + 1e-12)
+    assert np.all(cum[-1] <= inf * (1 + 1e-4)) and np.all(inf <= 1.03 * cum[-1] + 0.03 * cum[-1].max())
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_window_sum_bounds_an_exact_piecewise_constant_convolution(seed):
+    """x' = J x + E r(t), x(0) = 0, with r piecewise constant on blocks, each block's value of random sign within
+    the bound of its window: |x(t)| at every block boundary and inside blocks stays within _window_sum's bound of the
+    window (stepped exactly with the ZOH of (J, E))."""
+    rng, J = _system(seed)
+    E = rng.standard_normal((4, 2))
+    d = ew.step_of([J])
+    edges = ew.window_edges(J, 10, d=d)
+    K = edges.size
+    span = int(edges[-1]) + max(1, int(edges[-1] - edges[-2]))
+    Lu, Ll, Linf = ew.cumulative_l1(J, E, span, d=d)
+    rho = rng.uniform(0.2, 1.0, (K, 2))
+    bounds = [ew._window_sum(Lu, Ll, Linf, edges, span, i, rho, rho[i]) for i in range(K)]
+    blk = d * ew.STEPS
+    sub = 8  # samples per block
+    h = blk / sub
+    Mz = sla.expm(np.block([[J, E], [np.zeros((2, 6))]]) * h)
+    Phi, Gam = Mz[:4, :4], Mz[:4, 4:]
+    x = np.zeros(4)
+    worst = np.zeros((K, 4))
+    steps = 2 * span * sub
+    for k in range(steps):
+        b = k // sub
+        i = min(int(np.searchsorted(edges, b, side="right")) - 1, K - 1)
+        x = Phi @ x + Gam @ (rho[i] * np.sign(rng.standard_normal(2)))
+        j = min(int(np.searchsorted(edges, (k + 1) / sub, side="right")) - 1, K - 1)
+        worst[j] = np.maximum(worst[j], np.abs(x))
+    for i in range(K):
+        assert np.all(worst[i] <= bounds[i] * (1 + 1e-9)), (i, worst[i], bounds[i])
+    # the bound is not vacuous: the input of each window's bound, signs matched to the impulse response of the first
+    # state at the end of the table, reaches at least half of it
+    t_end = span * sub
+    Hk = [E.copy()]
+    for _ in range(t_end):
+        Hk.append(Phi @ Hk[-1])
+    x = np.zeros(4)
+    for k in range(t_end):
+        i = min(int(np.searchsorted(edges, k // sub, side="right")) - 1, K - 1)
+        x = Phi @ x + Gam @ (rho[i] * np.sign(Hk[t_end - 1 - k][0]))
+    assert x[0] <= bounds[-1][0] * (1 + 1e-9) and x[0] >= 0.5 * bounds[-1][0], (x[0], bounds[-1][0])
+
+
+def test_windowed_argument_certifies_a_mass_box_the_single_tube_cannot():
+    """planar3 at its design point under mass=0.03: the single tube does not close (its remainder over one box
+    holding the push's whole travel); the windowed argument does, sound at the 8 vertex plants and 3 interior ones
+    (DOP853), within 1.35x of their worst."""
+    d = make_design(load_robot(PLANAR3))
+    spec = "setpoint:" + ",".join(repr(float(x)) for x in d.lin.point.q_l)
+    ref = ReferenceEnclosure(spec, d, 10.0)
+    plain = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(mass=0.03), ref, budget=60, windows=0)
+    assert not plain.ok and plain.outcome.value == "open", plain.reason
+    r = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(mass=0.03), ref, budget=60)
+    assert r.ok, r.reason
+    assert r.windows is not None and len(r.windows) > 10
+    worst = _vertex_worst(d.robot, d, spec, 0.03, t_end=3.0)
+    assert np.all(worst <= r.tracking_bound + TOL), f"unsound: a plant reaches {worst} > certified {r.tracking_bound}"
+    assert np.all(r.tracking_bound <= 1.35 * worst), (r.tracking_bound, worst)
+    assert np.all(r.tracking_bound >= r.first_order[:3])
+
+
+def test_windowed_argument_off_the_operating_point_is_tight():
+    """planar3's nominal plant at a set-point 0.1-0.3 rad off its operating point: it travels to its rest point e*
+    (up to 97 mrad), which one tube cannot hold; per window the start's transient is a known signal, and the bound
+    is within 3% of DOP853's error."""
+    d = make_design(load_robot(PLANAR3))
+    spec = "setpoint:0.3,0.2,-0.1"
+    ref = ReferenceEnclosure(spec, d, 10.0)
+    r = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(), ref, budget=60)
+    assert r.ok, r.reason
+    assert r.windows is not None
+    assert np.max(np.abs(r.e_star)) > 0.09
+    worst, _ = Loop(d.robot, d, "taylor_pd", spec).worst(0.0, 4.0)
+    assert np.all(worst <= r.tracking_bound + TOL), f"unsound: the plant reaches {worst} > certified {r.tracking_bound}"
+    assert np.all(r.tracking_bound <= 1.03 * worst), (r.tracking_bound, worst)
