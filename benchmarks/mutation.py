@@ -10,8 +10,8 @@ Two parts (``make mutation``; not run in CI, it takes long):
   C kernels and the scaled SDP (the kernels' sum rounded to nearest, the gammas mapped back unscaled), and three
   since (the LMI verification's vertex bound without its remainder, the LMI data's second-order form without its
   Hessian, a cover (the parameter box's split, the phase boxes) keeping the smallest bound over its parts), one
-  in the family of orbits over the start's phase (boxes over half the period) and one in the equilibrium argument
-  (its bound the first-order push alone).  Each is
+  in the family of orbits over the start's phase (boxes over half the period) and two in the equilibrium argument
+  (its bound the first-order push alone; its windowed form's bound the known signals alone).  Each is
   applied to a copy of the source tree and the test files named with it are run there: the edit must be
   *killed* (at least one test fails).  Prints one row per edit with the first failing test.
 * ``mutmut``: mutmut (``pip install -e '.[mutation]'``) over the certificate package and the interval
@@ -108,6 +108,10 @@ EDITS = [
     ("equilibrium-first-order-only", "rfl_codegen/certify/equilibrium.py",
      "rest_part = iv.up(first + second + H @ rest * _UP)", "rest_part = iv.up(first + 0.0 * (second + H @ rest))",
      ["tests/test_equilibrium.py"]),
+    # the equilibrium argument per time window with its bound the known signals alone (the rest's tube dropped)
+    ("equilibrium-windowed-known-parts-only", "rfl_codegen/certify/equilibrium_windows.py",
+     "tot = iv.up(lin_part + N)", "tot = iv.up(lin_part + 0.0 * N)",
+     ["tests/test_equilibrium_windows.py"]),
 ]
 
 COPY = ["rfl_codegen", "tests", "templates", "generated", "examples", "docs", "pyproject.toml", "README.md",

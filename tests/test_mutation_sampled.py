@@ -24,8 +24,8 @@ killed (98.2%); of the 22 left, 20 are equivalent (B, D of a variant's model are
 einsum's subscripts in capitals; a finer or longer grid of windows; an unused field, argument, value or success
 message; the give-up threshold 1e3; the default Starts; a condition the last one implies), and 2 are not: a tie
 ``bound <= tube`` accepted (no test can produce an exact tie) and the last window of the period dropped (covered
-by the windows' extra step for every reference the certificate takes).  The xfail test records a bug: the reason
-after max_iter gives its ratio against the tubes already grown."""
+by the windows' extra step for every reference the certificate takes).  A bug it found, since fixed: the reason
+after max_iter gave its ratio against the tubes already grown for the next step (at most 1 / (1 + inflate))."""
 
 from __future__ import annotations
 
@@ -659,8 +659,6 @@ def test_iteration_that_diverges_says_by_how_much(pend, fake_rem):
     assert f"(last step: bound / assumed = {g:.3g};" in c.reasons[0]
 
 
-@pytest.mark.xfail(strict=True, reason="sampled.py bug: after max_iter iterations the reason's 'bound / assumed' is "
-                   "taken against the tubes already grown for the next iteration (always <= 1 / (1 + inflate))")
 def test_max_iter_reason_gives_the_last_steps_ratio(pend, fake_rem):
     """The reason's ratio is that of the last step: its bounds over the tubes it assumed (> 1: it did not hold)."""
     fake_rem.eta_of = lambda k, T: np.array([0.01 * 2.0 ** k])
@@ -681,9 +679,8 @@ def test_iteration_stops_at_max_iter(pend, fake_rem):
     Ts, spec = 1e-3, "setpoint:0.5"
     c = S.certify_sampled(pend, Ts, "pendulum", 0, reference=spec, max_iter=4)
     assert len(fake_rem.calls) == 4 and len(c.iterations) == 4 and not c.certified
-    assert re.fullmatch(r"no self-consistent region: the bound on the error grows with the error it assumes \(last "
-                        r"step: bound / assumed = [0-9.e+-]+; the loop gain of the argument is not below 1\)",
-                        c.reasons[0])
+    assert re.fullmatch(r"no self-consistent region after 4 iterations \(last step: bound / assumed = [0-9.e+-]+; the "
+                        r"tube was still growing\)", c.reasons[0])
     fake_rem.calls.clear()
     fake_rem.eta_of = lambda k, T: np.array([0.02 * 1.3 ** k])
     c = S.certify_sampled(pend, 1e-3, "pendulum", 0, reference="setpoint:0.5")

@@ -312,11 +312,13 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
         Tdd = iv.up(ex.dddq + abar)
         tubes = [x * (1 + inflate) + 1e-12 for x in (T, Tm, Tmu, Tdd)]
         its = []
+        diverged = False
         for k in range(max_iter):
             if bud.spent:
                 spent_at.append(k)
                 return False, None, its, f"{bud.describe()} after {k} iterations", ex
             T, Tm, Tmu, Tdd = tubes
+            assumed = tubes
             el, eh, ul, uh = rem.enclose(ex.ref_t, ex.ref_j, T, Tm, Tmu, Tdd, ex.dq_sup, ex.ddq_sup)
             eta = iv.mag(el, eh).max(axis=1)
             tau = iv.mag(ul, uh).max(axis=1)
@@ -340,9 +342,14 @@ def certify_sampled(design: Design, Ts: float, sensors: str | SensorConfig = "id
                 return True, _Tubes(T=Tn, Tm=Tmn, Tmu=Tmun, Tdd=Tddn, abar=abar, eta=eta, tau=tau, w=w,
                                     lower=lower), its, "", ex
             if np.any(Tn > 1e3) or not np.all(np.isfinite(Tn)):
+                diverged = True
                 break
             tubes = [np.maximum(b, a * (1 + inflate) + 1e-12) for a, b in zip(new, tubes)]
-        g = max(float(np.max(a / np.maximum(b, 1e-300))) for a, b in zip(new, tubes))
+        # the last step's ratio: its bounds over the tubes it assumed (not the tubes grown for a next step)
+        g = max(float(np.max(a / np.maximum(b, 1e-300))) for a, b in zip(new, assumed))
+        if not diverged:
+            return False, None, its, (f"no self-consistent region after {max_iter} iterations (last step: bound / "
+                                      f"assumed = {g:.3g}; the tube was still growing)"), ex
         return False, None, its, ("no self-consistent region: the bound on the error grows with the error it "
                                   f"assumes (last step: bound / assumed = {g:.3g}; the loop gain of the argument "
                                   "is not below 1)"), ex
