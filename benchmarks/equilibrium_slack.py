@@ -1,4 +1,6 @@
-"""Where the equilibrium certificate loses on a set-point it does not close (issue 20: mass=0.1 on 6-joint arms).
+"""Where the equilibrium certificate's single tube loses on a set-point it does not close (issue 20: mass=0.1 on
+6-joint arms; the windowed form of :mod:`rfl_codegen.certify.equilibrium_windows`, which closes some of them, is
+left out here: ``windows=0``).
 
 Per case (an arm at its design point under a mass box), four measurements:
 
@@ -57,7 +59,7 @@ def what_if(design, unc, ref, k: float):
     eqm._remainder_form = lambda *a: _Scaled(form(*a), k)
     eqm.CentredForm = lambda *a, **kw: _Scaled(centred(*a, **kw), k)
     try:
-        return eqm.certify_equilibrium(design, "taylor_pd", unc, ref, budget=120)
+        return eqm.certify_equilibrium(design, "taylor_pd", unc, ref, budget=120, windows=0)
     finally:
         eqm._remainder_form, eqm.CentredForm = form, centred
 
@@ -106,7 +108,7 @@ def case(spec: str, plants: int, factors, seed: int = 0) -> None:
     point = "setpoint:" + ",".join(repr(float(x)) for x in design.lin.point.q_l)
     ref = ReferenceEnclosure(point, design, 10.0)
     t0 = time.process_time()
-    r = eqm.certify_equilibrium(design, "taylor_pd", unc, ref, budget=120)
+    r = eqm.certify_equilibrium(design, "taylor_pd", unc, ref, budget=120, windows=0)
     cpu = time.process_time() - t0
     print(f"\n## {src} under {unc_text} at its design point: {r.outcome.value} ({cpu:.1f} CPU s)")
     if r.reason:

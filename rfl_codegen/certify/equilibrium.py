@@ -44,7 +44,8 @@ xi is tied to the parameters (close to their push) and that velocity peaks early
 response grows the tube (9.5x on joint 6) until W's radius passes 1.  Enclosures of R and Q_q 3x tighter would close
 it; the centred form of R's Hessian gives 1.5-1.9x (not enough), and splitting the box does not help, since each part
 still travels from e = 0.  A tube about the push's own trajectory (xi = its first-order response + a small rest, R
-enclosed per time window) is what the measurements point to.
+enclosed per time window) is what the measurements point to: :mod:`.equilibrium_windows`, tried where the single
+tube does not close (it certifies the PUMA 560 and the UR5 under mass=0.1).
 """
 
 from __future__ import annotations
