@@ -208,7 +208,8 @@ def _window_sum(Lu, Ll, Linf, edges, span, i, rho, rho_i):
 def windowed_tube(*, n, P, J, E, KP, KD, Gp, M0, Mi, es, x0, p0, lo_p, hi_p, g_z, M_z, xi, dxi, pars, inv_res, J_res,
                   M0p, live, Mk0, Qp, neumann, budget, windows: int = 32, max_iter: int = 30, inflate: float = 0.15):
     """The windowed argument (module docstring).  Returns (ok, why, info): info holds "e_bound", "de_bound",
-    "xi_bound" (2n), "first" (2n), "rho_upper" (n), "iterations", "windows" (the edges in seconds)."""
+    "xi_bound" (2n), "first" (2n), "rho_upper" (n: |rho| = |c + tau_r + rho_N|, the forcing beyond G_p dp),
+    "iterations", "windows" (the edges in seconds)."""
     w = iv.up(0.5 * (hi_p - lo_p))
     C = np.hstack([KP, KD])
     aC = np.abs(C)
@@ -366,5 +367,6 @@ def windowed_tube(*, n, P, J, E, KP, KD, Gp, M0, Mi, es, x0, p0, lo_p, hi_p, g_z
                      for i in range(K)])
     return True, "", {"e_bound": tot[:, :n].max(axis=0), "de_bound": tot[:, n:].max(axis=0),
                       "xi_bound": xi_b.max(axis=0), "first": np.max(np.array(Yw), axis=0),
-                      "rho_upper": rho.max(axis=0), "iterations": its,
+                      "rho_upper": iv.up(rho.max(axis=0) + np.max([Qp @ a for a in a_P], axis=0) + tau_res),
+                      "iterations": its,
                       "windows": (edges * blk_s).tolist()}
