@@ -407,3 +407,34 @@ def test_the_tightest_proved_bound_wins_between_the_split_and_the_phase_family(m
     want = whole * (0.5 if chosen == "split" else 0.4)
     assert np.allclose(tc.tracking_bound, want, rtol=1e-9), (tc.tracking_bound, whole)
     assert any("family of orbits over the start's phase" in x for x in tc.notes) == (chosen == "family")
+
+
+def test_the_orbit_arguments_notes_only_with_its_bound(monkeypatch):
+    """Where the orbit argument's family over the start's phase replaces its periodic part but small gain's bound is
+    the one returned, the family's note is not among the certificate's notes (it describes a bound not given); the
+    orbit results are stand-ins (the real one scaled 200x, the family 100x) so only the bookkeeping is under test."""
+    import dataclasses
+
+    import rfl_codegen.certify.tracking as tr
+
+    pend = load_robot("pendulum1")
+    d = make_design(pend, "operating_point", [20.0], [100.0])
+    real = tr.certify_orbit
+
+    def scaled(r, f):
+        return dataclasses.replace(r, tracking_bound=r.tracking_bound * f, velocity_bound=r.velocity_bound * f)
+
+    def orbit(design, controller, unc, ref, alpha, budget=None, **k):
+        return scaled(real(design, controller, unc, ref, alpha, budget=budget, **k), 200.0)
+
+    def phases(design, controller, unc, ref, budget=None, **k):
+        return scaled(dataclasses.replace(real(design, controller, unc, ref, 1.0, budget=budget, starts="reference"),
+                                          reason="stand-in"), 100.0)
+
+    monkeypatch.setattr(tr, "certify_orbit", orbit)
+    monkeypatch.setattr(tr, "certify_phases", phases)
+    tc = certify_tracking(d, "taylor_pd", "sine:0.3,2", Uncertainty(), budget=120, find_amplitude=False)
+    assert tc.verdict == "certified", tc.reasons
+    assert tc.method == "small gain"
+    assert any(a["method"] == "orbit" for a in tc.alternatives)  # the family was proved (and lost)
+    assert not any("family of orbits over the start's phase" in x for x in tc.notes), tc.notes

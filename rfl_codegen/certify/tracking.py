@@ -266,6 +266,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                                                         "the loop linearized at its rest point, per joint, N m"))))
     # 3. the orbit argument, within what is left of the budget
     orb = None
+    orbit_notes: list[str] = []  # the orbit argument's own notes: kept only where its bound is the one chosen
     # the orbit argument to tighten a bound small gain already proves: only up to 4 joints (its interval programs
     # grow as n^4, and one step on a 6-joint arm runs minutes past any budget check); not at a set-point the
     # equilibrium argument has certified (the orbit's minutes buy little there)
@@ -284,7 +285,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                 orb.reason += f"; on the parameter box split in halves: {why}"
             else:
                 orb = halves
-                notes.append("orbit certificate on the parameter box split in halves along each live parameter (one "
+                orbit_notes.append("orbit certificate on the parameter box split in halves along each live parameter (one "
                              "orbit per sub-box, the bound the largest over them): the box as a whole did not close")
         # every phase of a periodic reference, as a family of orbits over the start's phase (certify_phases): each
         # start begins at xi = 0 rather than inside one level set holding every -e_s(tau), so it is tighter (a random
@@ -303,11 +304,11 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                                             np.minimum(orb.tracking_bound, split.tracking_bound))
             if ph.ok and (best is None or float(np.sum(ph.tracking_bound / best)) < n):
                 if orb.ok:
-                    notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): |e| <= "
+                    orbit_notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): |e| <= "
                                  f"{_fmt(ph.tracking_bound)} rad, against {_fmt(best)} from the periodic part with "
                                  f"every start in one level set{' (its parameter box split)' if split else ''}")
                 else:
-                    notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): "
+                    orbit_notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): "
                                  f"the periodic part's argument did not close ({orb.reason})")
                 orb, split = ph, None
             elif not orb.ok:
@@ -318,7 +319,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
             tube = np.concatenate([orb.tracking_bound, orb.velocity_bound])
             if split is not None:
                 tube = np.minimum(tube, np.concatenate([split.tracking_bound, split.velocity_bound]))
-                notes.append(f"orbit certificate on the parameter box split in halves along each live parameter "
+                orbit_notes.append(f"orbit certificate on the parameter box split in halves along each live parameter "
                              f"(one orbit per sub-box; the bound is the largest over them): |e| <= "
                              f"{_fmt(split.tracking_bound)} rad, against {_fmt(orb.tracking_bound)} for the box as a "
                              f"whole")
@@ -422,6 +423,8 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
         note = rem.pop("note", None)
         if note:
             notes.append(note)
+        if rem["method"] == "orbit":
+            notes += orbit_notes
     else:
         tube, region_out, rem = None, None, dict(
             eta_upper=None, eta_lower=None, eta_norm_upper=None, torque_upper=None,
