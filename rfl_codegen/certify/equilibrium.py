@@ -60,7 +60,7 @@ import numpy as np
 from ..control.design import Design
 from ..model.uncertain import Uncertainty
 from .closed_loop import ReferenceEnclosure, law_parts
-from .equilibrium_windows import windowed_tube
+from .equilibrium_windows import diverging, windowed_tube
 from .interval import ops as iv
 from .interval.function import CentredForm, TaylorForm2
 from .linear_bounds import l1_gain_matrix, sup_transition
@@ -297,8 +297,7 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
             return EquilibriumResult(Outcome.CLOSED, "", e_all[:n], e_all[n:], es, new, first, d_up,
                                      np.minimum(lower, d_up), slowest, its, time.perf_counter() - t_start)
         ratio = float(np.max(new / T))
-        if not np.all(np.isfinite(new)) or np.any(new[:n] > 10.0) or (
-                len(ratios) >= 2 and ratio >= ratios[-1] > 1.0):
+        if diverging(new, n, ratio, ratios):
             why = (f"no self-consistent tube: the bound grows with the tube it assumes (last step: bound / assumed = "
                    f"{ratio:.3g})")
             break

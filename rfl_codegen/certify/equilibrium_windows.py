@@ -181,6 +181,13 @@ def _split_enclose(form, lo, hi, dims, k: int) -> np.ndarray:
     return iv.mag(a, b).max(axis=1)
 
 
+def diverging(bound: np.ndarray, n: int, ratio: float, ratios: list) -> bool:
+    """A tube iteration to stop: its bound not finite, past 10 rad, or its bound / assumed at least the last step's
+    and above 1 (growing at least as fast as before)."""
+    return (not np.all(np.isfinite(bound)) or bool(np.any(bound[:n] > 10.0))
+            or (len(ratios) >= 2 and ratio >= ratios[-1] > 1.0))
+
+
 def _window_sum(Lu, Ll, Linf, edges, span, i, rho, rho_i):
     """An upper bound on sup over W_i of |sum_j int_{W_j, s <= t} h(t - s) rho(s) ds| for |rho| <= rho_j on W_j (j < i)
     and rho_i on W_i, from the cumulative l1 norms L of |h| at block boundaries: for t in block [b, b + 1), W_j =
@@ -348,8 +355,7 @@ def windowed_tube(*, n, P, J, E, KP, KD, Gp, M0, Mi, es, x0, p0, lo_p, hi_p, g_z
                 ok = True
                 break
             ratio = max(float(np.max(n_new / Ni)), float(np.max(r_new / r_i)))
-            if not np.all(np.isfinite(n_new)) or np.any(n_new[:n] > 10.0) or (
-                    len(ratios) >= 2 and ratio >= ratios[-1] > 1):
+            if diverging(n_new, n, ratio, ratios):
                 why = (f"no self-consistent tube on window {i + 1} of {K}: the bound grows with the tube it assumes "
                        f"(last step: bound / assumed = {ratio:.3g})")
                 break
