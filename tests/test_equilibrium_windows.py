@@ -162,3 +162,19 @@ def test_windowed_argument_off_the_operating_point_is_tight():
     worst, _ = Loop(d.robot, d, "taylor_pd", spec).worst(0.0, 4.0)
     assert np.all(worst <= r.tracking_bound + TOL), f"unsound: the plant reaches {worst} > certified {r.tracking_bound}"
     assert np.all(r.tracking_bound <= 1.03 * worst), (r.tracking_bound, worst)
+
+
+def test_tighten_keeps_the_windowed_bound_where_it_is_tighter_and_it_holds():
+    """planar3 under mass=0.01, where the single tube closes: with tighten the windowed form runs too and its bound
+    (tighter here: the start and the push per window rather than their sup and l1 norms) is returned; it holds at
+    the vertex plants and 3 interior ones (DOP853)."""
+    d = make_design(load_robot(PLANAR3))
+    spec = "setpoint:" + ",".join(repr(float(x)) for x in d.lin.point.q_l)
+    ref = ReferenceEnclosure(spec, d, 10.0)
+    single = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(mass=0.01), ref, budget=60)
+    assert single.ok and single.windows is None
+    r = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(mass=0.01), ref, budget=60, tighten=True)
+    assert r.ok and r.windows is not None
+    assert np.sum(r.tracking_bound / single.tracking_bound) < 3 and np.all(r.tracking_bound <= single.tracking_bound)
+    worst = _vertex_worst(d.robot, d, spec, 0.01, t_end=3.0)
+    assert np.all(worst <= r.tracking_bound + TOL), f"unsound: a plant reaches {worst} > certified {r.tracking_bound}"

@@ -106,10 +106,12 @@ def _constant_reference(ref: ReferenceEnclosure):
 
 def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: ReferenceEnclosure, x0_box=None,
                         budget: Budget | float = 30.0, max_iter: int = 40, inflate: float = 0.15,
-                        seed: int = 0, windows: int = 32) -> EquilibriumResult:
+                        seed: int = 0, windows: int = 32, tighten: bool = False) -> EquilibriumResult:
     """The equilibrium certificate (module docstring) of law ``name`` on ``design`` at the set-point ``ref``, for the
     plants of ``unc``'s box: from a start on the reference (e = e' = 0, at any time: the loop is time-invariant),
-    or with ``x0_box`` (2n) from any start |e(0) - 0|, |e'(0)| <= x0_box at t = 0."""
+    or with ``x0_box`` (2n) from any start |e(0) - 0|, |e'(0)| <= x0_box at t = 0.  Where the single tube does not
+    close, the windowed argument (:mod:`.equilibrium_windows`, ``windows`` geometric time windows; 0: never); with
+    ``tighten``, also where it does, keeping the tighter bound (sum over joints of the ratios)."""
     if not isinstance(budget, Budget):
         budget = Budget(float(budget))
     t_start = time.perf_counter()
@@ -254,6 +256,7 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
         return Rb, iv.up(iv.up(Qq).reshape(n, n, order="F") + inv_res)
 
     T = iv.up(start + first) * (1.0 + inflate) + 1e-9
+    single = None  # the single tube's result, where it closes
     its: list[dict] = []
     ratios: list[float] = []
     why = f"no self-consistent tube after {max_iter} iterations"
@@ -294,8 +297,9 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
             d_up = iv.up(push + rest)
             lower = _sampled_d(num_R, T, lo_p, hi_p, Gp, p0, n, seed)
             e_all = np.minimum(iv.up(np.abs(xs) + new), iv.up(start_e + rest_part))  # |e|, |e'|: both hold
-            return EquilibriumResult(Outcome.CLOSED, "", e_all[:n], e_all[n:], es, new, first, d_up,
-                                     np.minimum(lower, d_up), slowest, its, time.perf_counter() - t_start)
+            single = EquilibriumResult(Outcome.CLOSED, "", e_all[:n], e_all[n:], es, new, first, d_up,
+                                       np.minimum(lower, d_up), slowest, its, time.perf_counter() - t_start)
+            break
         ratio = float(np.max(new / T))
         if diverging(new, n, ratio, ratios):
             why = (f"no self-consistent tube: the bound grows with the tube it assumes (last step: bound / assumed = "
@@ -303,6 +307,8 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
             break
         ratios.append(ratio)
         T = np.maximum(T, new * (1.0 + inflate) + 1e-12)  # the components already inside keep their tube
+    if single is not None and not (tighten and windows):
+        return single
     if windows:  # the tube about the linear response's own trajectory, per time window (equilibrium_windows.py)
         ok, why_w, info = windowed_tube(n=n, P=P, J=J, E=E, KP=KP, KD=KD, Gp=Gp, M0=M0, Mi=Mi, es=es, x0=x0, p0=p0,
                                         lo_p=lo_p, hi_p=hi_p, g_z=g_z, M_z=M_z, xi=xi, dxi=dxi, pars=pars,
@@ -310,6 +316,10 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
                                         neumann=_neumann, budget=budget.sub(WINDOWED_SHARE),
                                         windows=windows)
         its = its + [dict(it, argument="windowed") for it in info["iterations"]]
+        if ok and single is not None and float(np.sum(info["e_bound"] / np.maximum(single.tracking_bound, 1e-300))) >= n:
+            single.iterations = its  # the single tube's bound is the tighter one
+            single.seconds = time.perf_counter() - t_start
+            return single
         if ok:
             e_all = info["e_bound"], info["de_bound"]
             d_up = iv.up(push + info["rho_upper"])
@@ -317,6 +327,10 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
             return EquilibriumResult(Outcome.CLOSED, "", e_all[0], e_all[1], es, info["xi_bound"], info["first"],
                                      d_up, np.minimum(lower, d_up), slowest, its, time.perf_counter() - t_start,
                                      windows=info["windows"])
+        if single is not None:  # it closed; the windowed form did not tighten it
+            single.iterations = its
+            single.seconds = time.perf_counter() - t_start
+            return single
         if info.get("budget"):
             return EquilibriumResult(Outcome.BUDGET, why_w, e_star=es, iterations=its, slowest_pole=slowest,
                                      seconds=time.perf_counter() - t_start)
