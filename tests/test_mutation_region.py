@@ -596,6 +596,10 @@ FACE_REGIONS = {
                   tube_de=[0.5, 1.0]),
     "decimal": dict(q_lo=[0.1, 0.3], q_hi=[0.7, 4 / 3], dq_lo=[0.2, -0.9], dq_hi=[1.1, -0.1], tube_e=[0.05, 0.3],
                     tube_de=[0.11, 0.2]),
+    # mid - tube far below mid in magnitude: q_d - mid rounds coarsely there, so the floats next to the nearest one
+    # to mid - tube all give the same error (helper-13's case: the old rows never left the tube on that side)
+    "far": dict(q_lo=[999.0, -0.5], q_hi=[1001.0, 0.5], dq_lo=[-1.0, -1.0], dq_hi=[1.0, 1.0], tube_e=[999.99, 0.1],
+                tube_de=[0.5, 2.0 - 1e-9]),
 }
 
 
@@ -649,13 +653,25 @@ def test_face_states_straddle_every_face(prec, kind):
                 assert sorted(st[sel].tolist()) == [0, 0, 0, OUT_OF_REGION, OUT_OF_REGION]
         for key, tube in (("q", "tube_e"), ("dq", "tube_de")):
             for sign in (1, -1):
-                want = around(dt(mid[key][j]) + dt(sign) * b[tube][j])
+                # the face as the C sees it, found by walking the floats from the nearest one to mid + sign tube:
+                # the last q_d with sign (q_d - mid) <= tube in the precision, two more inside, two outside
+                c, t, s_ = dt(mid[key][j]), b[tube][j], dt(sign)
+                toward, back = dt(sign * np.inf), dt(-sign * np.inf)
+
+                def ins(x, c=c, t=t, s_=s_):
+                    return bool(s_ * dt(x - c) <= t)
+
+                v = dt(c + s_ * t)
+                while not ins(v):
+                    v = np.nextafter(v, back)
+                while ins(np.nextafter(v, toward)):
+                    v = np.nextafter(v, toward)
+                vals = [v, np.nextafter(v, back), np.nextafter(np.nextafter(v, back), back), np.nextafter(v, toward),
+                        np.nextafter(np.nextafter(v, toward), toward)]
+                want = sorted(float(x) for x in vals)
                 sel = [i for i in range(rows) if face[f"{key}_d"][i, j] in want and face[key][i, j] == mid[key][j]]
                 assert sorted(face[f"{key}_d"][sel, j].tolist()) == want, (key, j, sign)
-                if kind == "exact":
-                    assert sorted(st[sel].tolist()) == [0, 0, 0, OUT_OF_REGION, OUT_OF_REGION]
-                else:
-                    assert sorted(st[sel].tolist())[1:4] in ([0, 0, OUT_OF_REGION], [0, OUT_OF_REGION, OUT_OF_REGION])
+                assert sorted(st[sel].tolist()) == [0, 0, 0, OUT_OF_REGION, OUT_OF_REGION], (key, j, sign)
     for i in range(rows):  # one coordinate off the midpoint (q_d with q for a box face), the rest on it
         off = [(k, j) for k in ("q", "dq") for j in range(n) if face[k][i, j] != mid[k][j]]
         offd = [(k, j) for k in ("q", "dq") for j in range(n) if face[f"{k}_d"][i, j] != mid[k][j]]

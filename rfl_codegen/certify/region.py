@@ -313,6 +313,56 @@ def region_status(region: dict, precision: str, q, dq, q_d, dq_d) -> np.ndarray:
     return np.where(inside.all(axis=1), 0, OUT_OF_REGION)
 
 
+def _ordered(x, dt):
+    """The float ``x`` of type ``dt`` as an integer ordered like the floats (-0 and +0 both 0)."""
+    it = np.int64 if dt is np.float64 else np.int32
+    i = int(np.array(x, dtype=dt).view(it))
+    return i if i >= 0 else -(i & int(np.iinfo(it).max))
+
+
+def _unordered(k: int, dt):
+    it = np.int64 if dt is np.float64 else np.int32
+    i = k if k >= 0 else (-k) | int(np.iinfo(it).min)
+    return np.array(i, dtype=it).view(dt)[()]
+
+
+def _tube_face(centre, t, sign: int, dt) -> list:
+    """Five values of q_d about the tube's face on the ``sign`` side as the C sees it (e = q_d - centre computed in
+    ``dt``, inside where sign e <= t): the last two inside and the first two outside, adjacent floats, and one more
+    inside.  Found by bisection over the floats between centre (inside) and a value outside, so it holds where
+    q_d - centre rounds coarsely (centre + sign t far below centre in magnitude), where stepping from the nearest
+    float to centre + sign t may find no value outside at all."""
+    s = dt(sign)
+
+    def inside(v):
+        with np.errstate(over="ignore", invalid="ignore"):
+            return bool(s * dt(dt(v) - centre) <= t)
+
+    a = _ordered(centre, dt)  # inside (e = 0)
+    far = dt(centre + s * dt(2) * (t + dt(1)))
+    if inside(far) or not np.isfinite(far):
+        far = dt(s * np.finfo(dt).max)
+    b = _ordered(far, dt)  # outside, unless the tube reaches past the largest float
+    if inside(_unordered(b, dt)):
+        last = b
+    else:
+        lo, hi = (a, b) if a < b else (b, a)
+        while hi - lo > 1:  # e is monotone in q_d: keep the inside end and the outside end
+            m = (lo + hi) // 2
+            if inside(_unordered(m, dt)) == inside(_unordered(a, dt)):
+                if a < b:
+                    lo = m
+                else:
+                    hi = m
+            elif a < b:
+                hi = m
+            else:
+                lo = m
+        last = lo if a < b else hi
+    step = 1 if sign > 0 else -1
+    return [_unordered(last + k * step, dt) for k in (-2, -1, 0, 1, 2)]
+
+
 def face_states(region: dict, precision: str, robot_n: int, seed: int = 0) -> dict[str, np.ndarray]:
     """States at every face of the box and the tube, one ulp (of ``precision``) inside, on and outside,
     plus states drawn inside; q, dq, q_d, dq_d as the C sees them (rows), ddq_d random."""
@@ -342,7 +392,7 @@ def face_states(region: dict, precision: str, robot_n: int, seed: int = 0) -> di
         for key, tube in (("q", "tube_e"), ("dq", "tube_de")):
             centre = base()[key][i]
             for sign in (1, -1):
-                for v in around(dt(centre + dt(sign) * b[tube][i])):
+                for v in _tube_face(centre, b[tube][i], sign, dt):
                     s = base()
                     s[f"{key}_d"][i] = v
                     rows.append(s)
