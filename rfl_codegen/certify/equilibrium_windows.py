@@ -32,46 +32,19 @@ and Y_inf's residual as torques).
 from __future__ import annotations
 
 import itertools
-import math
 
 import casadi as ca
 import numpy as np
-import scipy.linalg as sla
 
 from .interval import ops as iv
 from .interval.function import CentredForm, TaylorForm2
+from .linear_bounds import step_grid, step_of
 
 _UP = 1.0 + 1e-12
 #: steps of the grid per block: window edges and the cumulative l1 table are on block boundaries
 STEPS = 32
 
 __all__ = ["cumulative_l1", "transition_hulls", "window_edges", "windowed_tube"]
-
-
-def _grid(J: np.ndarray, rel: float, d: float | None = None):
-    """The step d, m steps per block, Phi^0..Phi^(m-1), Phi^m, the step margin W = e^{|J| d} - I, and the Lyapunov
-    decay constants (kappa, a) of J (as :func:`~.linear_bounds.sup_transition`)."""
-    nx = J.shape[0]
-    slow = -float(np.max(np.linalg.eigvals(J).real))
-    a = 0.5 * slow
-    P = sla.solve_continuous_lyapunov((J + a * np.eye(nx)).T, -np.eye(nx))
-    lp = np.linalg.eigvalsh(0.5 * (P + P.T))
-    kappa = math.sqrt(lp[-1] / lp[0])
-    if d is None:
-        d = step_of([J], rel)
-    m = STEPS
-    Phi = sla.expm(J * d)
-    powers = np.empty((m, nx, nx))
-    powers[0] = np.eye(nx)
-    for j in range(1, m):
-        powers[j] = Phi @ powers[j - 1]
-    W = np.maximum(sla.expm(np.abs(J) * d) - np.eye(nx), 0.0) * (1.0 + 1e-12)
-    return d, m, powers, Phi @ powers[-1], W, kappa, a, slow
-
-
-def step_of(mats, rel: float = 0.01) -> float:
-    """The grid's step: ln(1 + rel) / the largest ||A||_2 (the step margins e^{|A| d} - I are then about rel)."""
-    return math.log1p(rel) / max(max(float(np.linalg.norm(A, 2)) for A in mats), 1e-300)
 
 
 def window_edges(J: np.ndarray, count: int = 16, d: float | None = None) -> np.ndarray:
@@ -92,7 +65,7 @@ def transition_hulls(J: np.ndarray, B: np.ndarray, D: np.ndarray, edges_blk: np.
     of the grid), the last [t_K, inf): (lo, hi), each (K, ny, nc).  On each step [t_k, t_k + d], |e^{J t} B - X_k| <=
     W |X_k| (W = e^{|J| d} - I), so |C e^{J t} B - C X_k| <= |C| W |X_k|; past the horizon every entry is within
     ||C||_2 kappa ||e^{J t_h} B||_2 of D."""
-    d, m, powers, Phim, W, kappa, _a, slow = _grid(J, rel, d)
+    d, m, powers, Phim, W, kappa, _a, slow = step_grid(J, rel, d, STEPS)
     B = np.asarray(B, dtype=float)
     Cm = np.eye(J.shape[0]) if C is None else np.asarray(C, dtype=float)
     aC = np.abs(Cm)
@@ -128,7 +101,7 @@ def cumulative_l1(J: np.ndarray, E: np.ndarray, blocks: int, rel: float = 0.01, 
     """Bounds on L(tau) = int_0^tau |C e^{J s} E| ds (entrywise, (ny, nu); C = I by default) at tau = b blocks, b =
     0..blocks: (upper, lower), each (blocks + 1, ny, nu), and an upper bound on L(inf).  The margins of
     :func:`~.linear_bounds.l1_gain_matrix`: on a step, |C h(s)| lies within |C| W |h(s_j)| of |C h(s_j)|."""
-    d, m, powers, Phim, W, kappa, a, slow = _grid(J, rel, d)
+    d, m, powers, Phim, W, kappa, a, slow = step_grid(J, rel, d, STEPS)
     nx, nu = E.shape
     Cm = np.eye(nx) if C is None else np.asarray(C, dtype=float)
     aC = np.abs(Cm)

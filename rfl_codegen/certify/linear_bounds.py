@@ -14,7 +14,37 @@ import scipy.linalg as sla
 
 from ..errors import DesignError
 
-__all__ = ["decay_rate", "l1_gain_matrix", "sup_transition"]
+__all__ = ["decay_rate", "l1_gain_matrix", "step_grid", "step_of", "sup_transition"]
+
+
+def step_of(mats, rel: float = 0.01) -> float:
+    """The grid's step: ln(1 + rel) / the largest ||A||_2 of ``mats`` (the step margins e^{|A| d} - I are then
+    about rel)."""
+    return math.log1p(rel) / max(max(float(np.linalg.norm(A, 2)) for A in mats), 1e-300)
+
+
+def step_grid(AK: np.ndarray, rel: float = 0.01, d: float | None = None, m: int = 512, why: str = "no bound"):
+    """The grid the bounds below step on: (d, m, Phi^0..Phi^(m-1), Phi^m, W = e^{|A_K| d} - I (rounded up), kappa,
+    a, slow) with Phi = e^{A_K d}, d = :func:`step_of` unless given, m steps per block, and kappa, a the decay
+    constants ||e^{A_K t}|| <= kappa e^{-a t} of a Lyapunov function of A_K + a I (a half the spectral abscissa
+    slow).  A_K not Hurwitz is a DesignError saying ``why``."""
+    nx = AK.shape[0]
+    slow = -float(np.max(np.linalg.eigvals(AK).real))
+    if not slow > 0:
+        raise DesignError(f"A_K is not Hurwitz: {why}")
+    a = 0.5 * slow
+    P = sla.solve_continuous_lyapunov((AK + a * np.eye(nx)).T, -np.eye(nx))
+    lp = np.linalg.eigvalsh(0.5 * (P + P.T))
+    kappa = math.sqrt(lp[-1] / lp[0])
+    if d is None:
+        d = step_of([AK], rel)
+    Phi = sla.expm(AK * d)
+    powers = np.empty((m, nx, nx))
+    powers[0] = np.eye(nx)
+    for j in range(1, m):
+        powers[j] = Phi @ powers[j - 1]
+    W = np.maximum(sla.expm(np.abs(AK) * d) - np.eye(nx), 0.0) * (1.0 + 1e-12)
+    return d, m, powers, Phi @ powers[-1], W, kappa, a, slow
 
 
 def l1_gain_matrix(AK: np.ndarray, E: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-7, C=None):
@@ -39,24 +69,7 @@ def l1_gain_matrix(AK: np.ndarray, E: np.ndarray, rel: float = 0.01, tail_rel: f
     """
     AK = np.asarray(AK, dtype=float)
     E = np.asarray(E, dtype=float)
-    slow = -float(np.max(np.linalg.eigvals(AK).real))
-    if not slow > 0:
-        raise DesignError("A_K is not Hurwitz: the closed loop has no L1 gain")
-    a = 0.5 * slow
-    P = sla.solve_continuous_lyapunov((AK + a * np.eye(AK.shape[0])).T, -np.eye(AK.shape[0]))
-    lp = np.linalg.eigvalsh(0.5 * (P + P.T))
-    kappa = math.sqrt(lp[-1] / lp[0])
-    nrm = float(np.linalg.norm(AK, 2))
-    d = math.log1p(rel) / max(nrm, 1e-300)
-    m = 512
-    Phi = sla.expm(AK * d)
-    powers = np.empty((m, AK.shape[0], AK.shape[0]))
-    powers[0] = np.eye(AK.shape[0])
-    for j in range(1, m):
-        powers[j] = Phi @ powers[j - 1]
-    Phim = Phi @ powers[-1]
-    W = sla.expm(np.abs(AK) * d) - np.eye(AK.shape[0])
-    W = np.maximum(W, 0.0) * (1.0 + 1e-12)
+    d, m, powers, Phim, W, kappa, a, slow = step_grid(AK, rel, why="the closed loop has no L1 gain")
     h0 = E.copy()
     Cm = None if C is None else np.asarray(C, dtype=float)
     ny = E.shape[0] if Cm is None else Cm.shape[0]
@@ -94,22 +107,7 @@ def sup_transition(AK: np.ndarray, rel: float = 0.01, tail_rel: float = 1e-9, B=
     """
     AK = np.asarray(AK, dtype=float)
     nx = AK.shape[0]
-    slow = -float(np.max(np.linalg.eigvals(AK).real))
-    if not slow > 0:
-        raise DesignError("A_K is not Hurwitz: its transient is unbounded")
-    a = 0.5 * slow
-    P = sla.solve_continuous_lyapunov((AK + a * np.eye(nx)).T, -np.eye(nx))
-    lp = np.linalg.eigvalsh(0.5 * (P + P.T))
-    kappa = math.sqrt(lp[-1] / lp[0])
-    d = math.log1p(rel) / max(float(np.linalg.norm(AK, 2)), 1e-300)
-    m = 512
-    Phi = sla.expm(AK * d)
-    powers = np.empty((m, nx, nx))
-    powers[0] = np.eye(nx)
-    for j in range(1, m):
-        powers[j] = Phi @ powers[j - 1]
-    Phim = Phi @ powers[-1]
-    W = np.maximum(sla.expm(np.abs(AK) * d) - np.eye(nx), 0.0) * (1.0 + 1e-12)
+    d, m, powers, Phim, W, kappa, _a, slow = step_grid(AK, rel, why="its transient is unbounded")
     G = np.eye(nx) if B is None else np.asarray(B, dtype=float).copy()
     Cm = None if C is None else np.asarray(C, dtype=float)
     cn = 1.0 if Cm is None else float(np.linalg.norm(Cm, 2)) * (1.0 + 1e-12)
