@@ -338,27 +338,18 @@ def _tube_face(centre, t, sign: int, dt) -> list:
         with np.errstate(over="ignore", invalid="ignore"):
             return bool(s * dt(dt(v) - centre) <= t)
 
-    a = _ordered(centre, dt)  # inside (e = 0)
     far = dt(centre + s * dt(2) * (t + dt(1)))
     if inside(far) or not np.isfinite(far):
         far = dt(s * np.finfo(dt).max)
-    b = _ordered(far, dt)  # outside, unless the tube reaches past the largest float
-    if inside(_unordered(b, dt)):
-        last = b
-    else:
-        lo, hi = (a, b) if a < b else (b, a)
-        while hi - lo > 1:  # e is monotone in q_d: keep the inside end and the outside end
-            m = (lo + hi) // 2
-            if inside(_unordered(m, dt)) == inside(_unordered(a, dt)):
-                if a < b:
-                    lo = m
-                else:
-                    hi = m
-            elif a < b:
-                hi = m
-            else:
-                lo = m
-        last = lo if a < b else hi
+    last, out = _ordered(centre, dt), _ordered(far, dt)  # inside (e = 0); outside, unless the tube passes the largest
+    if inside(_unordered(out, dt)):
+        last = out
+    while abs(out - last) > 1:  # e is monotone in q_d: keep an inside end and an outside end
+        m = (last + out) // 2
+        if inside(_unordered(m, dt)):
+            last = m
+        else:
+            out = m
     step = 1 if sign > 0 else -1
     return [_unordered(last + k * step, dt) for k in (-2, -1, 0, 1, 2)]
 
