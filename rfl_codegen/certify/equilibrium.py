@@ -181,16 +181,18 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
     # the error itself from a start on the reference: e* + [e^{J t} (-x*)], coherent (it moves from 0 towards e*), and
     # a start box x0 about it through sup |e^{J t}|
     xs = np.concatenate([es, np.zeros(n)])
-    sup_J = sup_transition(J)
+    Cacc = np.hstack([-KP, -KD])
+    # a start box's parts, sup |e^{J t}| x0 and sup |C e^{J t}| x0 (none from a start on the reference)
+    box_x = iv.up(sup_transition(J) @ x0 * _UP) if np.any(x0) else np.zeros(2 * n)
+    box_acc = iv.up(sup_transition(J, C=Cacc) @ x0 * _UP) if np.any(x0) else np.zeros(n)
     settle = sup_transition(J, B=-xs[:, None], D=xs[:, None])[:, 0]  # sup |x* + e^{J t} (-x*)|: e and e' (e*' = 0)
-    start_e = iv.up(settle + sup_J @ x0 * _UP)  # the bound on |e|, |e'| from the start alone
+    start_e = iv.up(settle + box_x)  # the bound on |e|, |e'| from the start alone
     # on |xi|, |xi'|: the tube's part from the start, xi(0) = (e(0) - e*, e'(0)): e^{J t} (-x*) coherent (one direction,
     # not |x*| joint by joint), a start box x0 about it through sup |e^{J t}|
-    start = iv.up(sup_transition(J, B=-xs[:, None])[:, 0] + sup_J @ x0 * _UP)
+    start = iv.up(sup_transition(J, B=-xs[:, None])[:, 0] + box_x)
     # the inertia torque M0 xi'' = d - K_D xi' - K_P xi of the linear loop: from the start, from the parameters' push
     # (coherent), and per unit of the rest (its l1 gain, plus the rest itself)
-    Cacc = np.hstack([-KP, -KD])
-    acc_start = iv.up(sup_transition(J, B=-xs[:, None], C=Cacc)[:, 0] + sup_transition(J, C=Cacc) @ x0 * _UP)
+    acc_start = iv.up(sup_transition(J, B=-xs[:, None], C=Cacc)[:, 0] + box_acc)
     acc_push = jacc_push = np.zeros(n)
     if live.size:  # the push's inertia torque M0 xi1'' and its acceleration xi1'' (the lower block of e^{J t} E G_p)
         U = sup_transition(J, B=E @ Gp[:, live], C=np.vstack([np.hstack([np.zeros((n, n)), M0]),

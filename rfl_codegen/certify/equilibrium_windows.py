@@ -255,23 +255,22 @@ def windowed_tube(*, n, P, J, E, KP, KD, Gp, M0, Mi, es, x0, p0, lo_p, hi_p, g_z
     Gdp = ca.mtimes(ca.DM(Gp), dp) if P else ca.SX.zeros(n)
     R = gx + ca.mtimes(ca.DM(C), x_of) - Gdp
     Mi_dm = ca.DM(Mi)
-    Qlin = ca.SX.zeros(n, n)
     Qq = ca.mtimes(ca.substitute(Mx, pars, ca.DM(p0)) - ca.DM(M0), Mi_dm)
     if live.size:
         dMx = ca.jacobian(ca.vec(Mx), pars)
         for j, k in enumerate(live):
-            Qlin = Qlin + dp[int(k)] * ca.DM(Mk0[j] @ Mi)
             Mk = ca.reshape(ca.substitute(dMx[:, int(k)], pars, ca.DM(p0)), n, n)
             Qq = Qq + dp[int(k)] * ca.mtimes(Mk - ca.DM(Mk0[j]), Mi_dm)
-    psi = R  # Q_q (C Y - G_p) dp is bounded by |Q_q| times the push's own inertia-torque hull (coherent per parameter)
+    # psi = R: Q_q (C Y - G_p) dp is bounded by |Q_q| times the push's own inertia-torque hull (coherent per parameter),
+    # and |Q_lin| by Qp
     zin = ca.vertcat(us, pars, Ycs)
     m_var = nx + P
     var = np.arange(m_var)
     yv = nx + P + np.arange(nx * P)
     if n * m_var * (m_var + 1) // 2 <= 6000:
-        f_psi = TaylorForm2(ca.Function("psi", [zin], [psi]), second=var, first=yv)
+        f_psi = TaylorForm2(ca.Function("psi", [zin], [R]), second=var, first=yv)
     else:
-        f_psi = CentredForm(ca.Function("psi", [zin], [psi]))
+        f_psi = CentredForm(ca.Function("psi", [zin], [R]))
     f_Q = CentredForm(ca.Function("Qq", [zin], [ca.vec(Qq)]))
     # |(C Y(t) - G_p) dp| per window: C Y(t) - G_p = (C Y_inf - G_p) - C e^{J t} Y_inf, a transition with output C
     pl_, ph_ = transition_hulls(J, -Yinf, C @ Yinf - Gp, edges, d=d, C=C) if P else (None, None)

@@ -10,8 +10,8 @@ arguments prove a bound on it (docs/stability.md):
 
 - :mod:`.small_gain`: the L1 gain of the designed loop against a rigorous enclosure of eta over a tube;
 - :mod:`.equilibrium` (a set-point): the loop linearized at its own rest point, the parameters' first-order push
-  through it coherently, the rest by its L1 gain (seconds on a 6-joint arm, and within a few percent of the
-  simulated worst plant where it closes);
+  through it coherently, the rest by its L1 gain over one tube or, where that does not close, per time window about
+  the push's own trajectory (:mod:`.equilibrium_windows`);
 - :mod:`.orbit`: a validated enclosure of the loop's own computed orbit, with an energy function in the
   true inertia (much tighter where the plant's inertia scales the designed gains, as on exo4 along (36)).
 
@@ -285,8 +285,9 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
                 orb.reason += f"; on the parameter box split in halves: {why}"
             else:
                 orb = halves
-                orbit_notes.append("orbit certificate on the parameter box split in halves along each live parameter (one "
-                             "orbit per sub-box, the bound the largest over them): the box as a whole did not close")
+                orbit_notes.append("orbit certificate on the parameter box split in halves along each live parameter "
+                                   "(one orbit per sub-box, the bound the largest over them): the box as a whole did "
+                                   "not close")
         # every phase of a periodic reference, as a family of orbits over the start's phase (certify_phases): each
         # start begins at xi = 0 rather than inside one level set holding every -e_s(tau), so it is tighter (a random
         # 2-link chain under mass=0.05: 1.4x the simulated worst against 4.2-4.7x) and dearer; where an argument has
@@ -305,11 +306,11 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
             if ph.ok and (best is None or float(np.sum(ph.tracking_bound / best)) < n):
                 if orb.ok:
                     orbit_notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): |e| <= "
-                                 f"{_fmt(ph.tracking_bound)} rad, against {_fmt(best)} from the periodic part with "
-                                 f"every start in one level set{' (its parameter box split)' if split else ''}")
+                                       f"{_fmt(ph.tracking_bound)} rad, against {_fmt(best)} from the periodic part with "
+                                       f"every start in one level set{' (its parameter box split)' if split else ''}")
                 else:
                     orbit_notes.append(f"orbit certificate as a family of orbits over the start's phase ({ph.reason}): "
-                                 f"the periodic part's argument did not close ({orb.reason})")
+                                       f"the periodic part's argument did not close ({orb.reason})")
                 orb, split = ph, None
             elif not orb.ok:
                 orb.reason += f"; as a family of orbits over the start's phase: {ph.reason}"
@@ -320,9 +321,9 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
             if split is not None:
                 tube = np.minimum(tube, np.concatenate([split.tracking_bound, split.velocity_bound]))
                 orbit_notes.append(f"orbit certificate on the parameter box split in halves along each live parameter "
-                             f"(one orbit per sub-box; the bound is the largest over them): |e| <= "
-                             f"{_fmt(split.tracking_bound)} rad, against {_fmt(orb.tracking_bound)} for the box as a "
-                             f"whole")
+                                   f"(one orbit per sub-box; the bound is the largest over them): |e| <= "
+                                   f"{_fmt(split.tracking_bound)} rad, against {_fmt(orb.tracking_bound)} for the box as a "
+                                   f"whole")
             b, reg, lim = torque_and_limits(tube)
             o = orb.orbit
             fam = ("the family of orbits over the start's phase" if orb.phase_box is not None else
