@@ -47,7 +47,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/speed.py
 	$(PY) benchmarks/speed.py --robots puma560,exo4 --fp-contract
 
-## mutation: would the tests catch a broken certificate? eighteen hand-written edits (issue 25's six and twelve more), then mutmut over certify/ (hours; not in CI)
+## mutation: would the tests catch a broken certificate? nineteen hand-written edits (issue 25's six and thirteen more), then mutmut over certify/ (hours; not in CI)
 mutation: $(STAMP)
 	$(PY) -m pip install --quiet -e '.[mutation]'
 	$(PY) benchmarks/mutation.py edits

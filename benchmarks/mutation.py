@@ -11,7 +11,8 @@ Two parts (``make mutation``; not run in CI, it takes long):
   since (the LMI verification's vertex bound without its remainder, the LMI data's second-order form without its
   Hessian, a cover (the parameter box's split, the phase boxes) keeping the smallest bound over its parts), one
   in the family of orbits over the start's phase (boxes over half the period) and two in the equilibrium argument
-  (its bound the first-order push alone; its windowed form's bound the known signals alone).  Each is
+  (its bound the first-order push alone; its windowed form's bound the known signals alone, or its drive without
+  R).  Each is
   applied to a copy of the source tree and the test files named with it are run there: the edit must be
   *killed* (at least one test fails).  Prints one row per edit with the first failing test.
 * ``mutmut``: mutmut (``pip install -e '.[mutation]'``) over the certificate package and the interval
@@ -111,6 +112,10 @@ EDITS = [
     # the equilibrium argument per time window with its bound the known signals alone (the rest's tube dropped)
     ("equilibrium-windowed-known-parts-only", "rfl_codegen/certify/equilibrium_windows.py",
      "tot = iv.up(lin_part + N)", "tot = iv.up(lin_part + 0.0 * N)",
+     ["tests/test_equilibrium_windows.py"]),
+    # ... and with the rest's drive without R (the remainder of the plant's expansion about the push's trajectory)
+    ("equilibrium-windowed-R-dropped", "rfl_codegen/certify/equilibrium_windows.py",
+     'terms = {"R": psi_b,', 'terms = {"R": 0.0 * psi_b,',
      ["tests/test_equilibrium_windows.py"]),
 ]
 

@@ -1,6 +1,6 @@
 """The equilibrium certificate's windowed argument (certify/equilibrium_windows.py): its linear pieces against dense
 expm sampling, quadrature and a piecewise-constant convolution stepped exactly, and its bound against the DOP853
-oracle on cases the single tube does not certify (planar3 under mass=0.03; off its operating point)."""
+oracle on cases the single tube does not certify (planar3 under mass=0.05; off its operating point)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from rfl_codegen import load_robot
 from rfl_codegen.certify import equilibrium as eqm
 from rfl_codegen.certify import equilibrium_windows as ew
 from rfl_codegen.certify.closed_loop import ReferenceEnclosure
+from rfl_codegen.certify.interval import ops as iv
 from rfl_codegen.control.design import make_design
 from rfl_codegen.model.uncertain import Uncertainty
 
@@ -131,20 +132,21 @@ def test_window_sum_bounds_an_exact_piecewise_constant_convolution(seed):
 
 
 def test_windowed_argument_certifies_a_mass_box_the_single_tube_cannot():
-    """planar3 at its design point under mass=0.03: the single tube does not close (its remainder over one box
-    holding the push's whole travel); the windowed argument does, sound at the 8 vertex plants and 3 interior ones
-    (DOP853), within 1.35x of their worst."""
+    """planar3 at its design point under mass=0.05 (issue 20's acceptance case): the single tube does not close (its
+    remainder over one box holding the push's whole travel); the windowed argument does, sound at the 8 vertex plants
+    and 3 interior ones (DOP853), within 1.2x of their worst (1.05-1.12x measured; before the last window counted
+    each earlier window's tail once (``_beyond``) it did not close at all)."""
     d = make_design(load_robot(PLANAR3))
     spec = "setpoint:" + ",".join(repr(float(x)) for x in d.lin.point.q_l)
     ref = ReferenceEnclosure(spec, d, 10.0)
-    plain = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(mass=0.03), ref, budget=60, windows=0)
+    plain = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(mass=0.05), ref, budget=60, windows=0)
     assert not plain.ok and plain.outcome.value == "open", plain.reason
-    r = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(mass=0.03), ref, budget=60)
+    r = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(mass=0.05), ref, budget=60)
     assert r.ok, r.reason
     assert r.windows is not None and len(r.windows) > 10
-    worst = _vertex_worst(d.robot, d, spec, 0.03, t_end=3.0)
+    worst = _vertex_worst(d.robot, d, spec, 0.05, t_end=3.0)
     assert np.all(worst <= r.tracking_bound + TOL), f"unsound: a plant reaches {worst} > certified {r.tracking_bound}"
-    assert np.all(r.tracking_bound <= 1.35 * worst), (r.tracking_bound, worst)
+    assert np.all(r.tracking_bound <= 1.2 * worst), (r.tracking_bound, worst)
     assert np.all(r.tracking_bound >= r.first_order[:3])
 
 
@@ -178,3 +180,46 @@ def test_tighten_keeps_the_windowed_bound_where_it_is_tighter_and_it_holds():
     assert np.sum(r.tracking_bound / single.tracking_bound) < 3 and np.all(r.tracking_bound <= single.tracking_bound)
     worst = _vertex_worst(d.robot, d, spec, 0.01, t_end=3.0)
     assert np.all(worst <= r.tracking_bound + TOL), f"unsound: a plant reaches {worst} > certified {r.tracking_bound}"
+
+
+@pytest.mark.parametrize("shape", ["settling", "decaying", "random"])
+def test_window_sum_past_the_table_counts_the_tails_once(shape):
+    """The last window's bound past the table: x' = J x + E r(t) stepped exactly (ZOH) to 6x the table's span, r of
+    random sign within each window's bound, stays inside it; where the last window's rest is the largest (a settling
+    loop) the bound is L(inf) times it, not the sum of every window's tail (which counts the overlapping tails
+    [span - c_j, inf) once per window); where the earlier windows' are larger, it is at most the tails' sum."""
+    rng, J = _system(3)
+    E = rng.standard_normal((4, 2))
+    d = ew.step_of([J])
+    edges = ew.window_edges(J, 10, d=d)
+    K = edges.size
+    span = int(edges[-1]) + max(1, int(edges[-1] - edges[-2]))
+    Lu, Ll, Linf = ew.cumulative_l1(J, E, span, d=d)
+    base = rng.uniform(0.5, 1.0, 2)
+    if shape == "settling":
+        rho = base[None] * np.linspace(0.3, 1.0, K)[:, None]
+    elif shape == "decaying":
+        rho = base[None] * np.linspace(1.0, 0.1, K)[:, None]
+    else:
+        rho = rng.uniform(0.1, 1.0, (K, 2))
+    bound = ew._window_sum(Lu, Ll, Linf, edges, span, K - 1, rho, rho[-1])
+    past = ew._beyond(Linf, Ll, edges, span, K - 1, rho, rho[-1])
+    tails = sum(iv.up(Linf - Ll[np.clip(span - int(edges[j + 1]), 0, span)]) @ rho[j] for j in range(K - 1))
+    plain = Linf @ rho[-1] + tails
+    assert np.all(past <= plain * (1 + 1e-12)) and np.all(past <= bound)
+    if shape == "settling":
+        assert np.all(past <= Linf @ rho[-1] * (1 + 1e-9)), (past, Linf @ rho[-1])
+        assert np.any(plain > 1.2 * past)  # the tails' sum is loose (1.29x here, 3x on planar3 under mass=0.03)
+    blk = d * ew.STEPS
+    sub = 4
+    Mz = sla.expm(np.block([[J, E], [np.zeros((2, 6))]]) * (blk / sub))
+    Phi, Gam = Mz[:4, :4], Mz[:4, 4:]
+    for trial in range(3):
+        x = np.zeros(4)
+        worst = np.zeros(4)
+        for k in range(6 * span * sub):
+            i = min(int(np.searchsorted(edges, k // sub, side="right")) - 1, K - 1)
+            x = Phi @ x + Gam @ (rho[i] * (np.sign(rng.standard_normal(2)) if trial else 1.0))
+            if (k + 1) / sub >= edges[-1]:
+                worst = np.maximum(worst, np.abs(x))
+        assert np.all(worst <= bound * (1 + 1e-9)), (shape, trial, worst, bound)

@@ -23,7 +23,8 @@ delta with s_c, Y_c the hulls' centres and |delta| <= the hulls' half-widths (ti
 assumed for x_N on W_i.  rho's numerator is enclosed as a function of (delta, dp) (a second-order Taylor form: the
 products Y_c dp keep xi tied to dp) and |rho| <= (I - |Q|)^-1 |...| (Perron-scaled Neumann bound).  Then for t in
 W_i, |x_N(t)| <= sum_{j <= i} (int over W_j of |e^{J (t - s)} E| ds) |rho_j|, bounded by the cumulative l1 norm of
-the impulse response at block boundaries (:func:`cumulative_l1`).  Windows are proved in order: if the bound is
+the impulse response at block boundaries (:func:`cumulative_l1`; past the table, with every earlier window's tail
+counted once, :func:`_beyond`).  Windows are proved in order: if the bound is
 strictly inside N_i, x_N never leaves it on W_i (at the first time it did, the bound, which depends on the past only,
 would still hold there).  Floating point is accounted as in :mod:`.equilibrium` (M0' = Mi^-1 exactly, J's rounding
 and Y_inf's residual as torques).
@@ -178,11 +179,32 @@ def _window_sum(Lu, Ll, Linf, edges, span, i, rho, rho_i):
     tot = iv.up(tot + Lu[np.minimum(subs + 1 - t_i, span)] @ rho_i)
     out = tot.max(axis=0)
     if last:
-        beyond = np.zeros(Lu.shape[1])
-        for j in range(i):
-            beyond = iv.up(beyond + iv.up(Linf - Ll[np.clip(span - int(edges[j + 1]), 0, span)]) @ rho[j])
-        out = np.maximum(out, iv.up(beyond + Linf @ rho_i))
+        out = np.maximum(out, _beyond(Linf, Ll, edges, span, i, rho, rho_i))
     return out
+
+
+def _beyond(Linf, Ll, edges, span, i, rho, rho_i):
+    """The last window's bound past the table (t >= span blocks): sum_j rho_j s_j(t) + rho_i s_i(t), s_j(t) the
+    integral of |h| over the lags t - W_j (disjoint for one t), s_i <= L(inf).  Two bounds, the smaller kept:
+
+    * each s_j(t) <= L(inf) - L_lo(span - c_j) (the lags past span - c_j): sum_j rho_j (L(inf) - L_lo(span - c_j));
+    * by Abel summation with the suffix maxima r_j = max(rho_j, ..., rho_{i-1}, rho_i) >= rho_j (non-increasing in j)
+      and d_j = r_j - r_j+1 >= 0 (r_i+1 = 0): sum_j r_j s_j = sum_k d_k S_k, S_k = sum_{j <= k} s_j the integral
+      over the lags past t - c_k, at most L(inf) - L_lo(span - c_k) (k < i) or L(inf) (k = i).  The first bound
+      counts the overlapping tails [span - c_j, inf) once per window; this one once in all where the last window's
+      rest is the largest, which it is where the loop settles (on a 3-link arm the first was 3x L(inf) rho_i).
+    Rounding: each d_k is rounded up, so sum_{k >= j} d_k >= r_j still."""
+    tails = [iv.up(Linf - Ll[np.clip(span - int(edges[j + 1]), 0, span)]) for j in range(i)]
+    plain = iv.up(Linf @ rho_i)
+    for j in range(i):
+        plain = iv.up(plain + tails[j] @ rho[j])
+    r_next = rho_i  # r_i
+    abel = iv.up(Linf @ rho_i)  # d_i = r_i = rho_i
+    for k in range(i - 1, -1, -1):
+        r_k = np.maximum(rho[k], r_next)
+        abel = iv.up(abel + tails[k] @ iv.up(r_k - r_next))
+        r_next = r_k
+    return np.minimum(plain, abel)
 
 
 def windowed_tube(*, n, P, J, E, KP, KD, Gp, M0, Mi, es, x0, p0, lo_p, hi_p, g_z, M_z, xi, dxi, pars, inv_res, J_res,
@@ -314,14 +336,17 @@ def windowed_tube(*, n, P, J, E, KP, KD, Gp, M0, Mi, es, x0, p0, lo_p, hi_p, g_z
             xmax = iv.up(np.abs(s_c[i]) + s_hw[i] + Yw[i] + x2[i] + Ni)
             e_fp = iv.up(M0p @ (J_res @ xmax))  # |M0' Delta_J x_.| for each part x_. of x
             yN = _window_sum(LuC, LlC, LinfC, edges, span, i, rho, r_i)  # |C x_N| on W_i while |rho_N| <= r_i
-            drive = iv.up(psi_b + iv.up(Qqb + inv_res) @ a_P[i] + Qb @ iv.up(a_S[i] + a_2[i] + yN)
-                          + (eye + 4.0 * Qb) @ e_fp + (eye + Qb) @ tau_res)
+            terms = {"R": psi_b, "inertia_push": iv.up(Qqb + inv_res) @ a_P[i],
+                     "inertia_known": Qb @ iv.up(a_S[i] + a_2[i]), "inertia_rest": Qb @ yN,
+                     "rounding": iv.up((eye + 4.0 * Qb) @ e_fp + (eye + Qb) @ tau_res)}
+            drive = iv.up(sum(terms.values()))
             r_new = iv.up(Nq @ drive * _UP)
             n_new = _window_sum(Lu, Ll, Linf, edges, span, i, rho, r_new)
             its.append({"window": [float(edges[i] * blk_s), None if last else float(edges[i + 1] * blk_s)],
                         "assumed": Ni.tolist(), "bound": n_new.tolist(), "R_upper": psi_b.tolist(),
                         "rho_assumed": r_i.tolist(), "rho": r_new.tolist(),
-                        "inertia_change": float(np.max(Qb.sum(axis=1)))})
+                        "inertia_change": float(np.max(Qb.sum(axis=1))),
+                        "drive": {k: np.asarray(v).tolist() for k, v in terms.items()}, "second": x2[i].tolist()})
             if np.all(n_new < Ni) and np.all(r_new < r_i):
                 rho[i], N[i] = r_new, n_new
                 ok = True
