@@ -167,7 +167,8 @@ def test_not_for_a_moving_reference_and_budget_is_its_own_outcome():
 
 def test_certify_tracking_takes_the_equilibrium_bound_at_a_set_point_of_a_six_joint_arm():
     """The PUMA 560 at its design point under mass=0.02: certify_tracking certifies with the equilibrium argument
-    (small gain also closes there, looser), the bound holds at two vertex plants and the nominal one (DOP853), and
+    (small gain also closes there, looser) in its windowed form (under a parameter box it is tried where the single
+    tube closes too, and is the tighter here), the bound holds at two vertex plants and the nominal one (DOP853), and
     the orbit argument is not run (its minutes buy little at a set-point the equilibrium argument proved)."""
     robot = load_robot("puma560")
     d = make_design(robot)
@@ -175,6 +176,7 @@ def test_certify_tracking_takes_the_equilibrium_bound_at_a_set_point_of_a_six_jo
     tc = certify_tracking(d, "taylor_pd", spec, Uncertainty(mass=0.02), budget=120, find_amplitude=False)
     assert tc.certified and tc.method == "equilibrium", (tc.method, tc.reasons)
     assert "orbit" not in tc.seconds_per_method
+    assert any("per time window" in x for x in tc.notes), tc.notes
     b = np.asarray(tc.tracking_bound)
     for s in (np.ones(6), np.full(6, 1.02), np.array([0.98, 1.02, 0.98, 1.02, 0.98, 1.02])):
         we, _ = Loop(payload_robot(robot, s, 0.0), d, "taylor_pd", spec).worst(0.0, 2.0)

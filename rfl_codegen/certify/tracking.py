@@ -10,8 +10,9 @@ arguments prove a bound on it (docs/stability.md):
 
 - :mod:`.small_gain`: the L1 gain of the designed loop against a rigorous enclosure of eta over a tube;
 - :mod:`.equilibrium` (a set-point): the loop linearized at its own rest point, the parameters' first-order push
-  through it coherently, the rest by its L1 gain over one tube or, where that does not close, per time window about
-  the push's own trajectory (:mod:`.equilibrium_windows`);
+  through it coherently, the rest by its L1 gain over one tube or per time window about the push's own trajectory
+  (:mod:`.equilibrium_windows`: where one tube does not close, and under a parameter box also where it does, the
+  tighter kept);
 - :mod:`.orbit`: a validated enclosure of the loop's own computed orbit, with an energy function in the
   true inertia (much tighter where the plant's inertia scales the designed gains, as on exo4 along (36)).
 
@@ -242,7 +243,9 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     eq = None
     if ref.rigorous and ref.sym is not None and not ref.period and not bud.spent:
         t0 = time.perf_counter()
-        eq = certify_equilibrium(design, controller, unc, ref, x0_box=x0, budget=bud)
+        # under a parameter box, the windowed form also where the single tube closes (tighten): on the PUMA 560 under
+        # mass=0.05 it takes the bound from 1.11-2.71x to 1.01-1.05x the worst plant's error, 30 CPU s instead of 14
+        eq = certify_equilibrium(design, controller, unc, ref, x0_box=x0, budget=bud, tighten=not unc.none)
         secs["equilibrium"] = time.perf_counter() - t0
         if eq.ok:
             tube = np.concatenate([eq.tracking_bound, eq.velocity_bound])
