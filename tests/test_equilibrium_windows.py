@@ -88,18 +88,22 @@ def test_cumulative_l1_brackets_quadrature():
     assert np.all(cum[-1] <= inf * (1 + 1e-4)) and np.all(inf <= 1.03 * cum[-1] + 0.03 * cum[-1].max())
 
 
+def _convolution(seed):
+    """A random loop (J, E) with 2 inputs, its windows (in blocks), the table's span and its cumulative l1 table."""
+    rng, J = _system(seed)
+    E = rng.standard_normal((4, 2))
+    d = ew.step_of([J])
+    edges = ew.window_edges(J, 10, d=d)
+    span = int(edges[-1]) + max(1, int(edges[-1] - edges[-2]))
+    return rng, J, E, d, edges, edges.size, span, ew.cumulative_l1(J, E, span, d=d)
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_window_sum_bounds_an_exact_piecewise_constant_convolution(seed):
     """x' = J x + E r(t), x(0) = 0, with r piecewise constant on blocks, each block's value of random sign within
     the bound of its window: |x(t)| at every block boundary and inside blocks stays within _window_sum's bound of the
     window (stepped exactly with the ZOH of (J, E))."""
-    rng, J = _system(seed)
-    E = rng.standard_normal((4, 2))
-    d = ew.step_of([J])
-    edges = ew.window_edges(J, 10, d=d)
-    K = edges.size
-    span = int(edges[-1]) + max(1, int(edges[-1] - edges[-2]))
-    Lu, Ll, Linf = ew.cumulative_l1(J, E, span, d=d)
+    rng, J, E, d, edges, K, span, (Lu, Ll, Linf) = _convolution(seed)
     rho = rng.uniform(0.2, 1.0, (K, 2))
     bounds = [ew._window_sum(Lu, Ll, Linf, edges, span, i, rho, rho[i]) for i in range(K)]
     blk = d * ew.STEPS
@@ -188,13 +192,7 @@ def test_window_sum_past_the_table_counts_the_tails_once(shape):
     random sign within each window's bound, stays inside it; where the last window's rest is the largest (a settling
     loop) the bound is L(inf) times it, not the sum of every window's tail (which counts the overlapping tails
     [span - c_j, inf) once per window); where the earlier windows' are larger, it is at most the tails' sum."""
-    rng, J = _system(3)
-    E = rng.standard_normal((4, 2))
-    d = ew.step_of([J])
-    edges = ew.window_edges(J, 10, d=d)
-    K = edges.size
-    span = int(edges[-1]) + max(1, int(edges[-1] - edges[-2]))
-    Lu, Ll, Linf = ew.cumulative_l1(J, E, span, d=d)
+    rng, J, E, d, edges, K, span, (Lu, Ll, Linf) = _convolution(3)
     base = rng.uniform(0.5, 1.0, 2)
     if shape == "settling":
         rho = base[None] * np.linspace(0.3, 1.0, K)[:, None]
