@@ -56,14 +56,14 @@ def test_output_and_input_forms_of_the_linear_bounds_hold_and_are_tight():
         assert np.allclose(l1_gain_matrix(A, E)[0], l1_gain_matrix(A, E, C=np.eye(4))[0], rtol=1e-9)
 
 
-def _vertex_worst(robot, d, spec, m, t_end=3.0, interior=3, seed=0):
+def _vertex_worst(robot, d, spec, m, t_end=3.0, interior=3, seed=0, ctrl="taylor_pd"):
     n = robot.n
     rng = np.random.default_rng(seed)
     plants = [np.array(v) for v in itertools.product((1 - m, 1 + m), repeat=n)] + list(
         rng.uniform(1 - m, 1 + m, (interior, n)))
     worst = np.zeros(n)
     for s in plants:
-        we, _ = Loop(payload_robot(robot, s, 0.0), d, "taylor_pd", spec).worst(0.0, t_end)
+        we, _ = Loop(payload_robot(robot, s, 0.0), d, ctrl, spec).worst(0.0, t_end)
         worst = np.maximum(worst, we)
     return worst
 

@@ -4,6 +4,8 @@ oracle on cases the single tube does not certify (planar3 under mass=0.05; off i
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -14,6 +16,8 @@ from rfl_codegen.certify import equilibrium_windows as ew
 from rfl_codegen.certify.closed_loop import ReferenceEnclosure
 from rfl_codegen.certify.interval import ops as iv
 from rfl_codegen.control.design import make_design
+from rfl_codegen.model.random import random_spec
+from rfl_codegen.model.robot import Robot
 from rfl_codegen.model.uncertain import Uncertainty
 
 from .oracle import TOL, Loop
@@ -221,3 +225,33 @@ def test_window_sum_past_the_table_counts_the_tails_once(shape):
             if (k + 1) / sub >= edges[-1]:
                 worst = np.maximum(worst, np.abs(x))
         assert np.all(worst <= bound * (1 + 1e-9)), (shape, trial, worst, bound)
+
+
+#: random chains of the soundness hunt (2-3 links, a set-point up to 0.3 rad off the operating point, mass 0.01-0.1,
+#: either law) that only the windowed form certifies: 13 (2 links, mass=0.1) and 2 (3 links, computed torque, mass=0.02:
+#: 2.47x its worst plant before the last window counted the earlier windows' tails once, 1.10x now) in CI, more with
+#: RFL_SOUNDNESS_SCALE > 1
+HUNT_SEEDS = [13, 2] + ([24, 37] if max(1, int(os.environ.get("RFL_SOUNDNESS_SCALE", "1"))) > 1 else [])
+
+
+@pytest.mark.parametrize("seed", HUNT_SEEDS)
+def test_windowed_argument_on_random_chains_holds_at_every_plant(seed):
+    """A random chain the single tube does not certify: the windowed form does (asserted, so the case is not
+    trivial), and DOP853 runs of every vertex plant and two interior ones from a start on the reference stay inside
+    the bound, within 1.3x of their worst (1.01-1.19x measured on these seeds)."""
+    rng = np.random.default_rng(5000 + seed)
+    n = int(rng.integers(2, 4))
+    robot = Robot(random_spec(n, seed=seed, prismatic=False, friction=bool(rng.random() < 0.3)))
+    d = make_design(robot, np.zeros(n), omega=rng.uniform(6.0, 25.0, n))
+    q = d.lin.point.q_l + rng.uniform(-0.3, 0.3, n)
+    spec = "setpoint:" + ",".join(repr(float(x)) for x in q)
+    m = float(rng.choice([0.01, 0.02, 0.05, 0.1]))
+    ctrl = "taylor_pd" if rng.random() < 0.7 else "computed_torque"
+    ref = ReferenceEnclosure(spec, d, 10.0)
+    single = eqm.certify_equilibrium(d, ctrl, Uncertainty(mass=m), ref, budget=60, windows=0)
+    assert not single.ok, "the single tube certifies this chain: the case does not test the windowed form"
+    r = eqm.certify_equilibrium(d, ctrl, Uncertainty(mass=m), ref, budget=60)
+    assert r.ok and r.windows is not None, r.reason
+    worst = _vertex_worst(robot, d, spec, m, t_end=6.0, interior=2, seed=seed, ctrl=ctrl)
+    assert np.all(worst <= r.tracking_bound + TOL), f"unsound: a plant reaches {worst} > certified {r.tracking_bound}"
+    assert np.all(r.tracking_bound <= 1.3 * worst), (r.tracking_bound, worst)
