@@ -188,6 +188,11 @@ def test_tighten_keeps_the_windowed_bound_where_it_is_tighter_and_it_holds():
     assert np.sum(r.tracking_bound / single.tracking_bound) < 3 and np.all(r.tracking_bound <= single.tracking_bound)
     worst = _vertex_worst(d.robot, d, spec, 0.01, t_end=3.0)
     assert np.all(worst <= r.tracking_bound + TOL), f"unsound: a plant reaches {worst} > certified {r.tracking_bound}"
+    # with a budget whose share left is under TIGHTEN_COST times what the single tube took, the windowed form is not
+    # started (its interval programs are built without a budget check): the single tube's bound, within the budget
+    short = eqm.certify_equilibrium(d, "taylor_pd", Uncertainty(mass=0.01), ref, budget=5.0, tighten=True)
+    assert short.ok and short.windows is None and np.array_equal(short.tracking_bound, single.tracking_bound)
+    assert not any(it.get("argument") == "windowed" for it in short.iterations)
 
 
 @pytest.mark.parametrize("shape", ["settling", "decaying", "random"])

@@ -111,10 +111,12 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
     plants of ``unc``'s box: from a start on the reference (e = e' = 0, at any time: the loop is time-invariant),
     or with ``x0_box`` (2n) from any start |e(0) - 0|, |e'(0)| <= x0_box at t = 0.  Where the single tube does not
     close, the windowed argument (:mod:`.equilibrium_windows`, ``windows`` geometric time windows; 0: never); with
-    ``tighten``, also where it does, keeping the tighter bound (sum over joints of the ratios)."""
+    ``tighten``, also where it does, keeping the tighter bound (sum over joints of the ratios), where the budget left
+    allows it (:data:`TIGHTEN_COST`)."""
     if not isinstance(budget, Budget):
         budget = Budget(float(budget))
     t_start = time.perf_counter()
+    b_start = budget.elapsed()
     sp = _constant_reference(ref)
     if sp is None:
         return EquilibriumResult(Outcome.NOT_APPLICABLE, "the equilibrium certificate is for a constant reference "
@@ -311,6 +313,8 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
         T = np.maximum(T, new * (1.0 + inflate) + 1e-12)  # the components already inside keep their tube
     if single is not None and not (tighten and windows):
         return single
+    if single is not None and WINDOWED_SHARE * budget.left() < TIGHTEN_COST * (budget.elapsed() - b_start):
+        return single  # the windowed form would not finish in the budget (its interval programs are built unchecked)
     if windows:  # the tube about the linear response's own trajectory, per time window (equilibrium_windows.py)
         ok, why_w, info = windowed_tube(n=n, P=P, J=J, E=E, KP=KP, KD=KD, Gp=Gp, M0=M0, Mi=Mi, es=es, x0=x0, p0=p0,
                                         lo_p=lo_p, hi_p=hi_p, g_z=g_z, M_z=M_z, xi=xi, dxi=dxi, pars=pars,
@@ -391,6 +395,10 @@ def _neumann(W: np.ndarray) -> np.ndarray | None:
 #: The windowed argument's share of what is left of the budget when the single tube does not close (the rest stays for
 #: the arguments a caller tries next)
 WINDOWED_SHARE = 0.6
+
+#: With ``tighten``, the windowed form runs only if its share of the budget left is at least this many times what the
+#: single tube took (it took 3.6x on planar3 and 5.0x on the PUMA 560 under mass=0.05)
+TIGHTEN_COST = 6.0
 
 #: The largest Hessian (entries: outputs x pairs of inputs) the remainder's second-order Taylor form is built with.
 MAX_R_HESSIAN = 4000
