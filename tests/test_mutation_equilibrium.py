@@ -780,8 +780,8 @@ def test_the_windowed_form_is_handed_the_loop_and_adds_the_parameters_push(pend,
     es = plant.rest()
     KP, KD, M0 = _linear(plant, es)
     Gp = _gp(robot, d, [0.3], es)
-    # (the payload's half-width 0 rounded up is 5e-324 > 0: "live", with a weight no bound can see)
-    assert kw["n"] == 1 and kw["P"] == 2 and kw["live"].tolist() == [0, 1] and kw["windows"] == 3
+    # (the payload, fixed at 0, is not live: its half-width rounded up is 5e-324, but its box has no width)
+    assert kw["n"] == 1 and kw["P"] == 2 and kw["live"].tolist() == [0] and kw["windows"] == 3
     for k, want in (("KP", KP), ("KD", KD), ("M0", M0), ("Mi", np.linalg.inv(M0)), ("es", es)):
         assert np.allclose(kw[k], want, rtol=1e-6, atol=1e-12), (k, kw[k], want)
     assert np.allclose(kw["Gp"][:, :1], Gp, rtol=1e-6) and kw["Gp"].shape == (1, 2)
@@ -798,7 +798,7 @@ def test_the_windowed_form_is_handed_the_loop_and_adds_the_parameters_push(pend,
     assert kw["inv_res"].shape == (1, 1) and 0 <= kw["inv_res"][0, 0] < 1e-14
     assert kw["J_res"].shape == (1, 2) and np.all(kw["J_res"] >= 0) and np.all(kw["J_res"] < 1e-10)
     assert M0[0, 0] * (1 - 1e-9) <= kw["M0p"][0, 0] <= M0[0, 0] * (1 + 1e-9)
-    assert len(kw["Mk0"]) == 2 and np.allclose(kw["Mk0"][0], M0, rtol=1e-9)
+    assert len(kw["Mk0"]) == 1 and np.allclose(kw["Mk0"][0], M0, rtol=1e-9)
     assert kw["Qp"].shape == (1, 1) and 0.1 <= kw["Qp"][0, 0] <= 0.1 * (1 + 1e-8)
     assert kw["neumann"] is eqm._neumann and kw["budget"].start == B.start and kw["budget"].seconds < 50
     push = np.abs(Gp) @ [0.1]

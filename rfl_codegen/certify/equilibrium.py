@@ -175,7 +175,7 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
                                  seconds=time.perf_counter() - t_start)
     E = np.vstack([np.zeros((n, n)), Mi])
     H = l1_gain_matrix(J, E)[0]  # (2n, n)
-    live = np.flatnonzero(w > 0)
+    live = np.flatnonzero(hi_p > lo_p)  # a fixed parameter (the payload of a mass-only box) is not (w rounds up to 5e-324)
     first = np.zeros(2 * n)
     if live.size:  # the parameters' first-order push, each direction coherent
         first = iv.up(l1_gain_matrix(J, E @ Gp[:, live])[0] @ w[live] * _UP)
