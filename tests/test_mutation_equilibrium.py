@@ -169,19 +169,20 @@ def _worst(robot_design, q, m, e_star, x0=None, t_end=1.5):
 # ------------------------------------------------------------------ the certificate against the plant
 
 CASES = [  # (robot, set-point, mass box, start box, the ratios bound / worst plant measured for |e|, |e'|, |e - e*|)
-    ("pend", [1.0], 0.2, None, (1.28, 2.07, 2.44)),
-    ("pend", [0.3], 0.1, None, (1.05, 1.98, 1.20)),
-    ("pend", [0.3], 0.1, (0.01, 0.05), (1.80, 2.40, 1.70)),
-    ("chain", [0.1, -0.12], 0.05, None, (1.37, 2.71, 1.40)),
+    ("pend", [1.0], 0.2, None, (1.28, 1.57, 2.45)),
+    ("pend", [0.3], 0.1, None, (1.05, 1.13, 1.21)),
+    ("pend", [0.3], 0.1, (0.01, 0.05), (1.81, 2.15, 1.71)),
+    ("chain", [0.1, -0.12], 0.05, None, (1.27, 1.53, 1.29)),
 ]
 
 
 @pytest.mark.parametrize("which, q, m, x0, ratios", CASES)
 def test_bounds_hold_at_every_plant_and_are_tight(request, which, q, m, x0, ratios):
     """|e|, |e'| and |e - e*| of the vertex and interior plants (DOP853, from the reference or from every corner of
-    a start box) stay inside the certified bounds, each within 8% of the ratio measured (the velocity's l1 form is
-    2x loose on these non-oscillating loops); the rest point is scipy's and the slowest pole the plant's own; from
-    the reference, the first-order push and the forcing bounds too (_check_first_order, _check_forcing)."""
+    a start box) stay inside the certified bounds, each within 8% of the ratio measured (the velocity's was 2-2.7x
+    while the first-order push was bounded by its l1 norm, before its step response); the rest point is scipy's and
+    the slowest pole the plant's own; from the reference, the first-order push and the forcing bounds too
+    (_check_first_order, _check_forcing)."""
     rd = request.getfixturevalue(which)
     robot, d = rd
     q = np.asarray(q) + (d.lin.point.q_l if which == "chain" else 0.0)
@@ -224,11 +225,11 @@ def _gp(robot, d, q, es, h=1e-5):
 
 
 def _check_first_order(rd, q, m, r):
-    """The parameters' first-order push is constant in time: on |xi| its bound is the l1 norm of the position's
-    impulse response times |G_p| w, which equals the static push |K_P^-1 G_p| w where that response does not change
-    sign (the pendulum near critical damping: within 1%); on both, the bound is at or above the peak of the
-    linearised step response (expm on a grid, per parameter vertex), and its velocity part within 2.2x of it; it is
-    linear_bounds' rigorous l1 bound for that linearisation (not its quadrature estimate)."""
+    """The parameters' first-order push is constant in time: its bound is at or above the peak of the linearised step
+    response (expm on a grid, per parameter vertex) and within 5% of it, velocity included (the l1 norm of the
+    velocity's impulse response, which changes sign, would be twice it); never above linear_bounds' rigorous l1 bound
+    for that linearisation; on |xi| at or above the static push |K_P^-1 G_p| w (for the pendulum, near critical
+    damping, within 1%)."""
     robot, d = rd
     n = robot.n
     plant = Plant(robot, d, q, np.ones(n))
@@ -248,9 +249,10 @@ def _check_first_order(rd, q, m, r):
             xs.append(x)
         peak = np.maximum(peak, np.abs(np.array(xs)).max(0))
     assert np.all(r.first_order >= peak * (1 - 1e-6)), (r.first_order, peak)
-    assert np.all(r.first_order[n:] <= 2.2 * peak[n:]), (r.first_order, peak)
-    # the rigorous l1 bound (not linear_bounds' quadrature estimate) of the plant's own linearisation
-    assert np.allclose(r.first_order, l1_gain_matrix(J, E @ Gp)[0] @ np.full(n, m), rtol=2e-5)
+    # the step response's own peak, within the step margins (the l1 norm would be 2x on the velocity)
+    assert np.all(r.first_order <= 1.05 * peak), (r.first_order / peak)
+    # never above the rigorous l1 bound (not linear_bounds' quadrature estimate) of the plant's own linearisation
+    assert np.all(r.first_order <= l1_gain_matrix(J, E @ Gp)[0] @ np.full(n, m) * (1 + 2e-5))
     static = np.abs(np.linalg.solve(KP, Gp)) @ np.full(n, m)
     if n == 1:
         assert r.first_order[0] == pytest.approx(static[0], rel=0.01)

@@ -21,8 +21,9 @@ it comes to rest.  This argument linearizes the *actual* loop there and bounds t
 3. **The linear part, exactly.**  J = [[0, I], [-M0^-1 K_P, -M0^-1 K_D]] (checked Hurwitz), E = [0; M0^-1].
    The start (e = e' = 0): x* + e^{J t} (-x*), x* = (e*, 0), bounded coherently (it moves from 0 to e*), a start box
    through sup_t |e^{J t}| (:func:`~.linear_bounds.sup_transition`).  The parameters' first-order push is constant
-   in time: its response is bounded by the l1 norm of e^{J t} E G_p per parameter times the box's half-widths, so
-   each direction stays coherent (a UR5's mass error moves joints 2 and 3 together and leaves the others: within
+   in time: its response is bounded per parameter by the peak of its step response (or the l1 norm of e^{J t} E G_p,
+   twice that on the velocity, if smaller) times the box's half-widths (:func:`_first_order`), so each direction
+   stays coherent (a UR5's mass error moves joints 2 and 3 together and leaves the others: within
    1% of the simulated worst plant).  Their second-order response through the inertia, -sum_i dp_i M_i0 xi1'' (M
    is affine in the parameters, M_i0 = dM/dp_i at the rest point), is the response of a cascade of two copies of
    the loop, also bounded per pair of parameters (:func:`_second_order`).
@@ -178,7 +179,7 @@ def certify_equilibrium(design: Design, name: str, unc: Uncertainty, ref: Refere
     live = np.flatnonzero(hi_p > lo_p)  # a fixed parameter (the payload of a mass-only box) is not (w rounds up to 5e-324)
     first = np.zeros(2 * n)
     if live.size:  # the parameters' first-order push, each direction coherent
-        first = iv.up(l1_gain_matrix(J, E @ Gp[:, live])[0] @ w[live] * _UP)
+        first = _first_order(J, E, Gp[:, live], w[live])
     x0 = np.zeros(2 * n) if x0_box is None else np.asarray(x0_box, dtype=float)
     # the error itself from a start on the reference: e* + [e^{J t} (-x*)], coherent (it moves from 0 towards e*), and
     # a start box x0 about it through sup |e^{J t}|
@@ -368,6 +369,25 @@ def _second_order(J, E, Gp, live, w, Mk0, Cacc, Mi):
         acc2 = iv.up(acc2 + U[2 * n:] * _UP)
         Qp = iv.up(Qp + w[k] * np.abs(Mk0[j] @ Mi) * _UP)
     return second, acc2, iv.up(Qp * (1.0 + 1e-9))  # (M_i0 M0^-1 in floating point)
+
+
+def _first_order(J, E, Gp, w):
+    """sup_t |xi1(t)| (2n), xi1 = sum_k dp_k y_k the parameters' first-order push, y_k the response of (J, E) to the
+    constant torque G_p,k from 0, per parameter (coherent).  Two bounds, the smaller kept: the l1 norm of e^{J s} E G_p,k
+    (loose on the velocity, whose impulse response changes sign: twice its peak), and the step response itself,
+    y_k(t) = Y_k - e^{J t} Y_k with Y_k = -J^-1 E G_p,k: with Y_k as computed, y_k minus that exact response is the
+    response to the residual a_k = J Y_k + E G_p,k (enclosed with its rounding), at most L1(e^{J s}) |a_k|."""
+    nx = J.shape[0]
+    by_l1 = iv.up(l1_gain_matrix(J, E @ Gp)[0] @ w * _UP)
+    Y = -np.linalg.solve(J, E @ Gp)
+    EG = E @ Gp
+    gam = 4.0 * (nx + 2) * np.finfo(float).eps
+    res = iv.up(np.abs(J @ Y + EG) + gam * (np.abs(J) @ np.abs(Y) + np.abs(E) @ np.abs(Gp) + np.abs(EG)))
+    if not (np.all(np.isfinite(Y)) and np.all(np.isfinite(res))):
+        return by_l1
+    step = sup_transition(J, B=-Y, D=Y) @ w
+    resid = l1_gain_matrix(J, np.eye(nx))[0] @ (res @ w)
+    return np.minimum(by_l1, iv.up((step + resid) * _UP))
 
 
 def _neumann(W: np.ndarray) -> np.ndarray | None:
