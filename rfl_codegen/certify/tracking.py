@@ -244,7 +244,7 @@ def certify_tracking(design: Design, controller: str = "taylor_pd", reference: s
     if ref.rigorous and ref.sym is not None and not ref.period and not bud.spent:
         t0 = time.perf_counter()
         # under a parameter box, the windowed form also where the single tube closes (tighten): on the PUMA 560 under
-        # mass=0.05 it takes the bound from 1.11-2.71x to 1.01-1.05x the worst plant's error, 30 CPU s instead of 14
+        # mass=0.05 it takes the bound from 1.10-2.25x to 1.01-1.05x the worst plant's error, 30 CPU s instead of 14
         eq = certify_equilibrium(design, controller, unc, ref, x0_box=x0, budget=bud, tighten=not unc.none)
         secs["equilibrium"] = time.perf_counter() - t0
         if eq.ok:
