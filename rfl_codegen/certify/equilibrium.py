@@ -378,9 +378,9 @@ def _first_order(J, E, Gp, w):
     y_k(t) = Y_k - e^{J t} Y_k with Y_k = -J^-1 E G_p,k: with Y_k as computed, y_k minus that exact response is the
     response to the residual a_k = J Y_k + E G_p,k (enclosed with its rounding), at most L1(e^{J s}) |a_k|."""
     nx = J.shape[0]
-    by_l1 = iv.up(l1_gain_matrix(J, E @ Gp)[0] @ w * _UP)
-    Y = -np.linalg.solve(J, E @ Gp)
     EG = E @ Gp
+    by_l1 = iv.up(l1_gain_matrix(J, EG)[0] @ w * _UP)
+    Y = -np.linalg.solve(J, EG)
     gam = 4.0 * (nx + 2) * np.finfo(float).eps
     res = iv.up(np.abs(J @ Y + EG) + gam * (np.abs(J) @ np.abs(Y) + np.abs(E) @ np.abs(Gp) + np.abs(EG)))
     if not (np.all(np.isfinite(Y)) and np.all(np.isfinite(res))):
